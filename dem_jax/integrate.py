@@ -1,0 +1,201 @@
+"""Velocity-Verlet integration (thesis §2.3.2, eqs. 2.30–2.37) and rollouts.
+
+One step, ``step(model, params, state) -> state``:
+  1. x(t+dt) = x + v dt + a dt²/2; v(t+dt/2) = v + a dt/2; ω(t+dt/2) = ω + ω̇ dt/2
+     (eqs. 2.30–2.32); quaternions advanced by the exact rotation of ω(t+dt/2) dt when
+     the model integrates orientations; periodic wrap; walls move at their velocity.
+  2. neighbour update; the pair state is remapped by pair key when the list was rebuilt.
+  3. pair geometry → pair parameters (mixed in jit) → laws (vmapped) → forces, moments.
+  4. walls: same laws with wall geometry.
+  5. a = (F + m g)/(κ_m m), ω̇ = M/(κ_m I) (eqs. 2.33–2.35); blocked grains keep their
+     velocity; v(t+dt) = v(t+dt/2) + a dt/2 (eqs. 2.36–2.37).
+``rollout`` nests two ``lax.scan`` (frames × steps), the inner chunk under
+``jax.checkpoint`` so that gradients through long runs keep bounded memory.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import neighbor
+from .laws.geometry import pair_geometry
+from .params import pair_params
+from .state import SimState
+from .walls import wall_forces
+
+
+def _zeros_spec(spec, lead, dtype):
+    return {k: jnp.zeros(lead + tuple(shape), dtype) for k, shape in spec.items()}
+
+
+def pair_forces(model, params, P, m_in, v, w, nbrs, pair_state):
+    """Forces/moments of all candidate pairs. Returns (F (N, dim), T or None, pair_out,
+    new pair state)."""
+    laws = model.laws
+    N = P.n
+    i, j = nbrs.idx[0], nbrs.idx[1]
+    valid = i < N
+    ic, jc = jnp.where(valid, i, 0), jnp.where(valid, j, 0)
+    dr = model.space.displacement(P.x[ic], P.x[jc])
+    # Padding pairs get a harmless geometry (far apart) so no law sees 0/0.
+    dr = jnp.where(valid[:, None], dr, jnp.ones_like(dr) * (10.0 * model.cutoff + 1.0))
+    g = jax.vmap(pair_geometry)(dr, P.radius[ic], P.radius[jc], v[ic], v[jc], w[ic], w[jc],
+                                m_in[ic], m_in[jc])
+    p = pair_params(laws.required_params(), params.species, P.species[ic], P.species[jc])
+    out, new_state = jax.vmap(laws.evaluate, in_axes=(0, 0, 0, None))(g, p, pair_state, params.dt)
+    mask = valid[:, None]
+    f = jnp.where(mask, out["force"], 0.0)
+    F = jax.ops.segment_sum(jnp.concatenate([f, -f]), jnp.concatenate([i, j]), N)
+    T = None
+    if laws.has_torque:
+        ti = jnp.where(mask, out["torque_i"], 0.0)
+        tj = jnp.where(mask, out["torque_j"], 0.0)
+        T = jax.ops.segment_sum(jnp.concatenate([ti, tj]), jnp.concatenate([i, j]), N)
+    new_state = {k: jnp.where(valid.reshape((-1,) + (1,) * (s.ndim - 1)), s, 0.0)
+                 for k, s in new_state.items()}
+    pair_out = {"F_n": jnp.where(valid, out["F_n"], 0.0), "force": f}
+    return F, T, pair_out, new_state
+
+
+def accelerations(model, params, state, x, v, w):
+    """All forces at (x, v, w): returns (a, ω̇, pair_out, pair state, wall_force, wall state)."""
+    P = state.particles
+    P = dataclasses.replace(P, x=x)
+    kappa = params.mass_factor
+    m_in = kappa * P.mass
+    F, T, pair_out, pstate = pair_forces(model, params, P, m_in, v, w, state.nbrs, state.pair)
+    wall_force = jnp.zeros((0, model.dim), x.dtype)
+    wstate = state.wall_pair
+    if model.n_walls:
+        Fw, Tw, wall_force, wstate = wall_forces(model, params, P, state.walls, m_in, v, w, wstate)
+        F = F + Fw
+        if T is not None:
+            T = T + Tw
+    a = (F + P.mass[:, None] * params.gravity) / m_in[:, None]
+    free = ~P.blocked[:, None]
+    a = jnp.where(free, a, 0.0)
+    if T is None:
+        dw = jnp.zeros_like(w)
+    else:
+        dw = jnp.where(free, T / (kappa * P.inertia)[:, None], 0.0)
+    return a, dw, pair_out, pstate, wall_force, wstate
+
+
+def _quat_step(q, w, dt):
+    """q(t+dt) = exp(ω dt/2) ⊗ q (exact rotation by |ω| dt about ω, cf. eq. 2.43), renormalised."""
+    if w.shape[-1] == 1:  # 2D: rotation about Z
+        w = jnp.concatenate([jnp.zeros(w.shape[:-1] + (2,), w.dtype), w], axis=-1)
+    wn2 = jnp.sum(w * w, axis=-1)
+    nz = wn2 > 0
+    wn = jnp.sqrt(jnp.where(nz, wn2, 1.0))
+    half = 0.5 * jnp.where(nz, wn, 0.0) * dt
+    axis = jnp.where(nz[..., None], w / wn[..., None], 0.0)
+    dq0 = jnp.cos(half)
+    dqv = jnp.sin(half)[..., None] * axis
+    q0, qv = q[..., 0], q[..., 1:]
+    r0 = dq0 * q0 - jnp.sum(dqv * qv, axis=-1)
+    rv = dq0[..., None] * qv + q0[..., None] * dqv + jnp.cross(dqv, qv)
+    r = jnp.concatenate([r0[..., None], rv], axis=-1)
+    return r / jnp.linalg.norm(r, axis=-1, keepdims=True)
+
+
+def step(model, params, state: SimState) -> SimState:
+    """One velocity-Verlet step (see module docstring)."""
+    dt = params.dt
+    P = state.particles
+    x = P.x + P.v * dt + 0.5 * P.a * dt * dt
+    v_half = P.v + 0.5 * P.a * dt
+    w_half = P.w + 0.5 * P.dw * dt
+    q = P.q
+    if model.orientation and q is not None:
+        q = _quat_step(q, w_half, dt)
+    x = model.space.wrap(x)
+    walls = state.walls
+    if model.n_walls:
+        walls = dataclasses.replace(walls, point=walls.point + walls.velocity * dt)
+    nbrs, pstate, rebuilt = neighbor.update(model, state.nbrs, x, state.pair, state.since_rebuild)
+    st = dataclasses.replace(state, nbrs=nbrs, pair=pstate, walls=walls)
+    a, dw, pair_out, pstate, wall_force, wstate = accelerations(model, params, st, x, v_half, w_half)
+    v = v_half + 0.5 * a * dt
+    w = w_half + 0.5 * dw * dt
+    finite = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(v))
+    bad = jnp.where((state.bad_step < 0) & ~finite, state.step, state.bad_step)
+    P = dataclasses.replace(P, x=x, v=v, w=w, a=a, dw=dw, q=q)
+    return SimState(
+        particles=P, walls=walls, nbrs=nbrs, pair=pstate, wall_pair=wstate, pair_out=pair_out,
+        wall_force=wall_force, t=state.t + dt, step=state.step + 1,
+        since_rebuild=jnp.where(rebuilt, 0, state.since_rebuild + 1),
+        n_rebuilds=state.n_rebuilds + rebuilt.astype(jnp.int32), bad_step=bad,
+    )
+
+
+def rollout(model, params, state, n_frames: int, steps_per_frame: int, observe=None):
+    """Run n_frames × steps_per_frame steps; returns (final state, stacked observations).
+
+    ``observe(state) -> pytree`` is evaluated after each frame (default: positions).
+    The inner scan is checkpointed (memory of a gradient ~ n_frames states).
+    """
+    observe = observe or (lambda s: s.particles.x)
+
+    @jax.checkpoint
+    def frame(s):
+        return jax.lax.scan(lambda c, _: (step(model, params, c), None), s, None,
+                            length=steps_per_frame)[0]
+
+    def outer(s, _):
+        s = frame(s)
+        return s, observe(s)
+
+    return jax.lax.scan(outer, state, None, length=n_frames)
+
+
+@functools.partial(jax.jit, static_argnames=("model", "n_frames", "steps_per_frame", "observe"))
+def rollout_jit(model, params, state, n_frames, steps_per_frame, observe=None):
+    return rollout(model, params, state, n_frames, steps_per_frame, observe)
+
+
+step_jit = jax.jit(step, static_argnames="model")
+
+
+def init_state(model, params, particles, walls, capacity_multiplier=None) -> SimState:
+    """Allocate the neighbour list, zero the pair state and compute a(0), ω̇(0)."""
+    if particles.dim != model.dim:
+        raise ValueError(f"particles are {particles.dim}D but the model's space is {model.dim}D")
+    if walls.n != model.n_walls:
+        raise ValueError(f"model.n_walls={model.n_walls} but {walls.n} walls were given")
+    if model.orientation and particles.q is None:
+        q0 = jnp.tile(jnp.asarray([1.0, 0, 0, 0], particles.x.dtype), (particles.n, 1))
+        particles = dataclasses.replace(particles, q=q0)
+    n_species = int(np.max(np.asarray(particles.species))) + 1
+    for name, v in params.species.items():
+        if v.shape[0] < n_species:
+            raise ValueError(f"species[{name!r}] has {v.shape[0]} entries but species index "
+                             f"{n_species - 1} is used")
+    dtype = particles.x.dtype
+    nbrs = neighbor.allocate(model, particles.x, capacity_multiplier)
+    C = nbrs.idx.shape[1]
+    spec = model.laws.state_spec(model.dim)
+    N, W = particles.n, walls.n
+    state = SimState(
+        particles=particles, walls=walls, nbrs=nbrs,
+        pair=_zeros_spec(spec, (C,), dtype), wall_pair=_zeros_spec(spec, (N, W), dtype),
+        pair_out={"F_n": jnp.zeros((C,), dtype), "force": jnp.zeros((C, model.dim), dtype)},
+        wall_force=jnp.zeros((W, model.dim), dtype), t=jnp.zeros((), dtype),
+        step=jnp.zeros((), jnp.int32), since_rebuild=jnp.zeros((), jnp.int32),
+        n_rebuilds=jnp.zeros((), jnp.int32), bad_step=jnp.full((), -1, jnp.int32),
+    )
+    return refresh_accelerations(model, params, state)
+
+
+@functools.partial(jax.jit, static_argnames="model")
+def refresh_accelerations(model, params, state):
+    """Recompute a, ω̇ (and pair outputs) at the current positions without moving."""
+    P = state.particles
+    a, dw, pair_out, _, wall_force, _ = accelerations(model, params, state, P.x, P.v, P.w)
+    P = dataclasses.replace(P, a=a, dw=dw)
+    return dataclasses.replace(state, particles=P, pair_out=pair_out, wall_force=wall_force)

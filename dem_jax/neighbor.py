@@ -1,0 +1,96 @@
+"""Neighbour lists (thesis §2.3.7.1) over jax-md, with per-pair state carried across rebuilds.
+
+The list (jax-md ``OrderedSparse``: each unordered pair once, i < j, padded with N) holds
+the pairs whose centres are closer than cutoff + skin. It is allocated on the host and
+updated inside jit. We decide ourselves when to rebuild (largest displacement since the
+last build > skin/2, or every n_regen steps) so that the rebuild is known and the pair state
+can be remapped by pair key in the same branch. Overflow (pair capacity or cell capacity)
+is reported by jax-md as data; the host driver re-allocates and redoes the chunk.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax_md import partition
+
+from . import history
+
+
+@functools.lru_cache(maxsize=64)
+def _neighbor_fns(space, r_list, capacity_multiplier):
+    """jax-md neighbour functions, cached per (space, list radius, multiplier) so that the
+    static fields of the NeighborList are identical objects between calls."""
+    L = space.length.copy()
+    # jax-md needs >= 3 cells per side for its cell list; pad free axes (harmless there).
+    for a in range(space.dim):
+        if not space.periodic[a]:
+            L[a] = max(L[a], 3.0 * r_list * 1.001)
+    use_cells = bool(np.all(L >= 3.0 * r_list))
+
+    def displacement(ra, rb, **kw):
+        return space.displacement(ra, rb)
+
+    return partition.neighbor_list(
+        displacement,
+        jnp.asarray(L),
+        r_cutoff=r_list,
+        dr_threshold=0.0,  # always rebuild when asked: we test the displacement ourselves
+        capacity_multiplier=capacity_multiplier,
+        disable_cell_list=not use_cells,
+        format=partition.OrderedSparse,
+    )
+
+
+def neighbor_fns(model, capacity_multiplier=None):
+    cm = model.capacity_multiplier if capacity_multiplier is None else capacity_multiplier
+    return _neighbor_fns(model.space, float(model.cutoff + model.skin), float(cm))
+
+
+def _shifted(model, x):
+    return x - jnp.asarray(model.space.lo, x.dtype)
+
+
+def allocate(model, x, capacity_multiplier=None):
+    """Allocate a list on the host for positions ``x`` (not jittable)."""
+    fns = neighbor_fns(model, capacity_multiplier)
+    return fns.allocate(jax.lax.stop_gradient(_shifted(model, x)))
+
+
+def overflowed(nbrs) -> bool:
+    return bool(nbrs.did_buffer_overflow)
+
+
+def needs_rebuild(model, nbrs, x, since_rebuild):
+    x = jax.lax.stop_gradient(_shifted(model, x))
+    d = model.space.displacement(x, nbrs.reference_position)
+    need = jnp.max(jnp.sum(d * d, axis=-1)) > (0.5 * model.skin) ** 2
+    if model.n_regen is not None:
+        need = need | (since_rebuild + 1 >= model.n_regen)
+    return need
+
+
+def update(model, nbrs, x, pair_state, since_rebuild):
+    """Rebuild when needed and carry the pair state. Returns (nbrs, pair_state, rebuilt)."""
+    N = x.shape[0]
+    need = needs_rebuild(model, nbrs, x, since_rebuild)
+    xs = jax.lax.stop_gradient(_shifted(model, x))
+
+    def rebuild(args):
+        nb, ps = args
+        new = nb.update(xs)
+        return new, history.remap(nb.idx, new.idx, ps, N)
+
+    nbrs, pair_state = jax.lax.cond(need, rebuild, lambda a: a, (nbrs, pair_state))
+    return nbrs, pair_state, need
+
+
+def reallocate(model, nbrs, x, pair_state, capacity_multiplier):
+    """Host-side: a new, larger list at positions ``x`` with the pair state carried over."""
+    new = allocate(model, x, capacity_multiplier)
+    ps = history.remap(nbrs.idx, new.idx, pair_state, x.shape[0])
+    return new, ps

@@ -1,0 +1,208 @@
+"""Host-side driver: chunks of jitted rollouts, overflow recovery, NaN detection, progress,
+HDF5/VTU output and checkpoints.
+
+Between chunks (never inside one) the driver
+  * checks the neighbour-list overflow flag: on overflow the chunk is discarded, the list
+    is re-allocated with more capacity at the chunk's start state (pair state carried by
+    key) and the chunk is redone, so the physics never depends on the capacity;
+  * checks for non-finite values and raises ``FloatingPointError`` with the step index and
+    the offending particles;
+  * writes frames, updates the progress bar and optionally checkpoints.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import io as dio
+from . import neighbor
+from .integrate import init_state, rollout_jit
+from .laws.model import InteractionModel
+from .model import Model
+from .params import make_params
+from .space import Space, free
+from .state import Particles, PlaneWalls, no_walls
+from .timestep import check_time_step, critical_time_step
+
+FIELDS = {
+    "x": lambda s: s.particles.x,
+    "v": lambda s: s.particles.v,
+    "w": lambda s: s.particles.w,
+    "q": lambda s: s.particles.q,
+    "t": lambda s: s.t,
+    "wall_force": lambda s: s.wall_force,
+    "wall_point": lambda s: s.walls.point,
+    "pair_idx": lambda s: s.nbrs.idx,
+    "pair_force": lambda s: s.pair_out["force"],
+    "pair_F_n": lambda s: s.pair_out["F_n"],
+}
+DEFAULT_FIELDS = ("t", "x", "v", "w", "wall_force")
+
+
+@functools.lru_cache(maxsize=None)
+def observer(fields: tuple):
+    """A hashable observe function returning {name: value} for names of :data:`FIELDS`."""
+    bad = [f for f in fields if f not in FIELDS]
+    if bad:
+        raise ValueError(f"unknown output fields {bad}; accepted: {sorted(FIELDS)}")
+
+    def observe(s):
+        return {f: FIELDS[f](s) for f in fields}
+
+    return observe
+
+
+class Simulation:
+    """A run: static :class:`Model`, traced :class:`Params` and the current state.
+
+    Low-level use: ``Simulation(model, params, state)``. Common set-ups: :meth:`create`.
+    """
+
+    def __init__(self, model: Model, params, state):
+        self.model, self.params, self.state = model, params, state
+        self.capacity_multiplier = model.capacity_multiplier
+        self.n_reallocations = 0
+
+    @classmethod
+    def create(cls, particles: Particles, laws: InteractionModel | None = None, species=None,
+               walls: PlaneWalls | None = None, wall_params=None, dt=None, gravity=None,
+               space: Space | None = None, skin=None, n_regen=None, orientation=False,
+               mass_factor=1.0, dt_fraction=0.05, dt_warn_fraction=0.1, v_max=1.0,
+               capacity_multiplier=1.5):
+        """Build a simulation from particles, laws, parameter tables and walls.
+
+        species / wall_params: parameter tables (see :func:`dem_jax.params.make_params`).
+        dt [s]: default ``dt_fraction`` × Δt_c; a warning is issued when dt exceeds
+        ``dt_warn_fraction`` × Δt_c. gravity: default (0, −9.81[, 0]) m/s² (Y vertical).
+        space: default a free domain bounding the grains and walls. skin: default 0.1 × the
+        largest diameter. n_regen: optional forced rebuild period (steps).
+        """
+        laws = laws or InteractionModel()
+        dim = particles.dim
+        walls = walls if walls is not None else no_walls(dim, particles.x.dtype)
+        if walls.point.shape[-1] != dim:
+            raise ValueError(f"walls are {walls.point.shape[-1]}D but particles are {dim}D")
+        R_max = float(np.max(np.asarray(particles.radius)))
+        skin = 0.2 * R_max if skin is None else float(skin)
+        if space is None:
+            x = np.asarray(particles.x)
+            pts = np.concatenate([x, np.asarray(walls.point)]) if walls.n else x
+            lo, hi = pts.min(0) - 2 * R_max, pts.max(0) + 2 * R_max
+            space = free(tuple(lo), tuple(hi))
+        if gravity is None:
+            gravity = np.zeros(dim)
+            gravity[1] = -9.81
+        n_species = int(np.max(np.asarray(particles.species))) + 1
+        model = Model(space=space, laws=laws, n_walls=walls.n, orientation=orientation,
+                      cutoff=2.0 * R_max, skin=skin, n_regen=n_regen,
+                      capacity_multiplier=capacity_multiplier)
+        params = make_params(laws, n_species, walls.n, species or {}, wall_params, dt=1.0,
+                             gravity=gravity, mass_factor=mass_factor, dim=dim,
+                             dtype=particles.x.dtype)
+        dt_c = critical_time_step(laws, params, particles, v_max=v_max)
+        dt = dt_fraction * dt_c if dt is None else dt
+        if not float(dt) > 0:
+            raise ValueError(f"dt must be > 0 (s), got {dt}")
+        check_time_step(float(dt), dt_c, dt_warn_fraction)
+        params = dataclasses.replace(params, dt=jnp.asarray(float(dt), particles.x.dtype))
+        return cls(model, params, init_state(model, params, particles, walls))
+
+    # -- running ---------------------------------------------------------------------
+    def _chunk(self, state, n_frames, every, observe):
+        while True:
+            new, obs = rollout_jit(self.model, self.params, state, n_frames, every, observe)
+            if not neighbor.overflowed(new.nbrs):
+                return new, obs, state
+            # Overflow: discard the chunk, grow the list at the chunk's start, redo it.
+            self.capacity_multiplier *= 1.5
+            self.n_reallocations += 1
+            nb, ps = neighbor.reallocate(self.model, state.nbrs, state.particles.x, state.pair,
+                                         self.capacity_multiplier)
+            C = nb.idx.shape[1]
+            po = {k: jnp.zeros((C,) + v.shape[1:], v.dtype) for k, v in state.pair_out.items()}
+            state = dataclasses.replace(state, nbrs=nb, pair=ps, pair_out=po,
+                                        since_rebuild=jnp.zeros_like(state.since_rebuild))
+
+    def run(self, n_steps: int, every: int | None = None, fields=DEFAULT_FIELDS,
+            progress=True, output=None, attrs=None, frames_per_chunk=None, vtu=None):
+        """Advance ``n_steps`` steps, recording ``fields`` every ``every`` steps.
+
+        output: optional HDF5 path (a frame is flushed as soon as it is computed);
+        vtu: optional (directory, stem) for a ParaView series of the recorded frames.
+        Returns {field: np.ndarray (n_frames, ...)}.
+        """
+        n_steps = int(n_steps)
+        every = n_steps if every is None else int(every)
+        if n_steps < 1 or every < 1 or n_steps % every:
+            raise ValueError(f"n_steps ({n_steps}) must be a positive multiple of every ({every})")
+        fields = tuple(fields)
+        observe = observer(fields)
+        n_frames = n_steps // every
+        if frames_per_chunk is None:
+            frames_per_chunk = max(1, min(n_frames, 2000 // every if every < 2000 else 1))
+        writer = None
+        if output is not None:
+            P = self.state.particles
+            static = {"radius": np.asarray(P.radius), "mass": np.asarray(P.mass),
+                      "species": np.asarray(P.species)}
+            meta = {"dt": float(self.params.dt), "every": every, "dim": self.model.dim,
+                    "laws": str(self.model.laws), **(attrs or {})}
+            writer = dio.TrajectoryWriter(output, attrs=meta, static=static)
+        bar = None
+        if progress:
+            from tqdm.auto import tqdm
+            bar = tqdm(total=n_steps, unit="step", desc="dem_jax", smoothing=0.1)
+        out = {f: [] for f in fields}
+        done = 0
+        try:
+            while done < n_frames:
+                k = min(frames_per_chunk, n_frames - done)
+                new, obs, _ = self._chunk(self.state, k, every, observe)
+                bad = int(new.bad_step)
+                if bad >= 0:
+                    P = new.particles
+                    ok = np.all(np.isfinite(np.asarray(P.x)), 1) & np.all(np.isfinite(np.asarray(P.v)), 1)
+                    idx = np.nonzero(~ok)[0]
+                    raise FloatingPointError(
+                        f"non-finite positions/velocities appeared at step {bad} "
+                        f"(particles {idx[:20].tolist()}{' ...' if idx.size > 20 else ''}); "
+                        "reduce dt or check initial overlaps")
+                self.state = new
+                obs = jax.tree_util.tree_map(np.asarray, obs)
+                for f in fields:
+                    out[f].append(obs[f])
+                if writer is not None:
+                    for r in range(k):
+                        writer.append({f: obs[f][r] for f in fields if obs[f] is not None})
+                done += k
+                if bar is not None:
+                    bar.update(k * every)
+        finally:
+            if bar is not None:
+                bar.close()
+            if writer is not None:
+                writer.close()
+        res = {f: np.concatenate(v) if v and v[0] is not None else None for f, v in out.items()}
+        if vtu is not None and "x" in fields:
+            directory, stem = vtu
+            pdata = {k: res[k] for k in ("v", "w") if k in fields}
+            dio.write_vtu_series(directory, stem, res["x"], np.asarray(self.state.particles.radius),
+                                 point_data=pdata, times=res.get("t"))
+        return res
+
+    # -- checkpoints -----------------------------------------------------------------
+    def save(self, path):
+        """Write the full state to ``path`` (atomic replace); :meth:`load` restores it."""
+        dio.save_pytree(path, {"state": self.state, "params": self.params})
+
+    def load(self, path):
+        """Restore a state saved by :meth:`save` from a Simulation of the same set-up
+        (same model and list capacity); a resumed run continues bit-identically."""
+        tree = dio.load_pytree(path, {"state": self.state, "params": self.params})
+        self.state, self.params = tree["state"], tree["params"]
+        return self

@@ -1,0 +1,194 @@
+"""State pytrees: particles, walls, simulation state (DESIGN §3).
+
+All leaves are arrays (traced); shapes are fixed for a compiled model. Units: SI.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+_register = jax.tree_util.register_dataclass
+
+
+@_register
+@dataclasses.dataclass
+class Particles:
+    """N grains. x, v, a: (N, dim) [m, m/s, m/s²]; w, dw: angular velocity and acceleration,
+    (N, 3) in 3D and (N, 1) (about Z) in 2D [rad/s, rad/s²]; radius, mass [kg] (true mass,
+    without the mass factor), inertia [kg·m²] (N,); species (N,) int; blocked (N,) bool
+    (a blocked grain keeps its velocity: zero for a fixed grain, or a prescribed one);
+    q: (N, 4) unit quaternions (w, x, y, z), or None when no law or output needs it.
+    """
+
+    x: jax.Array
+    v: jax.Array
+    w: jax.Array
+    a: jax.Array
+    dw: jax.Array
+    radius: jax.Array
+    mass: jax.Array
+    inertia: jax.Array
+    species: jax.Array
+    blocked: jax.Array
+    q: Any = None
+
+    @property
+    def n(self) -> int:
+        return self.x.shape[0]
+
+    @property
+    def dim(self) -> int:
+        return self.x.shape[1]
+
+
+@_register
+@dataclasses.dataclass
+class PlaneWalls:
+    """W plane walls (lines in 2D). point (W, dim) [m] a point of the plane, normal (W, dim)
+    unit normal pointing to the side of the grains, velocity (W, dim) prescribed [m/s].
+    """
+
+    point: jax.Array
+    normal: jax.Array
+    velocity: jax.Array
+
+    @property
+    def n(self) -> int:
+        return self.point.shape[0]
+
+
+@_register
+@dataclasses.dataclass
+class SimState:
+    """Everything that evolves.
+
+    nbrs: jax-md neighbour list (OrderedSparse: each unordered pair once, i < j, padded
+    with N); pair: per-pair law state aligned with nbrs.idx columns (dict name -> (C, ...));
+    wall_pair: per-(grain, wall) law state (dict name -> (N, W, ...));
+    pair_out: last pair results (F_n (C,), force on i (C, dim)); wall_force (W, dim): force
+    of the grains on each wall [N]; t [s]; step; since_rebuild; n_rebuilds;
+    bad_step: first step at which a non-finite value appeared (−1: none).
+    """
+
+    particles: Particles
+    walls: PlaneWalls
+    nbrs: Any
+    pair: dict
+    wall_pair: dict
+    pair_out: dict
+    wall_force: jax.Array
+    t: jax.Array
+    step: jax.Array
+    since_rebuild: jax.Array
+    n_rebuilds: jax.Array
+    bad_step: jax.Array
+
+
+def _as(a, dtype, shape, name):
+    a = np.asarray(a, dtype=float if dtype is None else dtype)
+    if a.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {a.shape}")
+    return a
+
+
+def make_particles(positions, radius, density=None, mass=None, velocity=None,
+                   angular_velocity=None, species=None, blocked=None, disk_length=1.0,
+                   orientation=None, dtype=None):
+    """Build :class:`Particles` from arrays, with validation.
+
+    positions (N, dim) [m], dim 2 or 3; radius scalar or (N,) [m]; exactly one of
+    ``density`` [kg/m³] (scalar or (N,)) or ``mass`` [kg]. In 2D grains are disks of
+    length ``disk_length`` [m] (thesis convention: unit-length cylinders, m = ρπR²L,
+    I = mR²/2); in 3D spheres (m = ρ 4πR³/3, I = 2mR²/5).
+    ``orientation``: optional (N, 4) quaternions; pass ``True`` for identity quaternions.
+    """
+    dtype = dtype or jnp.zeros(()).dtype
+    x = np.asarray(positions, dtype=float)
+    if x.ndim != 2 or x.shape[1] not in (2, 3):
+        raise ValueError(f"positions must have shape (N, 2) or (N, 3), got {x.shape}")
+    N, dim = x.shape
+    if N == 0:
+        raise ValueError("positions must hold at least one particle")
+    if not np.all(np.isfinite(x)):
+        bad = np.nonzero(~np.all(np.isfinite(x), axis=1))[0]
+        raise ValueError(f"positions must be finite; non-finite for particles {bad[:10].tolist()}")
+    R = np.broadcast_to(np.asarray(radius, dtype=float), (N,)).copy()
+    if not np.all(np.isfinite(R) & (R > 0)):
+        raise ValueError(f"radius must be finite and > 0 (m); bad for particles {np.nonzero(~(R > 0))[0][:10].tolist()}")
+    if (density is None) == (mass is None):
+        raise ValueError("give exactly one of density (kg/m^3) or mass (kg)")
+    if mass is None:
+        rho = np.broadcast_to(np.asarray(density, dtype=float), (N,))
+        if not np.all(np.isfinite(rho) & (rho > 0)):
+            raise ValueError("density must be finite and > 0 (kg/m^3)")
+        vol = np.pi * R**2 * disk_length if dim == 2 else 4.0 / 3.0 * np.pi * R**3
+        m = rho * vol
+    else:
+        m = np.broadcast_to(np.asarray(mass, dtype=float), (N,)).copy()
+        if not np.all(np.isfinite(m) & (m > 0)):
+            raise ValueError("mass must be finite and > 0 (kg)")
+    inertia = (0.5 if dim == 2 else 0.4) * m * R**2
+    rdim = 1 if dim == 2 else 3
+    v = np.zeros((N, dim)) if velocity is None else _as(velocity, None, (N, dim), "velocity")
+    w = np.zeros((N, rdim)) if angular_velocity is None else np.asarray(angular_velocity, float).reshape(N, -1)
+    if w.shape != (N, rdim):
+        raise ValueError(f"angular_velocity must have shape ({N}, {rdim}) for dim={dim}, got {w.shape}")
+    for name, arr in (("velocity", v), ("angular_velocity", w)):
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name} must be finite")
+    sp = np.zeros(N, np.int32) if species is None else np.broadcast_to(np.asarray(species), (N,)).astype(np.int32)
+    if np.any(sp < 0):
+        raise ValueError("species indices must be >= 0")
+    bl = np.zeros(N, bool) if blocked is None else np.broadcast_to(np.asarray(blocked, bool), (N,))
+    q = None
+    if orientation is True:
+        q = np.tile([1.0, 0.0, 0.0, 0.0], (N, 1))
+    elif orientation is not None:
+        q = _as(orientation, None, (N, 4), "orientation")
+        q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    f = lambda a: jnp.asarray(a, dtype)
+    return Particles(
+        x=f(x), v=f(v), w=f(w), a=f(np.zeros((N, dim))), dw=f(np.zeros((N, rdim))),
+        radius=f(R), mass=f(m), inertia=f(inertia), species=jnp.asarray(sp),
+        blocked=jnp.asarray(bl), q=None if q is None else f(q),
+    )
+
+
+def plane_walls(points, normals, velocities=None, dtype=None):
+    """Plane walls (lines in 2D): a point [m], a normal pointing to the grains (normalised
+    here), an optional prescribed velocity [m/s]. Arrays of shape (W, dim)."""
+    dtype = dtype or jnp.zeros(()).dtype
+    p = np.atleast_2d(np.asarray(points, float))
+    nrm = np.atleast_2d(np.asarray(normals, float))
+    if p.shape != nrm.shape:
+        raise ValueError(f"wall points and normals must have the same shape, got {p.shape}, {nrm.shape}")
+    ln = np.linalg.norm(nrm, axis=1)
+    if np.any(ln == 0) or not np.all(np.isfinite(nrm)):
+        raise ValueError("wall normals must be finite and non-zero")
+    v = np.zeros_like(p) if velocities is None else np.asarray(velocities, float).reshape(p.shape)
+    return PlaneWalls(jnp.asarray(p, dtype), jnp.asarray(nrm / ln[:, None], dtype), jnp.asarray(v, dtype))
+
+
+def box_walls(lo, hi, open_top=True, dtype=None):
+    """The walls of an axis-aligned box [lo, hi] (Y vertical): 2·dim planes, or one fewer
+    with an open top (the face y = hi[1] is omitted)."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    dim = lo.size
+    pts, nrm = [], []
+    for ax in range(dim):
+        e = np.eye(dim)[ax]
+        pts.append(lo.copy()); nrm.append(e)
+        if not (open_top and ax == 1):
+            pts.append(hi.copy()); nrm.append(-e)
+    return plane_walls(np.array(pts), np.array(nrm), dtype=dtype)
+
+
+def no_walls(dim, dtype=None):
+    dtype = dtype or jnp.zeros(()).dtype
+    z = jnp.zeros((0, dim), dtype)
+    return PlaneWalls(z, z, z)

@@ -1,0 +1,48 @@
+"""Grain–wall interactions (thesis §2.3.5.1): frictional contact only, never cohesion.
+
+A plane wall (a line in 2D) is given by a point p, a unit normal n̂ pointing to the grains
+and a prescribed velocity. For grain i: D_n = (x_i − p)·n̂ − R_i, contact normal n̂ (from the
+wall, playing j, to the grain). Walls do not interact with each other. The same laws as
+between grains apply, with the wall's own parameters (K_n•, α_n•, μ•, K_t•) and
+m_eff = m_i (the wall is not moved by the grains here).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from .laws.geometry import wall_geometry
+from .params import wall_params
+
+
+def plane_distance(x, R, point, normal):
+    """D_n [m] and normal of grain (x, R) against a plane (point, unit normal)."""
+    return jnp.dot(x - point, normal) - R, normal
+
+
+def wall_forces(model, params, P, walls, m_in, v, w, wall_state):
+    """Forces and moments of all plane walls on all grains.
+
+    Returns (force (N, dim), torque (N, r) or None, force of the grains on each wall
+    (W, dim), new wall-pair state (N, W, ...)).
+    """
+    laws = model.laws
+    names = laws.required_params()
+    W = walls.n
+
+    def one(x, R, vi, wi, mi, si, wpoint, wnormal, wvel, widx, s):
+        D_n, n = plane_distance(x, R, wpoint, wnormal)
+        g = wall_geometry(D_n, n, R, vi, wi, wvel, mi)
+        p = wall_params(names, params.species, params.walls, si, widx)
+        return laws.evaluate(g, p, s, params.dt)
+
+    over_walls = jax.vmap(one, in_axes=(None, None, None, None, None, None, 0, 0, 0, 0, 0))
+    over_grains = jax.vmap(over_walls, in_axes=(0, 0, 0, 0, 0, 0, None, None, None, None, 0))
+    out, new_state = over_grains(
+        P.x, P.radius, v, w, m_in, P.species, walls.point, walls.normal, walls.velocity,
+        jnp.arange(W), wall_state,
+    )
+    F = jnp.sum(out["force"], axis=1)
+    T = jnp.sum(out["torque_i"], axis=1) if laws.has_torque else None
+    return F, T, -jnp.sum(out["force"], axis=0), new_state
