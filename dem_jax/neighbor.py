@@ -55,10 +55,23 @@ def _shifted(model, x):
     return x - jnp.asarray(model.space.lo, x.dtype)
 
 
+_CELL_FNS = {}
+
+
 def allocate(model, x, capacity_multiplier=None):
-    """Allocate a list on the host for positions ``x`` (not jittable)."""
-    fns = neighbor_fns(model, capacity_multiplier)
-    return fns.allocate(jax.lax.stop_gradient(_shifted(model, x)))
+    """Allocate a list on the host for positions ``x`` (not jittable).
+
+    jax-md builds a new cell-list closure at every allocation; it is a static field of the
+    list, so we swap in one shared closure per configuration: lists allocated for the same
+    model then have identical static fields (no recompilation, checkpoints reload).
+    """
+    cm = model.capacity_multiplier if capacity_multiplier is None else capacity_multiplier
+    fns = neighbor_fns(model, cm)
+    nbrs = fns.allocate(jax.lax.stop_gradient(_shifted(model, x)))
+    if nbrs.cell_list_fn is not None:
+        key = (model.space, float(model.cutoff + model.skin), float(cm), float(np.max(nbrs.cell_size)))
+        nbrs = dataclasses.replace(nbrs, cell_list_fn=_CELL_FNS.setdefault(key, nbrs.cell_list_fn))
+    return nbrs
 
 
 def overflowed(nbrs) -> bool:

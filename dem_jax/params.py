@@ -142,7 +142,10 @@ def pair_params(names, table, si, sj):
         v = table[name]
         out[name] = v[si, sj] if v.ndim == 2 else _mix(MIXING[name], v[si], v[sj])
     if "E" in names:
-        out["E_star"] = hertz_modulus(table["E"][si], table["nu"][si], table["E"][sj], table["nu"][sj])
+        def side(v, s):  # this grain's (S,) value, or the pair's entry of an (S, S) table
+            return v[si, sj] if v.ndim == 2 else v[s]
+        E, nu = table["E"], table["nu"]
+        out["E_star"] = hertz_modulus(side(E, si), side(nu, si), side(E, sj), side(nu, sj))
     return out
 
 

@@ -24,9 +24,16 @@ def coulomb(g, p, s, F_rep, dt):
     Parameters: mu (–), K_t [N·s/m] (a viscosity, the regularization coefficient).
     Pair state: none.
     """
-    u, vt = unit(g["v_t"])
-    mag = jnp.minimum(p["K_t"] * vt, p["mu"] * F_rep)
-    return -mag[..., None] * u, s
+    return _capped(-p["K_t"] * g["v_t"], p["mu"] * F_rep), s
+
+
+def _capped(F, thr):
+    """F scaled down to |F| ≤ thr; 0 where thr ≤ 0. Written on F itself (not |F|·F/|F|) so
+    that the Jacobian at F = 0 is that of the regularized branch (double where, STYLE 5)."""
+    f = safe_norm(F)
+    slip = f > thr
+    scale = jnp.where(slip, thr / jnp.where(slip, f, 1.0), 1.0)
+    return F * jnp.where(thr > 0, scale, 0.0)[..., None]
 
 
 def spring_slider(g, p, s, F_rep, dt):
@@ -44,7 +51,8 @@ def spring_slider(g, p, s, F_rep, dt):
     xi_t = xi - jnp.dot(xi, n) * n
     old = safe_norm(xi)
     new = safe_norm(xi_t)
-    xi_t = xi_t * jnp.where(new > 0, old / jnp.where(new > 0, new, 1.0), 0.0)
+    # ratio 1 (not 0) at ξ_t = 0: the value is the same and dξ_new/dξ stays the projection
+    xi_t = xi_t * jnp.where(new > 0, old / jnp.where(new > 0, new, 1.0), 1.0)
     xi_new = xi_t + g["v_t"] * dt
     F_t = -p["K_t"] * xi_new
     thr = p["mu"] * F_rep
@@ -84,7 +92,5 @@ def rolling(g, p, s, F_rep):
     w = g["w_rel"]
     if w.shape[-1] == 3:
         w = w - jnp.dot(w, g["n"]) * g["n"]
-    u, wr = unit(w)
-    mag = jnp.minimum(p["K_roll"] * wr, p["mu_roll"] * F_rep)
-    M = -mag[..., None] * u
+    M = _capped(-p["K_roll"] * w, p["mu_roll"] * F_rep)
     return M * g["R_i"], -M * g["R_j"], s
