@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import neighbor
-from .laws.geometry import pair_geometry
+from .laws.geometry import pair_geometry, vdot
 from .params import pair_params
 from .state import SimState
 from .walls import wall_forces
@@ -41,11 +41,18 @@ def pair_forces(model, params, P, m_in, v, w, nbrs, pair_state):
     i, j = nbrs.idx[0], nbrs.idx[1]
     valid = i < N
     ic, jc = jnp.where(valid, i, 0), jnp.where(valid, j, 0)
-    dr = model.space.displacement(P.x[ic], P.x[jc])
+    # One row gather per side of a packed [x, v, w, R, m] table: far cheaper on CPU than
+    # ten separate gathers.
+    d, r = P.x.shape[1], w.shape[1]
+    table = jnp.concatenate([P.x, v, w, P.radius[:, None], m_in[:, None]], axis=1)
+    ti, tj = table[ic], table[jc]
+    cut = np.cumsum([0, d, d, r, 1, 1])
+    xi_, vi_, wi_, Ri_, mi_ = (ti[:, a:b] for a, b in zip(cut[:-1], cut[1:]))
+    xj_, vj_, wj_, Rj_, mj_ = (tj[:, a:b] for a, b in zip(cut[:-1], cut[1:]))
+    dr = model.space.displacement(xi_, xj_)
     # Padding pairs get a harmless geometry (far apart) so no law sees 0/0.
     dr = jnp.where(valid[:, None], dr, jnp.ones_like(dr) * (10.0 * model.cutoff + 1.0))
-    g = jax.vmap(pair_geometry)(dr, P.radius[ic], P.radius[jc], v[ic], v[jc], w[ic], w[jc],
-                                m_in[ic], m_in[jc])
+    g = jax.vmap(pair_geometry)(dr, Ri_[:, 0], Rj_[:, 0], vi_, vj_, wi_, wj_, mi_[:, 0], mj_[:, 0])
     p = pair_params(laws.required_params(), params.species, P.species[ic], P.species[jc])
     out, new_state = jax.vmap(laws.evaluate, in_axes=(0, 0, 0, None))(g, p, pair_state, params.dt)
     mask = valid[:, None]
@@ -90,7 +97,7 @@ def _quat_step(q, w, dt):
     """q(t+dt) = exp(ω dt/2) ⊗ q (exact rotation by |ω| dt about ω, cf. eq. 2.43), renormalised."""
     if w.shape[-1] == 1:  # 2D: rotation about Z
         w = jnp.concatenate([jnp.zeros(w.shape[:-1] + (2,), w.dtype), w], axis=-1)
-    wn2 = jnp.sum(w * w, axis=-1)
+    wn2 = vdot(w, w)
     nz = wn2 > 0
     wn = jnp.sqrt(jnp.where(nz, wn2, 1.0))
     half = 0.5 * jnp.where(nz, wn, 0.0) * dt
@@ -98,10 +105,10 @@ def _quat_step(q, w, dt):
     dq0 = jnp.cos(half)
     dqv = jnp.sin(half)[..., None] * axis
     q0, qv = q[..., 0], q[..., 1:]
-    r0 = dq0 * q0 - jnp.sum(dqv * qv, axis=-1)
+    r0 = dq0 * q0 - vdot(dqv, qv)
     rv = dq0[..., None] * qv + q0[..., None] * dqv + jnp.cross(dqv, qv)
     r = jnp.concatenate([r0[..., None], rv], axis=-1)
-    return r / jnp.linalg.norm(r, axis=-1, keepdims=True)
+    return r / jnp.sqrt(vdot(r, r))[..., None]
 
 
 def step(model, params, state: SimState) -> SimState:
@@ -126,9 +133,11 @@ def step(model, params, state: SimState) -> SimState:
     finite = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(v))
     bad = jnp.where((state.bad_step < 0) & ~finite, state.step, state.bad_step)
     P = dataclasses.replace(P, x=x, v=v, w=w, a=a, dw=dw, q=q)
+    y = dt - state.t_err  # Kahan summation of the clock
+    t = state.t + y
     return SimState(
         particles=P, walls=walls, nbrs=nbrs, pair=pstate, wall_pair=wstate, pair_out=pair_out,
-        wall_force=wall_force, t=state.t + dt, step=state.step + 1,
+        wall_force=wall_force, t=t, t_err=(t - state.t) - y, step=state.step + 1,
         since_rebuild=jnp.where(rebuilt, 0, state.since_rebuild + 1),
         n_rebuilds=state.n_rebuilds + rebuilt.astype(jnp.int32), bad_step=bad,
     )
@@ -186,6 +195,7 @@ def init_state(model, params, particles, walls, capacity_multiplier=None) -> Sim
         pair=_zeros_spec(spec, (C,), dtype), wall_pair=_zeros_spec(spec, (N, W), dtype),
         pair_out={"F_n": jnp.zeros((C,), dtype), "force": jnp.zeros((C, model.dim), dtype)},
         wall_force=jnp.zeros((W, model.dim), dtype), t=jnp.zeros((), dtype),
+        t_err=jnp.zeros((), dtype),
         step=jnp.zeros((), jnp.int32), since_rebuild=jnp.zeros((), jnp.int32),
         n_rebuilds=jnp.zeros((), jnp.int32), bad_step=jnp.full((), -1, jnp.int32),
     )

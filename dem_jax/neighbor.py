@@ -19,6 +19,7 @@ import numpy as np
 from jax_md import partition
 
 from . import history
+from .laws.geometry import vdot
 
 
 @functools.lru_cache(maxsize=64)
@@ -81,7 +82,7 @@ def overflowed(nbrs) -> bool:
 def needs_rebuild(model, nbrs, x, since_rebuild):
     x = jax.lax.stop_gradient(_shifted(model, x))
     d = model.space.displacement(x, nbrs.reference_position)
-    need = jnp.max(jnp.sum(d * d, axis=-1)) > (0.5 * model.skin) ** 2
+    need = jnp.max(vdot(d, d)) > (0.5 * model.skin) ** 2
     if model.n_regen is not None:
         need = need | (since_rebuild + 1 >= model.n_regen)
     return need

@@ -71,7 +71,8 @@ class SimState:
     with N); pair: per-pair law state aligned with nbrs.idx columns (dict name -> (C, ...));
     wall_pair: per-(grain, wall) law state (dict name -> (N, W, ...));
     pair_out: last pair results (F_n (C,), force on i (C, dim)); wall_force (W, dim): force
-    of the grains on each wall [N]; t [s]; step; since_rebuild; n_rebuilds;
+    of the grains on each wall [N]; t [s] (summed with Kahan compensation t_err, so float32
+    runs of millions of steps keep an exact clock); step; since_rebuild; n_rebuilds;
     bad_step: first step at which a non-finite value appeared (−1: none).
     """
 
@@ -83,6 +84,7 @@ class SimState:
     pair_out: dict
     wall_force: jax.Array
     t: jax.Array
+    t_err: jax.Array
     step: jax.Array
     since_rebuild: jax.Array
     n_rebuilds: jax.Array

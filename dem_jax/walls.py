@@ -12,13 +12,13 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .laws.geometry import wall_geometry
+from .laws.geometry import vdot, wall_geometry
 from .params import wall_params
 
 
 def plane_distance(x, R, point, normal):
     """D_n [m] and normal of grain (x, R) against a plane (point, unit normal)."""
-    return jnp.dot(x - point, normal) - R, normal
+    return vdot(x - point, normal) - R, normal
 
 
 def wall_forces(model, params, P, walls, m_in, v, w, wall_state):

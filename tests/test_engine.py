@@ -228,7 +228,7 @@ def test_2d_runs_and_spins_about_z():
 def test_orientation_is_integrated_only_when_asked():
     P = dj.make_particles(np.array([[0.0, 0.0, 0.0]]), radius=D, density=2500.0,
                           angular_velocity=np.array([[0.0, 0.0, 10.0]]))
-    kw = dict(laws=dj.InteractionModel("linear", None), species=dict(K_n=1e4), dt=1e-4,
+    kw = dict(laws=dj.InteractionModel("linear", None), species=dict(K_n=1e2), dt=1e-4,
               gravity=(0, 0, 0))
     sim = dj.Simulation.create(P, orientation=True, **kw)
     r = sim.run(1000, every=1000, fields=("q",), progress=False)

@@ -104,7 +104,7 @@ def rotate_value(key, v, Q):
     return Q @ v
 
 
-def rotated_w(c, Q):
+def rotated(c, Q):
     out = {k: (Q @ v if k[0] in "xv" else v) for k, v in c.items()}
     if Q.shape[0] == 3:
         out["w_i"], out["w_j"] = Q @ c["w_i"], Q @ c["w_j"]
@@ -563,7 +563,7 @@ def test_rotation(name, dim):
     s0 = LAWS[name][3](dim)
     out, s = run_law(name, c, s0)
     s_rot = {k: (Q @ v if k == "xi" else v) for k, v in s0.items()}
-    out2, s2 = run_law(name, rotated_w(c, Q), s_rot)
+    out2, s2 = run_law(name, rotated(c, Q), s_rot)
     expected = {k: rotate_value(k, v, Q) for k, v in flat(out, s).items()}
     got = flat(out2, s2)
     assert_close(got, expected, tol=1e-11)
@@ -713,12 +713,14 @@ def in_plane(dim, xi_scale=1.0):
     return c2 if dim == 2 else c3
 
 
-@pytest.mark.parametrize("normal,tangential,rolling", list(itertools.product(
-    sorted(NORMAL_LAWS), [None] + sorted(TANGENTIAL_LAWS), [None] + sorted(ROLLING_LAWS))))
-@pytest.mark.parametrize("xi_scale", [1.0, 15.0])  # spring-slider sticks, then slips
+# every combination; the spring-slider both sticking (ξ scale 1) and slipping (15)
+PLANE_COMBOS = [(nl, tl, rl, xs) for nl, tl, rl in itertools.product(
+    sorted(NORMAL_LAWS), [None] + sorted(TANGENTIAL_LAWS), [None] + sorted(ROLLING_LAWS))
+    for xs in ((1.0, 15.0) if tl == "spring_slider" else (1.0,))]
+
+
+@pytest.mark.parametrize("normal,tangential,rolling,xi_scale", PLANE_COMBOS)
 def test_2d_agrees_with_3d_in_plane(normal, tangential, rolling, xi_scale):
-    if xi_scale != 1.0 and tangential != "spring_slider":
-        pytest.skip("slip variant only matters for the spring-slider")
     model = InteractionModel(normal, Damping(), tangential, rolling)
     out2, s2 = model.evaluate(geom(in_plane(2)), P, model_state(model, 2, xi_scale), DT)
     s3 = model_state(model, 3, xi_scale)

@@ -115,7 +115,7 @@ def test_hertz_impact_sphere_on_wall():
 ALPHAS = np.array([0.05, 0.2, 0.4, 0.6])
 
 
-def _restitution_sim(allow_attractive):
+def _restitution_sim(allow_attractive, steps_per_contact=1000):
     """One simulation, one pair per α_n (species s = pair s), pairs far apart; returns e."""
     R, K, m, v = 1e-3, 1e3, 1e-5, 0.2
     S = ALPHAS.size
@@ -129,7 +129,7 @@ def _restitution_sim(allow_attractive):
                           species=np.repeat(np.arange(S), 2))
     m_eff = m / 2
     dt_c = dj.contact_duration(m_eff, K)
-    dt = dt_c / 200
+    dt = dt_c / steps_per_contact
     laws = dj.InteractionModel("linear", dj.Damping(allow_attractive=allow_attractive))
     sim = dj.Simulation.create(P, laws=laws, species=dict(K_n=K, alpha_n=ALPHAS), dt=dt,
                                gravity=(0, 0, 0))
@@ -271,16 +271,22 @@ def test_energy_conservation_box_with_gravity():
     grid = np.stack(np.meshgrid(np.arange(3), np.arange(2), np.arange(2), indexing="ij"), -1)
     x = (grid.reshape(-1, 3) + 0.5) * np.array([L / 3, L / 2, L / 2])
     x += rng.uniform(-0.3 * R, 0.3 * R, x.shape)
+    x[4] = x[0] + [2.1 * R, 0.0, 0.0]  # one pair starts inside the neighbour-list range
     N = x.shape[0]
     v = rng.normal(0.0, 0.1, (N, 3))
     P = dj.make_particles(x, R, density=rho, velocity=v)
     m = np.asarray(P.mass)
     walls = dj.box_walls(lo, hi, open_top=False)
     dt_c = dj.contact_duration(m[0] / 2, K)
-    dt = 0.01 * dt_c
+    # Velocity Verlet makes an O(dt^p) energy error at each contact onset/end (the force has
+    # a kink at D_n = 0); they add up like a random walk: dt = 1 % of Δt_c gives ~1e-4 over
+    # this run, 0.5 % ~5e-6.
+    dt = 0.005 * dt_c
     g = np.array([0.0, -G, 0.0])
+    # capacity for all pairs: no list re-allocation (and recompilation) during the run
     sim = dj.Simulation.create(P, laws=dj.InteractionModel("linear", damping=None),
-                               species=dict(K_n=K), walls=walls, dt=dt, gravity=g)
+                               species=dict(K_n=K), walls=walls, dt=dt, gravity=g,
+                               capacity_multiplier=N * (N - 1) / 2)
     n_steps, every = 100_000, 1000
     res = sim.run(n_steps, every=every, fields=("x", "v"), progress=False)
     X = np.concatenate([x[None], res["x"]])
@@ -303,7 +309,7 @@ def test_energy_conservation_box_with_gravity():
     kin = np.array([energy(X[k], V[k])[1] for k in range(X.shape[0])])
     # the run is eventful: kinetic energy changes a lot and there were contacts
     assert kin.max() > 1.5 * kin.min()
-    assert int(sim.state.n_rebuilds) > 0
+    assert int(sim.state.n_rebuilds) > 0 and sim.n_reallocations == 0
     drift = np.abs(E - E[0]).max() / E[0]
     print(f"energy: max relative deviation over {n_steps} steps = {drift:.2e}")
     assert drift < 1e-4

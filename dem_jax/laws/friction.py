@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from .geometry import safe_norm, unit
+from .geometry import safe_norm, unit, vdot
 
 
 def coulomb(g, p, s, F_rep, dt):
@@ -48,7 +48,7 @@ def spring_slider(g, p, s, F_rep, dt):
     n = g["n"]
     on = g["D_n"] < 0
     xi = s["xi"]
-    xi_t = xi - jnp.dot(xi, n) * n
+    xi_t = xi - vdot(xi, n)[..., None] * n
     old = safe_norm(xi)
     new = safe_norm(xi_t)
     # ratio 1 (not 0) at ξ_t = 0: the value is the same and dξ_new/dξ stays the projection
@@ -91,6 +91,6 @@ def rolling(g, p, s, F_rep):
     """
     w = g["w_rel"]
     if w.shape[-1] == 3:
-        w = w - jnp.dot(w, g["n"]) * g["n"]
+        w = w - vdot(w, g["n"])[..., None] * g["n"]
     M = _capped(-p["K_roll"] * w, p["mu_roll"] * F_rep)
     return M * g["R_i"], -M * g["R_j"], s

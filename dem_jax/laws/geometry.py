@@ -28,9 +28,21 @@ def cross_rf(r, f):
     return jnp.cross(r, f)
 
 
+def vdot(a, b):
+    """a·b over the last axis, unrolled over the 2 or 3 components.
+
+    XLA:CPU turns a reduction over a minor axis of size 3 into a slow loop (≈10× slower
+    than the unrolled sum on (C, 3) arrays of pairs), so all per-pair code uses this.
+    """
+    out = a[..., 0] * b[..., 0]
+    for k in range(1, a.shape[-1]):
+        out = out + a[..., k] * b[..., k]
+    return out
+
+
 def safe_norm(v, eps=0.0):
     """|v| with a finite gradient at v = 0 (double-where, STYLE 5)."""
-    sq = jnp.sum(v * v, axis=-1)
+    sq = vdot(v, v)
     nz = sq > eps
     return jnp.where(nz, jnp.sqrt(jnp.where(nz, sq, 1.0)), 0.0)
 
@@ -56,7 +68,7 @@ def pair_geometry(dr, R_i, R_j, v_i, v_j, w_i, w_j, m_i, m_j):
     n, dist = unit(dr)
     D_n = dist - R_i - R_j
     v_rel = (v_i + cross_wr(w_i, -R_i * n)) - (v_j + cross_wr(w_j, R_j * n))
-    v_n = jnp.dot(v_rel, n)
+    v_n = vdot(v_rel, n)
     return dict(
         D_n=D_n,
         n=n,
@@ -79,7 +91,7 @@ def wall_geometry(D_n, n, R_i, v_i, w_i, v_wall, m_i):
     ``v_wall`` is the velocity of the wall at the contact point [m/s].
     """
     v_rel = v_i + cross_wr(w_i, -R_i * n) - v_wall
-    v_n = jnp.dot(v_rel, n)
+    v_n = vdot(v_rel, n)
     return dict(
         D_n=D_n,
         n=n,
