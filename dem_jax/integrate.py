@@ -171,6 +171,24 @@ def rollout_jit(model, params, state, n_frames, steps_per_frame, observe=None):
 step_jit = jax.jit(step, static_argnames="model")
 
 
+@functools.partial(jax.jit, static_argnames=("model", "max_frames", "steps_per_frame", "observe"))
+def run_frames(model, params, state, n_frames, max_frames, steps_per_frame, observe):
+    """Host-driver chunk: ``n_frames`` (traced, ≤ max_frames) frames of steps_per_frame
+    steps; observations in a (max_frames, ...) buffer, rows ≥ n_frames unused. One
+    compilation serves every chunk length (not differentiable: use :func:`rollout`)."""
+    obs0 = observe(state)
+    buf = jax.tree_util.tree_map(lambda o: jnp.zeros((max_frames,) + o.shape, o.dtype), obs0)
+
+    def frame(k, carry):
+        s, b = carry
+        s = jax.lax.scan(lambda c, _: (step(model, params, c), None), s, None,
+                         length=steps_per_frame)[0]
+        b = jax.tree_util.tree_map(lambda B, o: B.at[k].set(o), b, observe(s))
+        return s, b
+
+    return jax.lax.fori_loop(0, n_frames, frame, (state, buf))
+
+
 def init_state(model, params, particles, walls, capacity_multiplier=None) -> SimState:
     """Allocate the neighbour list, zero the pair state and compute a(0), ω̇(0)."""
     if particles.dim != model.dim:

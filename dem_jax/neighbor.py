@@ -59,20 +59,36 @@ def _shifted(model, x):
 _CELL_FNS = {}
 
 
-def allocate(model, x, capacity_multiplier=None):
+def allocate(model, x, capacity_multiplier=None, min_capacity=None):
     """Allocate a list on the host for positions ``x`` (not jittable).
 
-    jax-md builds a new cell-list closure at every allocation; it is a static field of the
-    list, so we swap in one shared closure per configuration: lists allocated for the same
-    model then have identical static fields (no recompilation, checkpoints reload).
+    The capacity is jax-md's (pairs now × multiplier), raised to ``min_capacity`` (default
+    N, so that a dilute start with no pair in range still has room) by padding with empty
+    slots. jax-md builds a new cell-list closure at every allocation; it is a static field
+    of the list, so we swap in one shared closure per configuration: lists allocated for the
+    same model then have identical static fields (no recompilation, checkpoints reload).
     """
     cm = model.capacity_multiplier if capacity_multiplier is None else capacity_multiplier
     fns = neighbor_fns(model, cm)
     nbrs = fns.allocate(jax.lax.stop_gradient(_shifted(model, x)))
+    N = x.shape[0]
+    C = nbrs.idx.shape[1]
+    limit = N * (N - 1) // 2
+    if nbrs.cell_list_capacity is not None:  # jax-md's candidate buffer bounds the list
+        limit = min(limit, N * 3**model.dim * nbrs.cell_list_capacity)
+    target = min(max(C, N if min_capacity is None else int(min_capacity)), limit)
+    if target > C:
+        pad = jnp.full((2, target - C), N, nbrs.idx.dtype)
+        nbrs = dataclasses.replace(nbrs, idx=jnp.concatenate([nbrs.idx, pad], axis=1),
+                                   max_occupancy=target)
     if nbrs.cell_list_fn is not None:
         key = (model.space, float(model.cutoff + model.skin), float(cm), float(np.max(nbrs.cell_size)))
         nbrs = dataclasses.replace(nbrs, cell_list_fn=_CELL_FNS.setdefault(key, nbrs.cell_list_fn))
     return nbrs
+
+
+def capacity(nbrs) -> int:
+    return int(nbrs.idx.shape[1])
 
 
 def overflowed(nbrs) -> bool:
@@ -103,8 +119,9 @@ def update(model, nbrs, x, pair_state, since_rebuild):
     return nbrs, pair_state, need
 
 
-def reallocate(model, nbrs, x, pair_state, capacity_multiplier):
-    """Host-side: a new, larger list at positions ``x`` with the pair state carried over."""
-    new = allocate(model, x, capacity_multiplier)
+def reallocate(model, nbrs, x, pair_state, capacity_multiplier, min_capacity=None):
+    """Host-side: a new list at positions ``x`` (at least ``min_capacity`` slots) with the
+    pair state carried over by pair key."""
+    new = allocate(model, x, capacity_multiplier, min_capacity)
     ps = history.remap(nbrs.idx, new.idx, pair_state, x.shape[0])
     return new, ps

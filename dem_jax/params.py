@@ -108,6 +108,9 @@ def make_params(laws, n_species, n_walls, species, walls=None, dt=1e-6, gravity=
             raise ValueError(
                 f"species[{name!r}] must be scalar, ({n_species},) or ({n_species}, {n_species}), got {v.shape}"
             )
+        if v.ndim == 2 and PARAMETERS[name][0] == "hertz":
+            raise ValueError(f"species[{name!r}] must be per species ({n_species},): E* is "
+                             "computed from the E and nu of both grains (eq. 2.2)")
         if v.ndim == 2 and not np.allclose(v, v.T):
             raise ValueError(f"species[{name!r}] pair table must be symmetric")
         sp[name] = jnp.asarray(v, dtype)

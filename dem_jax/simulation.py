@@ -21,7 +21,7 @@ import numpy as np
 
 from . import io as dio
 from . import neighbor
-from .integrate import init_state, rollout_jit
+from .integrate import init_state, run_frames
 from .laws.model import InteractionModel
 from .model import Model
 from .params import make_params
@@ -113,16 +113,25 @@ class Simulation:
         return cls(model, params, init_state(model, params, particles, walls))
 
     # -- running ---------------------------------------------------------------------
-    def _chunk(self, state, n_frames, every, observe):
+    def _chunk(self, state, n_frames, max_frames, every, observe):
         while True:
-            new, obs = rollout_jit(self.model, self.params, state, n_frames, every, observe)
+            new, obs = run_frames(self.model, self.params, state, n_frames, max_frames, every,
+                                  observe)
             if not neighbor.overflowed(new.nbrs):
                 return new, obs, state
-            # Overflow: discard the chunk, grow the list at the chunk's start, redo it.
+            # Overflow: discard the chunk, grow the list at the chunk's start, redo it. The
+            # new capacity covers the pairs at the overflowed end state and is at least
+            # 1.5 × the old one, so the loop terminates.
             self.capacity_multiplier *= 1.5
             self.n_reallocations += 1
+            C_old = neighbor.capacity(state.nbrs)
+            C_end = neighbor.capacity(neighbor.allocate(self.model, new.particles.x,
+                                                        self.capacity_multiplier))
+            target = max(int(1.5 * C_old) + 1, C_end)
             nb, ps = neighbor.reallocate(self.model, state.nbrs, state.particles.x, state.pair,
-                                         self.capacity_multiplier)
+                                         self.capacity_multiplier, min_capacity=target)
+            if neighbor.capacity(nb) <= C_old:
+                raise RuntimeError(f"neighbour list cannot grow beyond {C_old} pairs")
             C = nb.idx.shape[1]
             po = {k: jnp.zeros((C,) + v.shape[1:], v.dtype) for k, v in state.pair_out.items()}
             state = dataclasses.replace(state, nbrs=nb, pair=ps, pair_out=po,
@@ -144,7 +153,11 @@ class Simulation:
         observe = observer(fields)
         n_frames = n_steps // every
         if frames_per_chunk is None:
-            frames_per_chunk = max(1, min(n_frames, 2000 // every if every < 2000 else 1))
+            # about 2000 steps per chunk, and at most ~64 MB of buffered observations;
+            # independent of n_steps so that one compilation serves every run() call
+            per = sum(int(np.prod(np.shape(v))) * 8 for v in
+                      jax.tree_util.tree_leaves(jax.eval_shape(observe, self.state)))
+            frames_per_chunk = max(1, min(-(-2000 // every), (64 << 20) // max(per, 1)))
         writer = None
         if output is not None:
             P = self.state.particles
@@ -162,7 +175,7 @@ class Simulation:
         try:
             while done < n_frames:
                 k = min(frames_per_chunk, n_frames - done)
-                new, obs, _ = self._chunk(self.state, k, every, observe)
+                new, obs, _ = self._chunk(self.state, k, frames_per_chunk, every, observe)
                 bad = int(new.bad_step)
                 if bad >= 0:
                     P = new.particles
@@ -173,7 +186,7 @@ class Simulation:
                         f"(particles {idx[:20].tolist()}{' ...' if idx.size > 20 else ''}); "
                         "reduce dt or check initial overlaps")
                 self.state = new
-                obs = jax.tree_util.tree_map(np.asarray, obs)
+                obs = jax.tree_util.tree_map(lambda o: np.asarray(o)[:k], obs)
                 for f in fields:
                     out[f].append(obs[f])
                 if writer is not None:

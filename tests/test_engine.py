@@ -211,11 +211,13 @@ def test_step_compiles_once_per_model():
     s = f(model, p2, s)
     assert len(traces) == 1
     # the host driver reuses its compiled chunk too
+    from dem_jax.integrate import run_frames
     sim = shear_setup()
     sim.run(200, every=100, progress=False)
-    n0 = dj.rollout_jit._cache_size()
-    sim.run(200, every=100, progress=False)
-    assert dj.rollout_jit._cache_size() == n0
+    n0 = run_frames._cache_size()
+    sim.run(300, every=100, progress=False)  # another length: same compiled chunk
+    sim.run(5000, every=100, progress=False)
+    assert run_frames._cache_size() == n0
 
 
 def test_2d_runs_and_spins_about_z():

@@ -919,3 +919,9 @@ def test_restitution_helpers():
     for bad in (1.0, -0.1, 2.0):
         with pytest.raises(ValueError, match="alpha_n"):
             dj.restitution_from_alpha(bad)
+
+
+def test_make_params_rejects_pair_tables_of_elastic_moduli():
+    laws = InteractionModel("hertz", Damping())
+    with pytest.raises(ValueError, match="per species"):
+        make_params(laws, 2, 0, dict(E=[[1e8, 2e8], [2e8, 1e8]], nu=0.3, alpha_n=0.1))

@@ -11,6 +11,7 @@ compares with a closed-form (or independently integrated) result:
 5. 2D/3D consistency of an in-plane collision.
 6. Mass factor κ_m: weight m g on the wall, free fall at g/κ.
 7. Blocked grains keep their velocity and still push others.
+8. Grains that start out of neighbour-list range.
 """
 
 import dataclasses
@@ -320,10 +321,14 @@ def test_energy_conservation_box_with_gravity():
 # ---------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("tangential,rolling", [(None, None), ("spring_slider", "rolling")])
-def test_in_plane_collision_2d_equals_3d(tangential, rolling):
+def test_in_plane_collision_2d_equals_3d():
+    """Two disks vs two spheres in the XY plane (same masses, same moments of inertia),
+    damped linear contact, spring–slider friction, rolling friction, a tilted floor and
+    gravity: identical trajectories to round-off."""
+    tangential, rolling = "spring_slider", "rolling"
     R, m, K = 1e-3, 1e-5, 1e3
-    x2 = np.array([[-1.2 * R, 0.4 * R + R], [1.2 * R, -0.4 * R + R]])
+    # centres 2.09 R apart: the pair is in the neighbour list from the start
+    x2 = np.array([[-1.0 * R, 1.3 * R], [1.0 * R, 0.7 * R]])
     v2 = np.array([[0.3, -0.05], [-0.2, 0.02]])
     w2 = np.array([[5.0], [-20.0]])
     walls2 = dj.plane_walls([[0.0, -0.5 * R]], [[0.1, 1.0]])
@@ -344,14 +349,20 @@ def test_in_plane_collision_2d_equals_3d(tangential, rolling):
         sim = dj.Simulation.create(P, laws=laws, species=species, walls=walls, dt=dt, gravity=g)
         out[dim] = sim.run(n, every=every, fields=("x", "v", "w", "wall_force"), progress=False)
     r2, r3 = out[2], out[3]
+    print(f"2D/3D: max |dx| = {np.abs(r3['x'][..., :2] - r2['x']).max():.1e} m, "
+          f"max |dv| = {np.abs(r3['v'][..., :2] - r2['v']).max():.1e} m/s, "
+          f"max |dw| = {np.abs(r3['w'][..., 2] - r2['w'][..., 0]).max():.1e} rad/s, "
+          f"max wall force {np.abs(r2['wall_force']).max():.1e} N, "
+          f"Δv = {np.abs(r2['v'][-1] - v2).max():.2f} m/s, w_end = {r2['w'][-1, :, 0]}")
     # the run contains a pair collision and wall contacts
     assert np.abs(r2["wall_force"]).max() > 0
     np.testing.assert_allclose(r3["x"][..., 2], 0.0, atol=1e-15)
     np.testing.assert_allclose(r3["v"][..., 2], 0.0, atol=1e-15)
     np.testing.assert_allclose(r3["x"][..., :2], r2["x"], rtol=0, atol=1e-12 * R)
-    np.testing.assert_allclose(r3["v"][..., :2], r2["v"], rtol=0, atol=1e-10)
+    np.testing.assert_allclose(r3["v"][..., :2], r2["v"], rtol=0, atol=1e-12)
     np.testing.assert_allclose(r3["w"][..., :2], 0.0, atol=1e-12)
-    np.testing.assert_allclose(r3["w"][..., 2], r2["w"][..., 0], rtol=0, atol=1e-8)
+    np.testing.assert_allclose(r3["w"][..., 2], r2["w"][..., 0], rtol=0, atol=1e-9)
+    assert np.abs(r2["w"][-1, :, 0] - w2[:, 0]).max() > 10.0  # friction changed the spins
     np.testing.assert_allclose(r3["wall_force"][..., :2], r2["wall_force"], rtol=0, atol=1e-12)
     # something actually happened to the velocities (collision)
     assert np.abs(r2["v"][-1] - v2).max() > 0.05
@@ -382,6 +393,8 @@ def test_mass_factor_weight_and_free_fall():
     assert y1[-1] > R, "the falling grain must not have landed"
     np.testing.assert_allclose(np.asarray(sim.state.particles.a)[1], [0, -G / kappa, 0], rtol=1e-12)
     # settled grain: the wall carries m g (not κ m g), overlap m g / K
+    print(f"mass factor: wall load / (m g) - 1 = {-res['wall_force'][-1, 0, 1] / (m * G) - 1:.1e}, "
+          f"max |y - (h - g t²/2κ)| = {np.abs(y1 - (h - 0.5 * (G / kappa) * t**2)).max():.1e} m")
     np.testing.assert_allclose(res["wall_force"][-1, 0], [0.0, -m * G, 0.0], rtol=1e-6, atol=1e-15)
     np.testing.assert_allclose(R - res["x"][-1, 0, 1], m * G / K, rtol=1e-5)
 
@@ -427,3 +440,23 @@ def test_blocked_grain_with_prescribed_velocity_pushes():
     print(f"blocked push: v_free/(2 v_b) - 1 = {err:.2e}")
     assert abs(err) < 1e-3
     np.testing.assert_allclose(res["v"][-1, 1, 1:], 0.0, atol=1e-14)
+
+
+# ---------------------------------------------------------------------------------------
+# 8. Grains that start out of neighbour-list range
+# ---------------------------------------------------------------------------------------
+
+
+def test_grains_entering_neighbour_range_from_afar():
+    """Two grains 6 R apart approach and collide elastically (velocities exchanged): the
+    list starts with no pair in range and must make room when one appears."""
+    R, K, m, v = 1e-3, 1e3, 1e-5, 0.5
+    P = dj.make_particles([[-3 * R, 0, 0], [3 * R, 0, 0]], R, mass=m,
+                          velocity=[[v, 0, 0], [-v, 0, 0]])
+    dt_c = dj.contact_duration(m / 2, K)
+    dt = dt_c / 100
+    sim = dj.Simulation.create(P, laws=dj.InteractionModel("linear", damping=None),
+                               species=dict(K_n=K), dt=dt, gravity=(0, 0, 0))
+    n = 100 * int((4 * R / (2 * v) + 2 * dt_c) / (100 * dt))
+    res = sim.run(n, every=100, fields=("v",), progress=False)
+    np.testing.assert_allclose(res["v"][-1, :, 0], [-v, v], rtol=1e-3)

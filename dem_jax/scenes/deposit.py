@@ -45,14 +45,16 @@ def lattice_sample(n, d_min, d_max, width, seed=0, gap=1.05):
     return x, R, lo, hi
 
 
-def deposit(n=3000, d_min=0.8e-3, d_max=1.2e-3, density=2500.0, K_n=1e4, restitution=0.5,
-            mu=0.4, dt=None, max_time=0.4, ke_tol=1e-5, check_every=2000, seed=0,
+def deposit(n=3000, d_min=0.8e-3, d_max=1.2e-3, density=2500.0, K_n=1e3, restitution=0.5,
+            mu=0.4, dt=None, dt_fraction=0.1, max_time=0.4, ke_tol=1e-4, check_every=1000, seed=0,
             out=None, vtu=True, progress=True, width=None):
     """Deposit ``n`` grains; returns a dict with compacity, coordination and timings.
 
     Parameters are SI: diameters [m], density [kg/m³], K_n [N/m] (K_t = 2/7 K_n), the
     normal restitution sets α_n (eq. 2.58), μ the grain and wall friction, dt [s] (default
-    5 % of Δt_c), max_time [s] of physical time.
+    ``dt_fraction`` = 10 % of Δt_c, the upper end of the thesis's 5–10 %), max_time [s] of
+    physical time. The soft default K_n = 1e3 N/m keeps overlaps below 1e-4 d under the
+    bed's weight while allowing a large step.
     """
     width = width or 15 * 1.05 * d_max
     x, R, lo, hi = lattice_sample(n, d_min, d_max, width, seed)
@@ -61,7 +63,8 @@ def deposit(n=3000, d_min=0.8e-3, d_max=1.2e-3, density=2500.0, K_n=1e4, restitu
     laws = InteractionModel("linear", Damping(), tangential="spring_slider")
     species = dict(K_n=K_n, alpha_n=float(alpha_from_restitution(restitution)), mu=mu,
                    K_t=2.0 / 7.0 * K_n)
-    sim = Simulation.create(P, laws=laws, species=species, walls=box_walls(lo, hi), dt=dt)
+    sim = Simulation.create(P, laws=laws, species=species, walls=box_walls(lo, hi), dt=dt,
+                           dt_fraction=dt_fraction)
     dt = float(sim.params.dt)
     m_bar = float(np.mean(np.asarray(sim.state.particles.mass)))
     ke_ref = ke_tol * m_bar * 9.81 * (d_min + d_max) / 2

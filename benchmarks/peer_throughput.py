@@ -1,0 +1,84 @@
+"""Throughput of dem_jax on the peer scene (settled bed of monodisperse spheres, five walls).
+
+The beds are those written by the peer harness (``../shared/peers``: LAMMPS ``in.settle``
+writes ``out/pack_N.xyzr``, a LAMMPS dump with Z vertical; we map (x, y, z)_LAMMPS to
+(z, x, y) so that Y is vertical, a proper rotation). Scene: d = 1 mm, ρ = 2500 kg/m³, linear
+spring k_n = 1e4 N/m, viscous damping γ_n = 5.3e4 1/s (α_n = γ_n √m_eff / (2√k_n): 0.214
+between grains, 0.303 against walls where m_eff = m), Coulomb friction μ = 0.5 with a
+tangential spring k_t = 2/7 k_n carrying history, skin 0.1 d, dt = 1e-6 s. (LAMMPS also has
+tangential damping γ_t = γ_n/2, which dem_jax does not model yet.)
+
+Usage: python benchmarks/peer_throughput.py --packs DIR [--ns 4000 16000] [--steps 2000]
+       [--x64]   (one precision per process; run twice for float32 and float64)
+Prints one CSV line per N: engine,precision,N,steps,wall_s,particle_steps_per_s,pairs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import numpy as np
+
+
+def read_pack(path):
+    """(positions (N, 3) with Y vertical, radii (N,), box (lo, hi)) from a LAMMPS dump."""
+    with open(path) as f:
+        lines = f.read().splitlines()
+    i = lines.index("ITEM: BOX BOUNDS ff ff ff")
+    bounds = np.array([list(map(float, lines[i + k].split())) for k in (1, 2, 3)])
+    j = next(k for k, l in enumerate(lines) if l.startswith("ITEM: ATOMS"))
+    data = np.array([list(map(float, l.split())) for l in lines[j + 1:] if l.strip()])
+    data = data[np.argsort(data[:, 0])]
+    perm = [1, 2, 0]  # ours (x, y, z) = LAMMPS (y, z, x): Y vertical, right-handed
+    x = data[:, 1:4][:, perm]
+    lo, hi = bounds[perm, 0], bounds[perm, 1]
+    return x, data[:, 4], lo, hi
+
+
+def build(x, R, lo, hi, dtype=None):
+    import dem_jax as dj
+    m = 2500.0 * 4.0 / 3.0 * np.pi * R.mean() ** 3
+    k_n, gamma_n = 1e4, 5.3e4
+    a_pair = gamma_n * np.sqrt(m / 2) / (2 * np.sqrt(k_n))
+    a_wall = gamma_n * np.sqrt(m) / (2 * np.sqrt(k_n))
+    P = dj.make_particles(x, R, density=2500.0, dtype=dtype)
+    laws = dj.InteractionModel("linear", dj.Damping(allow_attractive=True), tangential="spring_slider")
+    return dj.Simulation.create(
+        P, laws=laws, species=dict(K_n=k_n, alpha_n=a_pair, mu=0.5, K_t=2.0 / 7.0 * k_n),
+        wall_params=dict(alpha_n=a_wall), walls=dj.box_walls(lo, hi), dt=1e-6,
+        skin=0.1 * 2 * R.max())
+
+
+def measure(sim, steps, chunk=500):
+    """Wall time of ``steps`` steps after a warm-up chunk of the same shape (compiled)."""
+    sim.run(chunk, every=chunk, fields=("t",), progress=False)
+    t0 = time.perf_counter()
+    sim.run(steps, every=chunk, fields=("t",), progress=False)
+    return time.perf_counter() - t0
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--packs", required=True, help="directory holding pack_N.xyzr")
+    ap.add_argument("--ns", type=int, nargs="+", default=[4000, 16000])
+    ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument("--x64", action="store_true", help="float64 (default float32)")
+    a = ap.parse_args(argv)
+    import jax
+    if a.x64:
+        jax.config.update("jax_enable_x64", True)
+    prec = "float64" if a.x64 else "float32"
+    for N in a.ns:
+        x, R, lo, hi = read_pack(os.path.join(a.packs, f"pack_{N}.xyzr"))
+        sim = build(x, R, lo, hi)
+        wall = measure(sim, a.steps)
+        pairs = int(np.sum(np.asarray(sim.state.nbrs.idx[0]) < N))
+        print(f"dem_jax,{prec},{N},{a.steps},{wall:.3f},{N * a.steps / wall:.1f},{pairs}",
+              flush=True)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
