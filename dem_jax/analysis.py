@@ -71,13 +71,14 @@ def compacity_slab(x, R, y1, y2, area):
 
 def bed_compacity(x, R, lo, hi, margin=None):
     """φ of a deposited bed in the box [lo, hi] (Y vertical), measured in a slab that skips
-    ``margin`` (default 2 d_max) above the floor and below the free surface (the mean top
-    of the highest 5 % of grains)."""
+    ``margin`` (default 2 d_max, or a quarter of the bed height for shallow beds) above the
+    floor and below the free surface (the mean top of the highest 5 % of grains)."""
     x, R = np.asarray(x), np.asarray(R)
     lo, hi = np.asarray(lo), np.asarray(hi)
-    margin = 4.0 * R.max() if margin is None else margin
     tops = np.sort(x[:, 1] + R)
     surface = tops[int(0.95 * len(tops)):].mean()
+    if margin is None:
+        margin = min(4.0 * R.max(), 0.25 * (surface - lo[1]))
     area = np.prod(np.delete(hi - lo, 1))
     return compacity_slab(x, R, lo[1] + margin, surface - margin, area)
 
