@@ -54,18 +54,25 @@ def pair_forces(model, params, P, m_in, v, w, nbrs, pair_state):
     dr = jnp.where(valid[:, None], dr, jnp.ones_like(dr) * (10.0 * model.cutoff + 1.0))
     g = jax.vmap(pair_geometry)(dr, Ri_[:, 0], Rj_[:, 0], vi_, vj_, wi_, wj_, mi_[:, 0], mj_[:, 0])
     p = pair_params(laws.required_params(), params.species, P.species[ic], P.species[jc])
+    # Stage boundaries: without them XLA:CPU re-computes the geometry inside many consumer
+    # fusions (measured 3x slower at 60k pairs).
+    g, p = jax.lax.optimization_barrier((g, p))
     out, new_state = jax.vmap(laws.evaluate, in_axes=(0, 0, 0, None))(g, p, pair_state, params.dt)
-    mask = valid[:, None]
-    f = jnp.where(mask, out["force"], 0.0)
-    F = jax.ops.segment_sum(jnp.concatenate([f, -f]), jnp.concatenate([i, j]), N)
+    out, new_state = jax.lax.optimization_barrier((out, new_state))
+    # Padding pairs sit far apart: every law returns zero force, moment and state for them,
+    # and their index N is dropped by the scatter, so no masking is needed here.
+    f = out["force"]
     T = None
     if laws.has_torque:
-        ti = jnp.where(mask, out["torque_i"], 0.0)
-        tj = jnp.where(mask, out["torque_j"], 0.0)
-        T = jax.ops.segment_sum(jnp.concatenate([ti, tj]), jnp.concatenate([i, j]), N)
-    new_state = {k: jnp.where(valid.reshape((-1,) + (1,) * (s.ndim - 1)), s, 0.0)
-                 for k, s in new_state.items()}
-    pair_out = {"F_n": jnp.where(valid, out["F_n"], 0.0), "force": f}
+        # one scatter per side for force and moment together
+        d = f.shape[1]
+        acc = jnp.zeros((N, d + out["torque_i"].shape[1]), f.dtype)
+        acc = acc.at[i].add(jnp.concatenate([f, out["torque_i"]], 1), mode="drop")
+        acc = acc.at[j].add(jnp.concatenate([-f, out["torque_j"]], 1), mode="drop")
+        F, T = acc[:, :d], acc[:, d:]
+    else:
+        F = jnp.zeros((N, f.shape[1]), f.dtype).at[i].add(f, mode="drop").at[j].add(-f, mode="drop")
+    pair_out = {"F_n": out["F_n"], "force": f}
     return F, T, pair_out, new_state
 
 

@@ -30,19 +30,22 @@ def wall_forces(model, params, P, walls, m_in, v, w, wall_state):
     laws = model.laws
     names = laws.required_params()
     W = walls.n
+    N = P.n
 
-    def one(x, R, vi, wi, mi, si, wpoint, wnormal, wvel, widx, s):
+    def geom(x, R, vi, wi, mi, wpoint, wnormal, wvel):
         D_n, n = plane_distance(x, R, wpoint, wnormal)
-        g = wall_geometry(D_n, n, R, vi, wi, wvel, mi)
-        p = wall_params(names, params.species, params.walls, si, widx)
-        return laws.evaluate(g, p, s, params.dt)
+        return wall_geometry(D_n, n, R, vi, wi, wvel, mi)
 
-    over_walls = jax.vmap(one, in_axes=(None, None, None, None, None, None, 0, 0, 0, 0, 0))
-    over_grains = jax.vmap(over_walls, in_axes=(0, 0, 0, 0, 0, 0, None, None, None, None, 0))
-    out, new_state = over_grains(
-        P.x, P.radius, v, w, m_in, P.species, walls.point, walls.normal, walls.velocity,
-        jnp.arange(W), wall_state,
-    )
+    per_wall = jax.vmap(geom, in_axes=(None, None, None, None, None, 0, 0, 0))
+    g = jax.vmap(per_wall, in_axes=(0, 0, 0, 0, 0, None, None, None))(
+        P.x, P.radius, v, w, m_in, walls.point, walls.normal, walls.velocity)
+    p = wall_params(names, params.species, params.walls, P.species[:, None],
+                    jnp.arange(W)[None, :])
+    p = {k: jnp.broadcast_to(val, (N, W)) for k, val in p.items()}
+    g, p = jax.lax.optimization_barrier((g, p))  # see integrate.pair_forces
+    ev = jax.vmap(jax.vmap(laws.evaluate, in_axes=(0, 0, 0, None)), in_axes=(0, 0, 0, None))
+    out, new_state = ev(g, p, wall_state, params.dt)
+    out, new_state = jax.lax.optimization_barrier((out, new_state))
     F = jnp.sum(out["force"], axis=1)
     T = jnp.sum(out["torque_i"], axis=1) if laws.has_torque else None
     return F, T, -jnp.sum(out["force"], axis=0), new_state
