@@ -66,21 +66,15 @@ def pair_geometry(dr, R_i, R_j, v_i, v_j, w_i, w_j, m_i, m_j):
     m_eff = m_i m_j/(m_i + m_j) [kg], R_eff = R_i R_j/(R_i + R_j) [m], R_i, R_j.
     """
     n, dist = unit(dr)
-    D_n = dist - R_i - R_j
     v_rel = (v_i + cross_wr(w_i, -R_i * n)) - (v_j + cross_wr(w_j, R_j * n))
+    return _geometry(dist - R_i - R_j, n, v_rel, w_i - w_j, m_i * m_j / (m_i + m_j),
+                     R_i * R_j / (R_i + R_j), R_i, R_j)
+
+
+def _geometry(D_n, n, v_rel, w_rel, m_eff, R_eff, R_i, R_j):
     v_n = vdot(v_rel, n)
-    return dict(
-        D_n=D_n,
-        n=n,
-        v_rel=v_rel,
-        v_n=v_n,
-        v_t=v_rel - v_n * n,
-        w_rel=w_i - w_j,
-        m_eff=m_i * m_j / (m_i + m_j),
-        R_eff=R_i * R_j / (R_i + R_j),
-        R_i=R_i,
-        R_j=R_j,
-    )
+    return dict(D_n=D_n, n=n, v_rel=v_rel, v_n=v_n, v_t=v_rel - v_n[..., None] * n,
+                w_rel=w_rel, m_eff=m_eff, R_eff=R_eff, R_i=R_i, R_j=R_j)
 
 
 def wall_geometry(D_n, n, R_i, v_i, w_i, v_wall, m_i):
@@ -91,16 +85,4 @@ def wall_geometry(D_n, n, R_i, v_i, w_i, v_wall, m_i):
     ``v_wall`` is the velocity of the wall at the contact point [m/s].
     """
     v_rel = v_i + cross_wr(w_i, -R_i * n) - v_wall
-    v_n = vdot(v_rel, n)
-    return dict(
-        D_n=D_n,
-        n=n,
-        v_rel=v_rel,
-        v_n=v_n,
-        v_t=v_rel - v_n * n,
-        w_rel=w_i,
-        m_eff=m_i,
-        R_eff=R_i,
-        R_i=R_i,
-        R_j=jnp.zeros_like(R_i),
-    )
+    return _geometry(D_n, n, v_rel, w_i, m_i, R_i, R_i, jnp.zeros_like(R_i))
