@@ -314,3 +314,46 @@ def test_hdf5_output_is_written_per_frame(tmp_path):
     assert tr["frames"]["x"].shape == (4, 48, 3)
     assert tr["static"]["radius"].shape == (48,)
     np.testing.assert_allclose(tr["frames"]["t"], np.arange(1, 5) * 250 * 1e-6)
+
+
+def test_float32_runs_keep_float32():
+    with jax.enable_x64(False):
+        sim = shear_setup()
+        r = sim.run(200, every=100, fields=("t", "x", "v", "wall_force"), progress=False)
+        leaves = jax.tree_util.tree_leaves(sim.state)
+        floats = [l.dtype for l in leaves if jnp.issubdtype(l.dtype, jnp.floating)]
+        assert floats and all(d == jnp.float32 for d in floats)
+        assert r["x"].dtype == np.float32 and np.all(np.isfinite(r["x"]))
+        np.testing.assert_allclose(r["t"][-1], 200e-6, rtol=1e-6)
+
+
+def _n_eqns(jaxpr):
+    """Number of equations in a jaxpr, sub-jaxprs (scan, cond, pjit) included."""
+    n = 0
+    for e in jaxpr.eqns:
+        n += 1
+        for v in e.params.values():
+            for u in (v if isinstance(v, (tuple, list)) else (v,)):
+                inner = getattr(u, "jaxpr", u)
+                if hasattr(inner, "eqns"):
+                    n += _n_eqns(inner)
+    return n
+
+
+def test_unused_physics_is_absent_from_the_trace():
+    """Each law slot adds equations only when switched on; no pair state for stateless laws."""
+    P = dj.make_particles(np.array([[0.0, 0, 0], [0.9 * D, 0, 0]]), radius=0.5 * D, density=2500.0)
+    sizes = {}
+    variants = {
+        "bare": dj.InteractionModel("linear", None),
+        "damped": dj.InteractionModel("linear", dj.Damping()),
+        "friction": dj.InteractionModel("linear", dj.Damping(), tangential="coulomb"),
+        "rolling": dj.InteractionModel("linear", dj.Damping(), tangential="coulomb", rolling="rolling"),
+    }
+    for name, laws in variants.items():
+        sim = dj.Simulation.create(P, laws=laws, species=dict(SPECIES, mu_roll=0.1, K_roll=1.0),
+                                   dt=1e-6, gravity=(0, 0, 0))
+        assert sim.state.pair == {} and sim.state.particles.q is None
+        jaxpr = jax.make_jaxpr(lambda p, s: dj.step(sim.model, p, s))(sim.params, sim.state)
+        sizes[name] = _n_eqns(jaxpr.jaxpr)
+    assert sizes["bare"] < sizes["damped"] < sizes["friction"] < sizes["rolling"]
