@@ -217,7 +217,8 @@ def init_state(model, params, particles, walls, capacity_multiplier=None) -> Sim
     N, W = particles.n, walls.n
     state = SimState(
         particles=particles, walls=walls, nbrs=nbrs,
-        pair=_zeros_spec(spec, (C,), dtype), wall_pair=_zeros_spec(spec, (N, W), dtype),
+        pair=_zeros_spec(spec, (C,), dtype),
+        wall_pair=_zeros_spec(model.laws.state_spec(model.dim, walls=True), (N, W), dtype),
         pair_out={"F_n": jnp.zeros((C,), dtype), "force": jnp.zeros((C, model.dim), dtype)},
         wall_force=jnp.zeros((W, model.dim), dtype), t=jnp.zeros((), dtype),
         t_err=jnp.zeros((), dtype),

@@ -31,6 +31,12 @@ PARAMETERS = {
     "p_nh": ("mean", (0, 1, False, True), "-"),
     "mu_roll": ("geometric", (0, np.inf, True, False), "-"),
     "K_roll": ("harmonic", (0, np.inf, True, False), "N.s/rad"),
+    "f0": ("mean", (0, np.inf, True, False), "N"),
+    "D_form": ("mean", (-np.inf, np.inf, False, False), "m"),
+    "D_rupt": ("mean", (0, np.inf, True, False), "m"),
+    "theta": ("mean", (0, np.pi / 2, True, True), "rad"),
+    "gamma": ("mean", (0, np.inf, True, False), "N/m"),
+    "V_b": ("mean", (0, np.inf, True, False), "m^3"),
 }
 
 MIXING = {k: v[0] for k, v in PARAMETERS.items()}
@@ -114,7 +120,7 @@ def make_params(laws, n_species, n_walls, species, walls=None, dt=1e-6, gravity=
         if v.ndim == 2 and not np.allclose(v, v.T):
             raise ValueError(f"species[{name!r}] pair table must be symmetric")
         sp[name] = jnp.asarray(v, dtype)
-        if n_walls:
+        if n_walls and name in laws.required_params(walls=True):
             w = walls.get(name, v[0] if v.ndim == 1 else v[0, 0])
             w = np.asarray(w, dtype=float)
             _check_range("walls", name, w)
@@ -122,6 +128,8 @@ def make_params(laws, n_species, n_walls, species, walls=None, dt=1e-6, gravity=
             if w.shape != (n_walls,):
                 raise ValueError(f"walls[{name!r}] must be scalar or ({n_walls},), got {w.shape}")
             wl[name] = jnp.asarray(w, dtype)
+    if "D_rupt" in sp and np.any(np.asarray(sp["D_form"]) > np.asarray(sp["D_rupt"])):
+        raise ValueError("species['D_form'] must be <= species['D_rupt'] (formation before rupture)")
     if "K_unload" in sp and np.any(np.asarray(sp["K_unload"]) < np.asarray(sp["K_n"])):
         raise ValueError("species['K_unload'] must be >= species['K_n'] (plastic contact)")
     dt_v = float(dt)

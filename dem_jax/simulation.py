@@ -57,6 +57,18 @@ def observer(fields: tuple):
     return observe
 
 
+def interaction_range(laws, species) -> float:
+    """Largest gap D_n [m] at which a law of ``laws`` can act (0 for contact laws): the
+    rupture or formation distance of the cohesion law (eq. 2.11 for capillary bridges)."""
+    if laws.cohesion is None:
+        return 0.0
+    mx = lambda k: float(np.max(np.asarray(species.get(k, 0.0), float)))
+    if laws.cohesion == "capillary":
+        V = mx("V_b")
+        return max(mx("D_form"), (1.0 + 0.5 * mx("theta")) * V ** (1.0 / 3.0))
+    return max(mx("D_form"), mx("D_rupt"))
+
+
 class Simulation:
     """A run: static :class:`Model`, traced :class:`Params` and the current state.
 
@@ -99,7 +111,7 @@ class Simulation:
             gravity[1] = -9.81
         n_species = int(np.max(np.asarray(particles.species))) + 1
         model = Model(space=space, laws=laws, n_walls=walls.n, orientation=orientation,
-                      cutoff=2.0 * R_max, skin=skin, n_regen=n_regen,
+                      cutoff=2.0 * R_max + interaction_range(laws, species or {}), skin=skin, n_regen=n_regen,
                       capacity_multiplier=capacity_multiplier)
         params = make_params(laws, n_species, walls.n, species or {}, wall_params, dt=1.0,
                              gravity=gravity, mass_factor=mass_factor, dim=dim,

@@ -28,7 +28,7 @@ def wall_forces(model, params, P, walls, m_in, v, w, wall_state):
     (W, dim), new wall-pair state (N, W, ...)).
     """
     laws = model.laws
-    names = laws.required_params()
+    names = laws.required_params(walls=True)
     W = walls.n
     N = P.n
 
@@ -43,7 +43,10 @@ def wall_forces(model, params, P, walls, m_in, v, w, wall_state):
                     jnp.arange(W)[None, :])
     p = {k: jnp.broadcast_to(val, (N, W)) for k, val in p.items()}
     g, p = jax.lax.optimization_barrier((g, p))  # see integrate.pair_forces
-    ev = jax.vmap(jax.vmap(laws.evaluate, in_axes=(0, 0, 0, None)), in_axes=(0, 0, 0, None))
+    def one(g, p, s, dt):
+        return laws.evaluate(g, p, s, dt, cohesive=False)
+
+    ev = jax.vmap(jax.vmap(one, in_axes=(0, 0, 0, None)), in_axes=(0, 0, 0, None))
     out, new_state = ev(g, p, wall_state, params.dt)
     out, new_state = jax.lax.optimization_barrier((out, new_state))
     F = jnp.sum(out["force"], axis=1)

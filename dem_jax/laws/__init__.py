@@ -1,11 +1,14 @@
 """Interaction laws: pure per-pair functions (STYLE 1) and the fixed evaluation order."""
 
-from . import contact, damping, friction, geometry
+from . import cohesion, contact, damping, friction, geometry
+from .cohesion import capillary_force, capillary_rupture_distance
 from .damping import alpha_from_restitution, restitution_from_alpha
-from .model import NORMAL_LAWS, ROLLING_LAWS, TANGENTIAL_LAWS, Damping, InteractionModel
+from .model import (COHESION_LAWS, NORMAL_LAWS, ROLLING_LAWS, TANGENTIAL_LAWS, Damping,
+                    InteractionModel)
 
 __all__ = [
-    "contact", "damping", "friction", "geometry", "alpha_from_restitution",
+    "cohesion", "contact", "damping", "friction", "geometry", "capillary_force",
+    "capillary_rupture_distance", "COHESION_LAWS", "alpha_from_restitution",
     "restitution_from_alpha", "NORMAL_LAWS", "ROLLING_LAWS", "TANGENTIAL_LAWS", "Damping",
     "InteractionModel",
 ]

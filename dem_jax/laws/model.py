@@ -14,7 +14,7 @@ from typing import Callable
 
 import jax.numpy as jnp
 
-from . import contact, damping, friction
+from . import cohesion, contact, damping, friction
 from .geometry import cross_rf
 
 
@@ -37,6 +37,26 @@ TANGENTIAL_LAWS = {
         friction.spring_slider, ("mu", "K_t"), friction.spring_slider_state, "Coulomb with history"
     ),
     "norton_hoff": Law(friction.norton_hoff, ("mu", "p_nh"), doc="eq. 2.17"),
+}
+def capillary_constant_volume(g, p, s):
+    """Soulié capillary bridge (eqs. 2.9–2.11) whose volume is V_b when it forms.
+
+    Until the liquid-distribution models land, every bridge carries the volume V_b [m³]
+    given as a parameter; a broken bridge releases its volume (V = 0) and a re-formed one
+    takes V_b again. Pair state: ``bonded``, ``V`` [m³].
+    """
+    V = jnp.where(s["V"] > 0, s["V"], p["V_b"])
+    F, s = cohesion.capillary(g, p, dict(s, V=V))
+    return F, dict(s, V=jnp.where(s["bonded"] > 0, V, 0.0))
+
+
+COHESION_LAWS = {
+    "uniform": Law(cohesion.uniform, ("f0", "D_form", "D_rupt"), cohesion.uniform_state,
+                   "constant −f0 with hysteresis (eq. 2.4)"),
+    "affine": Law(cohesion.affine, ("f0", "D_form", "D_rupt"), cohesion.affine_state,
+                  "affine capillary (eq. 2.7)"),
+    "capillary": Law(capillary_constant_volume, ("theta", "gamma", "D_form", "V_b"),
+                     cohesion.capillary_state, "Soulié (eqs. 2.9–2.11)"),
 }
 ROLLING_LAWS = {
     "rolling": Law(friction.rolling, ("mu_roll", "K_roll"), doc="eq. 2.18"),
@@ -65,12 +85,15 @@ class InteractionModel:
       damping: :class:`Damping` or None.
       tangential: None | 'coulomb' | 'spring_slider' | 'norton_hoff'.
       rolling: None | 'rolling'.
+      cohesion: None | 'uniform' | 'affine' | 'capillary' (grain–grain only: walls are
+        never cohesive, §2.3.5.1).
     """
 
     normal: str = "linear"
     damping: Damping | None = Damping()
     tangential: str | None = None
     rolling: str | None = None
+    cohesion: str | None = None
 
     def __post_init__(self):
         if self.normal is None:
@@ -78,26 +101,29 @@ class InteractionModel:
         _check("normal", self.normal, NORMAL_LAWS)
         _check("tangential", self.tangential, TANGENTIAL_LAWS)
         _check("rolling", self.rolling, ROLLING_LAWS)
+        _check("cohesion", self.cohesion, COHESION_LAWS)
         if self.damping is not None and not isinstance(self.damping, Damping):
             raise ValueError(f"damping must be a Damping(...) or None, got {self.damping!r}")
 
-    def laws(self):
+    def laws(self, walls=False):
         out = [NORMAL_LAWS[self.normal]]
+        if self.cohesion is not None and not walls:
+            out.append(COHESION_LAWS[self.cohesion])
         if self.tangential is not None:
             out.append(TANGENTIAL_LAWS[self.tangential])
         if self.rolling is not None:
             out.append(ROLLING_LAWS[self.rolling])
         return out
 
-    def required_params(self) -> tuple:
-        names = [n for law in self.laws() for n in law.params]
+    def required_params(self, walls=False) -> tuple:
+        names = [n for law in self.laws(walls) for n in law.params]
         if self.damping is not None:
             names.append("alpha_n")
         return tuple(dict.fromkeys(names))
 
-    def state_spec(self, dim) -> dict:
+    def state_spec(self, dim, walls=False) -> dict:
         spec = {}
-        for law in self.laws():
+        for law in self.laws(walls):
             if law.state is not None:
                 spec.update(law.state(dim))
         return spec
@@ -106,9 +132,10 @@ class InteractionModel:
     def has_torque(self) -> bool:
         return self.tangential is not None or self.rolling is not None
 
-    def evaluate(self, g, p, s, dt):
+    def evaluate(self, g, p, s, dt, cohesive=True):
         """Forces and moments of one pair, in the fixed order. Returns (out, s_new).
 
+        ``cohesive=False`` (grain–wall pairs) skips the cohesion slot.
         out: F_n [N] (total normal, > 0 repulsive), F_t [N] (on i), force (on i, global
         frame), and if some law makes moments, torque_i, torque_j [N·m].
         """
@@ -118,7 +145,9 @@ class InteractionModel:
             F_rep = F_el + damping.viscous(g, p, K_eff)
             if not self.damping.allow_attractive:
                 F_rep = jnp.maximum(F_rep, 0.0)
-        F_coh = jnp.zeros_like(F_rep)  # cohesion slot (F_coh ≤ 0), see the cohesion laws
+        F_coh = jnp.zeros_like(F_rep)
+        if self.cohesion is not None and cohesive:
+            F_coh, s = COHESION_LAWS[self.cohesion].fn(g, p, s)  # F_coh ≤ 0
         F_n = F_rep + F_coh
         F_thr = jnp.maximum(F_n - F_coh, 0.0)  # eq. 2.16: μ(F_n − F_coh), never negative
         n = g["n"]

@@ -1,0 +1,80 @@
+"""Cohesion laws wired into the engine: two-grain pull test with hysteresis (figs. 2.12–2.13),
+walls never cohesive, neighbour range includes the rupture distance."""
+
+import dataclasses
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import dem_jax as dj
+from dem_jax.laws import capillary_force, capillary_rupture_distance
+
+V_B, THETA, GAMMA = 1e-12, 0.1, 0.072
+
+
+def pull_sim(R1, R2, cohesion="capillary", **species):
+    # both grains blocked: grain 1 is driven at a prescribed velocity along X
+    x = np.array([[0.0, 0.0, 0.0], [R1 + R2 - 1e-6, 0.0, 0.0]])
+    P = dj.make_particles(x, radius=[R1, R2], density=2500.0, blocked=True,
+                          velocity=[[0, 0, 0], [0.1, 0, 0]])
+    sp = dict(K_n=1e4, alpha_n=0.1, theta=THETA, gamma=GAMMA, D_form=0.0, V_b=V_B)
+    sp.update(species)
+    laws = dj.InteractionModel("linear", dj.Damping(), cohesion=cohesion)
+    return dj.Simulation.create(P, laws=laws, species=sp, dt=1e-6, gravity=(0, 0, 0))
+
+
+def gap_and_force(sim, n):
+    r = sim.run(n, every=10, fields=("x", "pair_idx", "pair_F_n"), progress=False)
+    R = np.asarray(sim.state.particles.radius)
+    D_n = np.linalg.norm(r["x"][:, 1] - r["x"][:, 0], axis=1) - R.sum()
+    valid = r["pair_idx"][:, 0, :] < 2
+    F = np.where(valid, r["pair_F_n"], 0.0).sum(axis=1)
+    return D_n, F
+
+
+@pytest.mark.parametrize("R1, R2", [(5e-4, 5e-4), (4e-4, 6e-4)])
+def test_capillary_pull_test_with_hysteresis(R1, R2):
+    sim = pull_sim(R1, R2)
+    D_rupt = float(capillary_rupture_distance(V_B, THETA))
+    assert sim.model.cutoff >= R1 + R2 + D_rupt  # the list sees the whole bridge
+    D_n, F = gap_and_force(sim, 2000)  # separates to 0.2 mm > D_rupt = 0.105 mm
+    gap = (D_n > 1e-7) & (D_n < D_rupt - 1e-7)
+    assert gap.sum() > 50
+    np.testing.assert_allclose(F[gap], capillary_force(D_n[gap], R1, R2, V_B, THETA, GAMMA),
+                               rtol=1e-9)
+    assert np.all(F[D_n > D_rupt + 1e-7] == 0.0)
+    # approach again: no bridge until contact (D_form = 0), then repulsion
+    P = sim.state.particles
+    sim.state = dataclasses.replace(sim.state, particles=dataclasses.replace(
+        P, v=P.v.at[1, 0].set(-0.1)))
+    D_back, F_back = gap_and_force(sim, 2100)
+    assert np.all(F_back[D_back > 1e-7] == 0.0)
+    assert np.any(D_back < 0) and np.all(F_back[D_back < -1e-7] > 0)
+
+
+def test_uniform_cohesion_forms_at_D_form_and_breaks_at_D_rupt():
+    sim = pull_sim(5e-4, 5e-4, cohesion="uniform", f0=1e-4, D_form=0.0, D_rupt=5e-5)
+    D_n, F = gap_and_force(sim, 1000)
+    np.testing.assert_allclose(F[(D_n > 1e-7) & (D_n < 5e-5 - 1e-7)], -1e-4)
+    assert np.all(F[D_n > 5e-5 + 1e-7] == 0.0)
+
+
+def test_walls_are_never_cohesive():
+    P = dj.make_particles(np.array([[0.0, 5.01e-4, 0.0]]), radius=5e-4, density=2500.0,
+                          blocked=True)
+    laws = dj.InteractionModel("linear", dj.Damping(), cohesion="uniform")
+    sim = dj.Simulation.create(P, laws=laws, walls=dj.plane_walls([[0, 0, 0]], [[0, 1, 0]]),
+                               species=dict(K_n=1e4, alpha_n=0.1, f0=1.0, D_form=1e-5, D_rupt=1e-4),
+                               dt=1e-6, gravity=(0, 0, 0))
+    r = sim.run(10, every=10, fields=("wall_force",), progress=False)
+    assert np.all(r["wall_force"] == 0.0) and sim.state.wall_pair == {}
+
+
+def test_bad_cohesion_parameters():
+    with pytest.raises(ValueError, match="cohesion"):
+        dj.InteractionModel("linear", cohesion="glue")
+    with pytest.raises(ValueError, match="D_form"):
+        pull_sim(5e-4, 5e-4, cohesion="uniform", f0=1e-4, D_form=1e-4, D_rupt=5e-5)
+    with pytest.raises(ValueError, match="theta"):
+        pull_sim(5e-4, 5e-4, theta=2.0)
