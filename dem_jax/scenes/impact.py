@@ -423,6 +423,12 @@ def restitution_versus_alpha(alphas=None, dt=1e-8, K_n=None, dtype=None, flight=
 
 
 # -- figures -------------------------------------------------------------------------
+def _save(fig, path):
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    _plt().close(fig)
+
+
 def _plt():
     import matplotlib
     matplotlib.use("Agg")
@@ -448,9 +454,7 @@ def plot_fig_2_26(path, dts=(1e-6, 1e-5)):
     ax.set_ylabel("y of the centre [mm]")
     ax.set_title("Grain thrown against a vertical wall (thesis fig. 2.26)")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, path)
     return path
 
 
@@ -470,9 +474,7 @@ def plot_fig_2_27(path, data=None):
     ax.set_title("Final-position error versus time step (thesis fig. 2.27)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, path)
     return d
 
 
@@ -497,9 +499,7 @@ def plot_fig_2_28(path, dts=(1e-7, 1e-6, 2e-6, 5e-6, 1e-5)):
     ax.set_ylabel(r"$D_n$ [µm]")
     ax.set_title("Normal distance during the impact (thesis fig. 2.28)")
     ax.legend(fontsize=8, loc="upper center")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, path)
     return path
 
 
@@ -520,9 +520,7 @@ def plot_fig_2_29(path, data=None):
     ax.grid(True, alpha=0.3)
     ax.set_title("Damping ratio and restitution (thesis fig. 2.29)")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, path)
     return d
 
 
