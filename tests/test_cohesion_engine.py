@@ -78,3 +78,15 @@ def test_bad_cohesion_parameters():
         pull_sim(5e-4, 5e-4, cohesion="uniform", f0=1e-4, D_form=1e-4, D_rupt=5e-5)
     with pytest.raises(ValueError, match="theta"):
         pull_sim(5e-4, 5e-4, theta=2.0)
+
+
+def test_capillary_curves_figure(tmp_path):
+    from dem_jax.scenes import capillary
+    c = capillary.curves()
+    for V, (D, F) in c.items():
+        np.testing.assert_allclose(D[-1], capillary_rupture_distance(V, 0.0))
+        F0 = F[np.argmin(np.abs(D))]
+        assert abs(-F0 / 5e-4 - 0.4) < 0.02  # κ ≈ 0.4 N/m (eq. 3.23)
+    assert (tmp_path / "c.png").exists() is False
+    capillary.plot(str(tmp_path / "c.png"))
+    assert (tmp_path / "c.png").stat().st_size > 1000
