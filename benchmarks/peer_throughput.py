@@ -9,7 +9,7 @@ tangential spring k_t = 2/7 k_n carrying history, skin 0.1 d, dt = 1e-6 s. (LAMM
 tangential damping γ_t = γ_n/2, which dem_jax does not model yet.)
 
 Usage: python benchmarks/peer_throughput.py --packs DIR [--ns 4000 16000] [--steps 2000]
-       [--x64]   (one precision per process; run twice for float32 and float64)
+       [--x64] [--wet]   (one precision per process; run twice for float32 and float64)
 Prints one CSV line per N: engine,precision,N,steps,wall_s,particle_steps_per_s,pairs.
 """
 
@@ -38,16 +38,22 @@ def read_pack(path):
     return x, data[:, 4], lo, hi
 
 
-def build(x, R, lo, hi, dtype=None):
+def build(x, R, lo, hi, dtype=None, wet=False):
+    """The peer scene; ``wet`` adds Soulié bridges as YADE's viscelcap (V_b = 1e-12 m³,
+    γ = 0.072 N/m, θ = 0, formed at contact)."""
     import dem_jax as dj
     m = 2500.0 * 4.0 / 3.0 * np.pi * R.mean() ** 3
     k_n, gamma_n = 1e4, 5.3e4
     a_pair = gamma_n * np.sqrt(m / 2) / (2 * np.sqrt(k_n))
     a_wall = gamma_n * np.sqrt(m) / (2 * np.sqrt(k_n))
     P = dj.make_particles(x, R, density=2500.0, dtype=dtype)
-    laws = dj.InteractionModel("linear", dj.Damping(allow_attractive=True), tangential="spring_slider")
+    laws = dj.InteractionModel("linear", dj.Damping(allow_attractive=True), tangential="spring_slider",
+                               cohesion="capillary" if wet else None)
+    species = dict(K_n=k_n, alpha_n=a_pair, mu=0.5, K_t=2.0 / 7.0 * k_n)
+    if wet:
+        species.update(theta=0.0, gamma=0.072, D_form=0.0, V_b=1e-12)
     return dj.Simulation.create(
-        P, laws=laws, species=dict(K_n=k_n, alpha_n=a_pair, mu=0.5, K_t=2.0 / 7.0 * k_n),
+        P, laws=laws, species=species,
         wall_params=dict(alpha_n=a_wall), walls=dj.box_walls(lo, hi), dt=1e-6,
         skin=0.1 * 2 * R.max())
 
@@ -66,14 +72,15 @@ def main(argv=None):
     ap.add_argument("--ns", type=int, nargs="+", default=[4000, 16000])
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--x64", action="store_true", help="float64 (default float32)")
+    ap.add_argument("--wet", action="store_true", help="add capillary bridges (viscelcap)")
     a = ap.parse_args(argv)
     import jax
     if a.x64:
         jax.config.update("jax_enable_x64", True)
-    prec = "float64" if a.x64 else "float32"
+    prec = ("float64" if a.x64 else "float32") + ("/wet" if a.wet else "")
     for N in a.ns:
         x, R, lo, hi = read_pack(os.path.join(a.packs, f"pack_{N}.xyzr"))
-        sim = build(x, R, lo, hi)
+        sim = build(x, R, lo, hi, wet=a.wet)
         wall = measure(sim, a.steps)
         pairs = int(np.sum(np.asarray(sim.state.nbrs.idx[0]) < N))
         print(f"dem_jax,{prec},{N},{a.steps},{wall:.3f},{N * a.steps / wall:.1f},{pairs}",
