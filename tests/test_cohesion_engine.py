@@ -90,3 +90,35 @@ def test_capillary_curves_figure(tmp_path):
     assert (tmp_path / "c.png").exists() is False
     capillary.plot(str(tmp_path / "c.png"))
     assert (tmp_path / "c.png").stat().st_size > 1000
+
+
+def test_grad_of_wet_rollout_wrt_gamma_theta_and_K_n():
+    import jax
+    # two free grains bonded by a bridge and given separating velocities: the bridge pulls
+    # them back into contact and they oscillate; the final separation depends smoothly on
+    # γ, θ and K_n
+    R = 5e-4
+    x = np.array([[0.0, 0.0, 0.0], [2 * R - 1e-7, 0.0, 0.0]])
+    P = dj.make_particles(x, radius=R, density=2500.0, velocity=[[-0.02, 0, 0], [0.02, 0, 0]])
+    laws = dj.InteractionModel("linear", dj.Damping(), cohesion="capillary")
+    sim = dj.Simulation.create(P, laws=laws, species=dict(K_n=1e4, alpha_n=0.1, theta=0.2,
+                               gamma=0.072, D_form=0.0, V_b=1e-12), dt=1e-6, gravity=(0, 0, 0))
+    model, params, state = sim.model, sim.params, sim.state
+
+    def sep(gamma, theta, K_n):
+        sp = {**params.species, "gamma": jnp.full((1,), gamma), "theta": jnp.full((1,), theta),
+              "K_n": jnp.full((1,), K_n)}
+        final, _ = dj.rollout(model, dataclasses.replace(params, species=sp), state, 10, 100,
+                              observe=lambda s: s.t)
+        return final.particles.x[1, 0] - final.particles.x[0, 0]
+
+    args = (0.072, 0.2, 1e4)
+    g = jax.jit(jax.grad(sep, argnums=(0, 1, 2)))(*args)
+    f = jax.jit(sep)
+    for k in range(3):
+        h = 1e-6 * args[k]
+        up = [a + (h if m == k else 0.0) for m, a in enumerate(args)]
+        dn = [a - (h if m == k else 0.0) for m, a in enumerate(args)]
+        fd = (f(*up) - f(*dn)) / (2 * h)
+        assert float(jnp.abs(g[k])) > 0
+        np.testing.assert_allclose(g[k], fd, rtol=1e-4)
