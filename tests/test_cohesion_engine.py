@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import dem_jax as dj
+from _gradcheck import assert_grad_matches_fd
 from dem_jax.laws import capillary_force, capillary_rupture_distance
 
 V_B, THETA, GAMMA = 1e-12, 0.1, 0.072
@@ -93,7 +94,6 @@ def test_capillary_curves_figure(tmp_path):
 
 
 def test_grad_of_wet_rollout_wrt_gamma_theta_and_K_n():
-    import jax
     # two free grains bonded by a bridge and given separating velocities: the bridge pulls
     # them back into contact and they oscillate; the final separation depends smoothly on
     # γ, θ and K_n
@@ -112,13 +112,4 @@ def test_grad_of_wet_rollout_wrt_gamma_theta_and_K_n():
                               observe=lambda s: s.t)
         return final.particles.x[1, 0] - final.particles.x[0, 0]
 
-    args = (0.072, 0.2, 1e4)
-    g = jax.jit(jax.grad(sep, argnums=(0, 1, 2)))(*args)
-    f = jax.jit(sep)
-    for k in range(3):
-        h = 1e-6 * args[k]
-        up = [a + (h if m == k else 0.0) for m, a in enumerate(args)]
-        dn = [a - (h if m == k else 0.0) for m, a in enumerate(args)]
-        fd = (f(*up) - f(*dn)) / (2 * h)
-        assert float(jnp.abs(g[k])) > 0
-        np.testing.assert_allclose(g[k], fd, rtol=1e-4)
+    assert_grad_matches_fd(sep, (0.072, 0.2, 1e4))

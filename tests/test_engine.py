@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import dem_jax as dj
+from _gradcheck import assert_grad_matches_fd
 from dem_jax import neighbor
 
 D = 1e-3
@@ -164,18 +165,7 @@ def test_grad_through_rollout_matches_finite_differences():
         P = final.particles
         return jnp.sum(P.x[:, 0] * jnp.arange(1, P.n + 1)) + 1e-3 * jnp.sum(P.v**2)
 
-    f = jax.jit(observable)
-    args = [params.species[k][0] for k in ("K_n", "mu", "alpha_n")]
-    g = jax.jit(jax.grad(observable, argnums=(0, 1, 2)))(*args)
-    # The discrete map is piecewise smooth (stick/slip, contact onset): a large FD step
-    # straddles such events, so use a small relative step (float64).
-    for k in range(3):
-        h = 1e-6 * args[k]
-        up = [a + (h if m == k else 0) for m, a in enumerate(args)]
-        dn = [a - (h if m == k else 0) for m, a in enumerate(args)]
-        fd = (f(*up) - f(*dn)) / (2 * h)
-        assert float(jnp.abs(g[k])) > 0
-        np.testing.assert_allclose(g[k], fd, rtol=1e-4)
+    assert_grad_matches_fd(observable, [params.species[k][0] for k in ("K_n", "mu", "alpha_n")])
 
 
 def test_vmap_over_params_equals_loop_and_grad_commutes():
