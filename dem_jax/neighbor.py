@@ -95,9 +95,9 @@ def overflowed(nbrs) -> bool:
     return bool(nbrs.did_buffer_overflow)
 
 
-def needs_rebuild(model, nbrs, x, since_rebuild):
-    x = jax.lax.stop_gradient(_shifted(model, x))
-    d = model.space.displacement(x, nbrs.reference_position)
+def needs_rebuild(model, nbrs, xs, since_rebuild):
+    """Rebuild test on positions ``xs`` already shifted to the list's frame (x − lo)."""
+    d = model.space.displacement(xs, nbrs.reference_position)
     need = jnp.max(vdot(d, d)) > (0.5 * model.skin) ** 2
     if model.n_regen is not None:
         need = need | (since_rebuild + 1 >= model.n_regen)
@@ -107,8 +107,8 @@ def needs_rebuild(model, nbrs, x, since_rebuild):
 def update(model, nbrs, x, pair_state, since_rebuild):
     """Rebuild when needed and carry the pair state. Returns (nbrs, pair_state, rebuilt)."""
     N = x.shape[0]
-    need = needs_rebuild(model, nbrs, x, since_rebuild)
     xs = jax.lax.stop_gradient(_shifted(model, x))
+    need = needs_rebuild(model, nbrs, xs, since_rebuild)
 
     def rebuild(args):
         nb, ps = args

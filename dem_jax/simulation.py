@@ -130,7 +130,7 @@ class Simulation:
             new, obs = run_frames(self.model, self.params, state, n_frames, max_frames, every,
                                   observe)
             if not neighbor.overflowed(new.nbrs):
-                return new, obs, state
+                return new, obs
             # Overflow: discard the chunk, grow the list at the chunk's start, redo it. The
             # new capacity covers the pairs at the overflowed end state and is at least
             # 1.5 × the old one, so the loop terminates.
@@ -187,7 +187,7 @@ class Simulation:
         try:
             while done < n_frames:
                 k = min(frames_per_chunk, n_frames - done)
-                new, obs, _ = self._chunk(self.state, k, frames_per_chunk, every, observe)
+                new, obs = self._chunk(self.state, k, frames_per_chunk, every, observe)
                 bad = int(new.bad_step)
                 if bad >= 0:
                     P = new.particles
