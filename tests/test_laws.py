@@ -28,7 +28,7 @@ from dem_jax.params import make_params, pair_params, wall_params
 # Dimensionless O(1) values, so that the finite differences of check_grads (eps = 1e-4)
 # are meaningful; the laws do not care about the unit system.
 P = dict(K_n=10.0, K_unload=40.0, E_star=50.0, alpha_n=0.3, mu=0.4, K_t=2.0, p_nh=0.5,
-         mu_roll=0.1, K_roll=0.7)
+         mu_roll=0.1, K_roll=0.7, K_jkr=20.0, w_adh=0.05)
 DT = 0.05
 F_REP = 1.5  # slip threshold μ F_rep = 0.6, rolling threshold μ_roll F_rep = 0.15
 
@@ -584,19 +584,20 @@ COMBOS = list(itertools.product(sorted(NORMAL_LAWS), sorted(DAMPINGS),
 def model_state(model, dim, xi_scale=1.0):
     spec = model.state_spec(dim)
     s = dict(delta_max=jnp.asarray(0.12), loaded=jnp.asarray(0.0),
-             xi=jnp.asarray(xi0(dim, xi_scale)))
+             xi=jnp.asarray(xi0(dim, xi_scale)), bonded=jnp.asarray(1.0))
     return {k: s[k] for k in spec}
 
 
 def expected_evaluate(model, g, p, s):
     """The documented order, composed by hand from the (separately tested) laws."""
-    F_el, K_eff, s = NORMAL_LAWS[model.normal].fn(g, p, s)
+    F_el, K_eff, s, *F_adh = NORMAL_LAWS[model.normal].fn(g, p, s)  # F_adh: eq. 2.6
     F_n = F_el
     if model.damping is not None:
         F_n = F_el + damping.viscous(g, p, K_eff)
         if not model.damping.allow_attractive:
             F_n = max(F_n, 0.0)
     thr = max(F_n, 0.0)
+    F_n = F_n + sum(F_adh)  # the adhesive part is F_coh: not in the threshold (eq. 2.16)
     n = np.asarray(g["n"])
     out = dict(F_n=F_n, force=F_n * n)
     R_i, R_j = float(g["R_i"]), float(g["R_j"])

@@ -166,10 +166,44 @@ def pull_off(R_eff, w_adh, f):
     return -f * jnp.pi * R_eff * w_adh
 
 
+def _cbrt0(x):
+    """x^{1/3} for x > 0, 0 (finite, zero gradient) for x ≤ 0."""
+    pos = x > 0
+    return jnp.where(pos, jnp.cbrt(jnp.where(pos, x, 1.0)), 0.0)
+
+
 def jkr_rupture_distance(R_eff, w_adh, K_jkr):
     """Rupture distance of the simplified JKR law as printed in the thesis (eq. 2.6):
-    D_rupt = (R (6πγ)² / (4 K_n²))^{1/3} [m]."""
-    return jnp.cbrt(R_eff * (6.0 * jnp.pi * w_adh) ** 2 / (4.0 * K_jkr**2))
+    D_rupt = (R (6πγ)² / (4 K_n²))^{1/3} [m]; 0 with finite gradients where w_adh = 0."""
+    return _cbrt0(R_eff * (6.0 * jnp.pi * w_adh) ** 2 / (4.0 * K_jkr**2))
+
+
+def jkr_simplified_parts(g, p, s):
+    """Eq. 2.6 split into its repulsive and adhesive parts.
+
+    With δ = D_rupt − D_n (> 0 while the bond acts) and A = √(6π w_adh K_jkr):
+    F_rep = K_jkr R^{1/2} δ^{3/2} ≥ 0 (Hertz-like, K_jkr ≡ 4/3 E*) and
+    F_adh = −A R^{3/4} δ^{3/4} ≤ 0; the slip threshold μ(F_n − F_coh) (eq. 2.16) treats
+    F_adh as F_coh. K_tan = max(dF/dδ, 0) [N/m] with dF/dδ = 3/2 K_jkr R^{1/2} δ^{1/2}
+    − 3/4 A R^{3/4} δ^{−1/4}, the tangent stiffness of the complete law, finite and ≥ 0
+    (0 on the unstable branch near rupture, where dF/dδ < 0 and → −∞ at δ → 0).
+    Returns (F_rep, F_adh, K_tan, s_new); all 0 while the bond is inactive.
+    """
+    R, w, K = g["R_eff"], p["w_adh"], p["K_jkr"]
+    D_n = g["D_n"]
+    D_rupt = jkr_rupture_distance(R, w, K)
+    bonded = _status(D_n, 0.0, D_rupt, s["bonded"])
+    on = (bonded > 0) & (D_n < D_rupt)
+    delta = jnp.where(on, D_rupt - D_n, 1.0)
+    r = jnp.sqrt(delta)                             # δ^{1/2}
+    q = r * jnp.sqrt(r)                             # δ^{3/4}
+    wK = 6.0 * jnp.pi * w * K
+    A = jnp.where(wK > 0, jnp.sqrt(jnp.where(wK > 0, wK, 1.0)), 0.0)
+    c_rep, c_adh = K * jnp.sqrt(R), A * R**0.75
+    F_rep = jnp.where(on, c_rep * delta * r, 0.0)
+    F_adh = jnp.where(on, -c_adh * q, 0.0)
+    K_tan = jnp.where(on, jnp.maximum(1.5 * c_rep * r - 0.75 * c_adh * q / delta, 0.0), 0.0)
+    return F_rep, F_adh, K_tan, dict(s, bonded=bonded)
 
 
 def jkr_simplified(g, p, s):
@@ -185,20 +219,46 @@ def jkr_simplified(g, p, s):
     D_n > D_rupt (fig. 2.7); F_n = 0 when inactive.
     Note: with D_rupt as printed (factor 4) F_n(D_n = 0) = (3 − 3√2) π R γ ≈ −1.24 π R γ,
     not 0 as footnote 3 says; F_n = 0 at D_n = 0 would need D_rupt = (R(6πγ)²/K_n²)^{1/3}.
-    The printed form is kept.
+    The printed form is kept. With w_adh = 0 it is the Hertz law with K_jkr = 4/3 E*.
     Parameters: K_jkr = K_n [N/m²] (a modulus, not the linear K_n [N/m]), w_adh = γ
-    [J/m²]. Pair state: ``bonded``.
+    [J/m²]. Pair state: ``bonded``. Returns (F_n, s_new).
     """
-    R, w, K = g["R_eff"], p["w_adh"], p["K_jkr"]
-    D_rupt = jkr_rupture_distance(R, w, K)
-    D_n = g["D_n"]
-    bonded = _status(D_n, 0.0, D_rupt, s["bonded"])
-    on = (bonded > 0) & (D_n < D_rupt)
-    delta = jnp.where(on, D_rupt - D_n, 1.0)
-    q = jnp.power(delta, 0.75)                      # δ^{3/4}; δ^{3/2} = q²
-    F = K * jnp.sqrt(R) * q**2 - jnp.sqrt(6.0 * jnp.pi * w * K) * R**0.75 * q
-    F = jnp.where(on, F, 0.0)
-    return F, dict(s, bonded=bonded)
+    F_rep, F_adh, _, s = jkr_simplified_parts(g, p, s)
+    return F_rep + F_adh, s
+
+
+def jkr_simplified_normal(g, p, s):
+    """Normal-slot form of :func:`jkr_simplified` (model law ``'jkr_simplified'``).
+
+    Returns (F_rep, K_tan, s_new, F_adh) of :func:`jkr_simplified_parts`: the model damps
+    and clips F_rep like an elastic force (damping acts for D_n < 0 with K_eff = K_tan) and
+    adds F_adh as a cohesive term, so F_n = F_rep + F_dis + F_adh equals eq. 2.6 without
+    damping and the slip threshold is μ F_rep (eq. 2.16). Parameters: K_jkr [N/m²],
+    w_adh [J/m²]. Pair state: ``bonded``.
+    """
+    F_rep, F_adh, K_tan, s = jkr_simplified_parts(g, p, s)
+    return F_rep, K_tan, s, F_adh
+
+
+def dmt(g, p, s):
+    """Hertz + DMT pull-off: F_coh = −2π R_eff w_adh while D_n ≤ 0, else 0 (eq. 2.5, f = 2).
+
+    Meant as the cohesion slot of ``normal='hertz'`` ("extension du modèle de contact de
+    Hertz", §2.2.2.1); it adds to any normal law. State-free: the force acts exactly while
+    the grains touch, so contact formation and loss both happen at D_n = 0 and a status
+    would equal D_n ≤ 0 (no hysteresis; the gap-side hysteresis of fig. 2.7 is the
+    ``jkr_simplified`` law). With Hertz, F_n(D_n → 0⁻) = −2πR w: a pull larger than this
+    pull-off force separates the grains. Parameters: w_adh = γ [J/m²]. Pair state: none.
+    """
+    return jnp.where(g["D_n"] <= 0, pull_off(g["R_eff"], p["w_adh"], 2.0), 0.0), s
+
+
+def jkr(g, p, s):
+    """Hertz + JKR pull-off: F_coh = −1.5π R_eff w_adh while D_n ≤ 0 (eq. 2.5, f = 1.5).
+
+    As :func:`dmt` with f = 1.5. Parameters: w_adh [J/m²]. Pair state: none.
+    """
+    return jnp.where(g["D_n"] <= 0, pull_off(g["R_eff"], p["w_adh"], 1.5), 0.0), s
 
 
 def jkr_simplified_state(dim):
