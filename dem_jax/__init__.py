@@ -11,10 +11,12 @@ Quick start::
     traj = sim.run(10_000, every=1000)
 """
 
-from . import io, laws, timestep
+from . import analysis, io, joints, laws, liquid, timestep
+from .joints import create_joints
 from .integrate import init_state, refresh_accelerations, rollout, rollout_jit, step, step_jit
 from .laws import (Damping, InteractionModel, alpha_from_restitution,
                    restitution_from_alpha)
+from .liquid import Liquid
 from .model import Model
 from .params import PARAMETERS, Params, make_params
 from .simulation import FIELDS, Simulation, observer
@@ -25,10 +27,11 @@ from .timestep import check_time_step, contact_duration, critical_time_step, her
 __version__ = "0.1.0"
 
 __all__ = [
-    "io", "laws", "timestep", "init_state", "refresh_accelerations", "rollout", "rollout_jit",
+    "analysis", "io", "laws", "liquid", "Liquid", "timestep", "init_state", "refresh_accelerations", "rollout", "rollout_jit",
     "step", "step_jit", "Damping", "InteractionModel", "alpha_from_restitution",
     "restitution_from_alpha", "Model", "PARAMETERS", "Params", "make_params", "FIELDS",
     "Simulation", "observer", "Space", "free", "mono_periodic", "periodic", "Particles",
     "PlaneWalls", "SimState", "box_walls", "make_particles", "no_walls", "plane_walls",
     "check_time_step", "contact_duration", "critical_time_step", "hertz_contact_duration",
+    "joints", "create_joints",
 ]

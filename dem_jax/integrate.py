@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import neighbor
+from . import liquid, neighbor
 from .laws.geometry import pair_geometry, vdot
 from .params import pair_params
 from .state import SimState
@@ -53,6 +53,8 @@ def pair_forces(model, params, P, m_in, v, w, nbrs, pair_state):
     # Padding pairs get a harmless geometry (far apart) so no law sees 0/0.
     dr = jnp.where(valid[:, None], dr, jnp.ones_like(dr) * (10.0 * model.cutoff + 1.0))
     g = jax.vmap(pair_geometry)(dr, Ri_[:, 0], Rj_[:, 0], vi_, vj_, wi_, wj_, mi_[:, 0], mj_[:, 0])
+    if laws.joint is not None:  # solid joints follow the grains' orientations (laws/joint.py)
+        g = dict(g, q_i=P.q[ic], q_j=P.q[jc])
     p = pair_params(laws.required_params(), params.species, P.species[ic], P.species[jc])
     # Stage boundaries: without them XLA:CPU re-computes the geometry inside many consumer
     # fusions (measured 3x slower at 60k pairs).
@@ -132,9 +134,21 @@ def step(model, params, state: SimState) -> SimState:
     walls = state.walls
     if model.n_walls:
         walls = dataclasses.replace(walls, point=walls.point + walls.velocity * dt)
-    nbrs, pstate, rebuilt = neighbor.update(model, state.nbrs, x, state.pair, state.since_rebuild)
-    st = dataclasses.replace(state, nbrs=nbrs, pair=pstate, walls=walls)
-    a, dw, pair_out, pstate, wall_force, wstate = accelerations(model, params, st, x, v_half, w_half)
+    nbrs, pstate, rebuilt, released = neighbor.update(model, state.nbrs, x, state.pair,
+                                                      state.since_rebuild, P.radius)
+    # forces at t+dt see the orientations q(t+dt) (solid joints; nothing else reads q)
+    st = dataclasses.replace(state, particles=dataclasses.replace(P, q=q), nbrs=nbrs,
+                             pair=pstate, walls=walls)
+    a, dw, pair_out, new_pstate, wall_force, wstate = accelerations(model, params, st, x, v_half,
+                                                                    w_half)
+    lstate = state.liquid
+    if model.liquid is not None:
+        lm = model.liquid
+        lstate = dict(lstate, reserve=lstate["reserve"] + released)
+        redistribute = rebuilt if lm.every is None else (state.step + 1) % lm.every == 0
+        new_pstate, lstate = liquid.update(lm, model.space, x, P.radius, nbrs.idx, pstate,
+                                           new_pstate, lstate, redistribute)
+    pstate = new_pstate
     v = v_half + 0.5 * a * dt
     w = w_half + 0.5 * dw * dt
     finite = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(v))
@@ -146,7 +160,7 @@ def step(model, params, state: SimState) -> SimState:
         particles=P, walls=walls, nbrs=nbrs, pair=pstate, wall_pair=wstate, pair_out=pair_out,
         wall_force=wall_force, t=t, t_err=(t - state.t) - y, step=state.step + 1,
         since_rebuild=jnp.where(rebuilt, 0, state.since_rebuild + 1),
-        n_rebuilds=state.n_rebuilds + rebuilt.astype(jnp.int32), bad_step=bad,
+        n_rebuilds=state.n_rebuilds + rebuilt.astype(jnp.int32), bad_step=bad, liquid=lstate,
     )
 
 
@@ -224,6 +238,7 @@ def init_state(model, params, particles, walls, capacity_multiplier=None) -> Sim
         t_err=jnp.zeros((), dtype),
         step=jnp.zeros((), jnp.int32), since_rebuild=jnp.zeros((), jnp.int32),
         n_rebuilds=jnp.zeros((), jnp.int32), bad_step=jnp.full((), -1, jnp.int32),
+        liquid={} if model.liquid is None else liquid.init_liquid_state(N, dtype),
     )
     return refresh_accelerations(model, params, state)
 

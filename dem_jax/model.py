@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 
 from .laws.model import InteractionModel
+from .liquid import Liquid
 from .space import Space
 
 
@@ -31,6 +32,8 @@ class Model:
         rebuilt when a grain moved more than skin/2 since the last build.
       n_regen: also rebuild every n_regen steps (None: displacement criterion only).
       capacity_multiplier: spare capacity of the pair list at allocation.
+      liquid: the liquid distribution model (:class:`~dem_jax.liquid.Liquid`), required by
+        and only allowed with the ``capillary_liquid`` cohesion law.
     """
 
     space: Space
@@ -41,6 +44,7 @@ class Model:
     skin: float = 0.0
     n_regen: int | None = None
     capacity_multiplier: float = 1.5
+    liquid: Liquid | None = None
 
     def __post_init__(self):
         if not isinstance(self.space, Space):
@@ -55,8 +59,18 @@ class Model:
             raise ValueError(f"n_regen must be >= 1 or None, got {self.n_regen}")
         if self.capacity_multiplier < 1:
             raise ValueError(f"capacity_multiplier must be >= 1, got {self.capacity_multiplier}")
+        managed = self.laws.cohesion == "capillary_liquid"
+        if self.liquid is not None and not isinstance(self.liquid, Liquid):
+            raise ValueError(f"liquid must be a dem_jax.Liquid or None, got {self.liquid!r}")
+        if managed != (self.liquid is not None):
+            raise ValueError("the 'capillary_liquid' cohesion law and a liquid model go together: "
+                             f"got cohesion={self.laws.cohesion!r}, liquid={self.liquid!r}")
         if self.n_walls < 0:
             raise ValueError(f"n_walls must be >= 0, got {self.n_walls}")
+        if self.laws.joint is not None and not self.orientation:
+            raise ValueError(f"the solid-joint law joint={self.laws.joint!r} follows the grains' "
+                             "orientations (L points, relative rotation): it needs "
+                             "orientation=True")
 
     @property
     def dim(self) -> int:

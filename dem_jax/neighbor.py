@@ -104,19 +104,32 @@ def needs_rebuild(model, nbrs, xs, since_rebuild):
     return need
 
 
-def update(model, nbrs, x, pair_state, since_rebuild):
-    """Rebuild when needed and carry the pair state. Returns (nbrs, pair_state, rebuilt)."""
+def update(model, nbrs, x, pair_state, since_rebuild, radius=None):
+    """Rebuild when needed and carry the pair state. Returns (nbrs, pair_state, rebuilt,
+    released): with a liquid model, ``released`` (N,) is the liquid of the bridges that
+    left the list at this rebuild, split onto their grains (eq. 3.4); otherwise None."""
     N = x.shape[0]
     xs = jax.lax.stop_gradient(_shifted(model, x))
     need = needs_rebuild(model, nbrs, xs, since_rebuild)
+    wet = model.liquid is not None
 
     def rebuild(args):
-        nb, ps = args
+        nb, ps = args[:2]
         new = nb.update(xs)
-        return new, history.remap(nb.idx, new.idx, ps, N)
+        out = (new, history.remap(nb.idx, new.idx, ps, N))
+        if wet:
+            from .liquid import released_by_drop
+            out = out + (released_by_drop(nb.idx, new.idx, ps, radius, N),)
+        return out
 
-    nbrs, pair_state = jax.lax.cond(need, rebuild, lambda a: a, (nbrs, pair_state))
-    return nbrs, pair_state, need
+    def keep(args):
+        if wet:
+            return args[0], args[1], jnp.zeros((N,), x.dtype)
+        return args
+
+    out = jax.lax.cond(need, rebuild, keep, (nbrs, pair_state))
+    released = out[2] if wet else None
+    return out[0], out[1], need, released
 
 
 def reallocate(model, nbrs, x, pair_state, capacity_multiplier, min_capacity=None):

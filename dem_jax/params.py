@@ -37,6 +37,21 @@ PARAMETERS = {
     "theta": ("mean", (0, np.pi / 2, True, True), "rad"),
     "gamma": ("mean", (0, np.inf, True, False), "N/m"),
     "V_b": ("mean", (0, np.inf, True, False), "m^3"),
+    # contact adhesion (§2.2.2.1): w_adh = γ of eqs. 2.5–2.6 (work of adhesion, geometric
+    # mean as for 2√(γ_i γ_j)); K_jkr = K_n of eq. 2.6 (a modulus, ≡ 4/3 E*)
+    "w_adh": ("geometric", (0, np.inf, True, False), "J/m^2"),
+    "K_jkr": ("harmonic", (0, np.inf, False, False), "N/m^2"),
+    # Delenne solid joints (eqs. 2.12–2.13): stiffnesses in series (harmonic), strengths
+    # averaged; an infinite Ft/Mb/Mtw strength switches that rupture mode off
+    "Psi_n_comp": ("harmonic", (0, np.inf, False, False), "N/m"),
+    "Psi_n_trac": ("harmonic", (0, np.inf, False, False), "N/m"),
+    "Psi_t": ("harmonic", (0, np.inf, True, False), "N/m"),
+    "Psi_bend": ("harmonic", (0, np.inf, True, False), "N.m/rad"),
+    "Psi_twist": ("harmonic", (0, np.inf, True, False), "N.m/rad"),
+    "Fn_rupt": ("mean", (0, np.inf, False, False), "N"),
+    "Ft_rupt": ("mean", (0, np.inf, False, True), "N"),
+    "Mb_rupt": ("mean", (0, np.inf, False, True), "N.m"),
+    "Mtw_rupt": ("mean", (0, np.inf, False, True), "N.m"),
 }
 
 MIXING = {k: v[0] for k, v in PARAMETERS.items()}

@@ -40,7 +40,17 @@ FIELDS = {
     "pair_idx": lambda s: s.nbrs.idx,
     "pair_force": lambda s: s.pair_out["force"],
     "pair_F_n": lambda s: s.pair_out["F_n"],
+    "pair_bonded": lambda s: s.pair.get("bonded"),
+    "pair_V": lambda s: s.pair.get("V"),
+    "pair_joint": lambda s: s.pair.get("joint"),  # 1.0: intact solid joint
+    "reserve": lambda s: s.liquid.get("reserve"),
+    "liquid_total": lambda s: _liquid_total(s),
 }
+
+
+def _liquid_total(s):
+    from .liquid import total
+    return total(s) if s.liquid else None
 DEFAULT_FIELDS = ("t", "x", "v", "w", "wall_force")
 
 
@@ -57,16 +67,34 @@ def observer(fields: tuple):
     return observe
 
 
-def interaction_range(laws, species) -> float:
+def interaction_range(laws, species, bridge_volume=None, R_max=None) -> float:
     """Largest gap D_n [m] at which a law of ``laws`` can act (0 for contact laws): the
-    rupture or formation distance of the cohesion law (eq. 2.11 for capillary bridges)."""
-    if laws.cohesion is None:
-        return 0.0
+    rupture or formation distance of the cohesion law (eq. 2.11 for capillary bridges;
+    ``bridge_volume`` [m³] is the largest bridge expected with a liquid model); for
+    normal='jkr_simplified' the largest JKR rupture distance (eq. 2.6, R_eff = R_max/2 [m],
+    largest w_adh, smallest K_jkr), so a stretched bond stays listed; with a solid joint
+    the traction stretch at rupture, max Fn_rupt / min Psi_n_trac (eqs. 2.12–2.13)."""
     mx = lambda k: float(np.max(np.asarray(species.get(k, 0.0), float)))
+    r_n = 0.0
+    if laws.normal == "jkr_simplified":
+        if R_max is None:
+            raise ValueError("interaction_range needs R_max (m) for normal='jkr_simplified'")
+        K_min = float(np.min(np.asarray(species.get("K_jkr", np.inf), float)))
+        if K_min > 0:  # (bad values are reported by make_params)
+            r_n = float((0.5 * R_max * (6 * np.pi * mx("w_adh")) ** 2 / (4 * K_min**2)) ** (1 / 3))
+    if laws.joint is not None:  # a solid joint stretched from D_0 = 0 breaks at Fn_rupt/Psi_n_trac
+        P_min = float(np.min(np.asarray(species.get("Psi_n_trac", np.inf), float)))
+        if P_min > 0:  # (bad values are reported by make_params)
+            r_n = max(r_n, mx("Fn_rupt") / P_min)
+    if laws.cohesion is None:
+        return r_n
     if laws.cohesion == "capillary":
         V = mx("V_b")
-        return max(mx("D_form"), (1.0 + 0.5 * mx("theta")) * V ** (1.0 / 3.0))
-    return max(mx("D_form"), mx("D_rupt"))
+        return max(r_n, mx("D_form"), (1.0 + 0.5 * mx("theta")) * V ** (1.0 / 3.0))
+    if laws.cohesion == "capillary_liquid":
+        V = float(bridge_volume or 0.0)
+        return max(r_n, mx("D_form"), (1.0 + 0.5 * mx("theta")) * V ** (1.0 / 3.0))
+    return max(r_n, mx("D_form"), mx("D_rupt"))
 
 
 class Simulation:
@@ -79,13 +107,16 @@ class Simulation:
         self.model, self.params, self.state = model, params, state
         self.capacity_multiplier = model.capacity_multiplier
         self.n_reallocations = 0
+        self.liquid_volume = None  # V_ℓ [m³] of a wet sample made by create()
 
     @classmethod
     def create(cls, particles: Particles, laws: InteractionModel | None = None, species=None,
                walls: PlaneWalls | None = None, wall_params=None, dt=None, gravity=None,
                space: Space | None = None, skin=None, n_regen=None, orientation=False,
                mass_factor=1.0, dt_fraction=0.05, dt_warn_fraction=0.1, v_max=1.0,
-               capacity_multiplier=1.5):
+               capacity_multiplier=1.5, liquid=None, liquid_volume=None, water_content=None,
+               bridge_density=1.0, seed=0, wet=None, bridge_temperature=0.0,
+               max_bridge_volume=None):
         """Build a simulation from particles, laws, parameter tables and walls.
 
         species / wall_params: parameter tables (see :func:`dem_jax.params.make_params`).
@@ -93,6 +124,15 @@ class Simulation:
         ``dt_warn_fraction`` × Δt_c. gravity: default (0, −9.81[, 0]) m/s² (Y vertical).
         space: default a free domain bounding the grains and walls. skin: default 0.1 × the
         largest diameter. n_regen: optional forced rebuild period (steps).
+
+        Wet samples (§3.1): ``liquid`` a :class:`~dem_jax.liquid.Liquid` model with
+        ``laws.cohesion == 'capillary_liquid'``, and exactly one of ``liquid_volume`` V_ℓ
+        [m³] or ``water_content`` w (eq. 3.10, over the mass of the ``wet`` grains, all
+        by default). The liquid is distributed by :func:`dem_jax.liquid.distribute`
+        (``bridge_density``, ``seed``, ``bridge_temperature``, ``wet``). The list range
+        covers the rupture distance of ``max_bridge_volume`` [m³] (default: twice the
+        largest initial bridge, or V_max for GRAVn); a bridge stretched beyond the list
+        range breaks there, its liquid going to the reserves (never lost).
         """
         laws = laws or InteractionModel()
         dim = particles.dim
@@ -110,9 +150,32 @@ class Simulation:
             gravity = np.zeros(dim)
             gravity[1] = -9.81
         n_species = int(np.max(np.asarray(particles.species))) + 1
-        model = Model(space=space, laws=laws, n_walls=walls.n, orientation=orientation,
-                      cutoff=2.0 * R_max + interaction_range(laws, species or {}), skin=skin, n_regen=n_regen,
-                      capacity_multiplier=capacity_multiplier)
+        V_total = None
+        if liquid is not None:
+            mass = np.asarray(particles.mass, float)
+            wet_mask = np.ones(particles.n, bool) if wet is None else np.asarray(wet, bool)
+            if (liquid_volume is None) == (water_content is None):
+                raise ValueError("a wet sample needs exactly one of liquid_volume (m^3) or "
+                                 "water_content (-)")
+            if liquid_volume is not None:
+                V_total = float(liquid_volume)
+                if not V_total >= 0:
+                    raise ValueError(f"liquid_volume must be >= 0 (m^3), got {liquid_volume}")
+            else:
+                from .liquid import volume_from_water_content
+                V_total = float(volume_from_water_content(water_content, mass[wet_mask].sum()))
+
+        def build(V_range):
+            return Model(space=space, laws=laws, n_walls=walls.n, orientation=orientation,
+                         cutoff=2.0 * R_max + interaction_range(laws, species or {}, V_range,
+                                                                R_max=R_max),
+                         skin=skin, n_regen=n_regen, capacity_multiplier=capacity_multiplier,
+                         liquid=liquid)
+
+        V_range = max_bridge_volume
+        if liquid is not None and V_range is None:
+            V_range = liquid.V_max if liquid.V_max else 8.0 * V_total / max(particles.n, 1)
+        model = build(V_range)
         params = make_params(laws, n_species, walls.n, species or {}, wall_params, dt=1.0,
                              gravity=gravity, mass_factor=mass_factor, dim=dim,
                              dtype=particles.x.dtype)
@@ -122,7 +185,23 @@ class Simulation:
             raise ValueError(f"dt must be > 0 (s), got {dt}")
         check_time_step(float(dt), dt_c, dt_warn_fraction)
         params = dataclasses.replace(params, dt=jnp.asarray(float(dt), particles.x.dtype))
-        return cls(model, params, init_state(model, params, particles, walls))
+        state = init_state(model, params, particles, walls)
+        if liquid is None:
+            return cls(model, params, state)
+        from . import liquid as dliq
+        theta = float(np.max(np.asarray(params.species["theta"])))
+        wetting = dict(bridge_density=bridge_density, seed=seed, temperature=bridge_temperature,
+                       theta=theta, wet=wet)
+        state = dliq.distribute(model, state, V_total, **wetting)
+        if max_bridge_volume is None and not liquid.V_max:
+            V_big = 2.0 * float(np.max(np.asarray(state.pair["V"]), initial=0.0))
+            if V_big > V_range:  # widen the list to the bridges actually present
+                model = build(V_big)
+                state = dliq.distribute(model, init_state(model, params, particles, walls),
+                                        V_total, **wetting)
+        sim = cls(model, params, state)
+        sim.liquid_volume = V_total
+        return sim
 
     # -- running ---------------------------------------------------------------------
     def _chunk(self, state, n_frames, max_frames, every, observe):
@@ -146,7 +225,13 @@ class Simulation:
                 raise RuntimeError(f"neighbour list cannot grow beyond {C_old} pairs")
             C = nb.idx.shape[1]
             po = {k: jnp.zeros((C,) + v.shape[1:], v.dtype) for k, v in state.pair_out.items()}
-            state = dataclasses.replace(state, nbrs=nb, pair=ps, pair_out=po,
+            liq = state.liquid
+            if self.model.liquid is not None:  # bridges not in the new list keep their liquid
+                from .liquid import released_by_drop
+                rel = released_by_drop(state.nbrs.idx, nb.idx, state.pair,
+                                       state.particles.radius, state.particles.n)
+                liq = dict(liq, reserve=liq["reserve"] + rel)
+            state = dataclasses.replace(state, nbrs=nb, pair=ps, pair_out=po, liquid=liq,
                                         since_rebuild=jnp.zeros_like(state.since_rebuild))
 
     def run(self, n_steps: int, every: int | None = None, fields=DEFAULT_FIELDS,

@@ -73,7 +73,9 @@ class SimState:
     pair_out: last pair results (F_n (C,), force on i (C, dim)); wall_force (W, dim): force
     of the grains on each wall [N]; t [s] (summed with Kahan compensation t_err, so float32
     runs of millions of steps keep an exact clock); step; since_rebuild; n_rebuilds;
-    bad_step: first step at which a non-finite value appeared (−1: none).
+    bad_step: first step at which a non-finite value appeared (−1: none);
+    liquid: per-grain liquid state of the model's liquid model ({} when dry): ``reserve``
+    (N,) [m³] and ``discarded`` [m³] (see :mod:`dem_jax.liquid`).
     """
 
     particles: Particles
@@ -89,6 +91,7 @@ class SimState:
     since_rebuild: jax.Array
     n_rebuilds: jax.Array
     bad_step: jax.Array
+    liquid: dict = dataclasses.field(default_factory=dict)
 
 
 def _as(a, dtype, shape, name):

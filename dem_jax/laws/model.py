@@ -16,6 +16,7 @@ import jax.numpy as jnp
 
 from . import cohesion, contact, damping, friction
 from .geometry import cross_rf
+from .joint import delenne, delenne_state
 
 
 @dataclasses.dataclass(frozen=True)
@@ -24,12 +25,15 @@ class Law:
     params: tuple  # names of the per-species (or per-wall) parameters it needs
     state: Callable | None = None  # dim -> {name: shape}
     doc: str = ""
+    adhesive: bool = False  # normal law whose fn also returns its adhesive part F_adh ≤ 0
 
 
 NORMAL_LAWS = {
     "linear": Law(contact.linear, ("K_n",), doc="F = −K_n D_n (eq. 2.1)"),
     "hertz": Law(contact.hertz, ("E", "nu"), doc="Hertz (eq. 2.2)"),
     "plastic": Law(contact.plastic, ("K_n", "K_unload"), contact.plastic_state, "fig. 2.5"),
+    "jkr_simplified": Law(cohesion.jkr_simplified_normal, ("K_jkr", "w_adh"),
+                          cohesion.jkr_simplified_state, "simplified JKR (eq. 2.6)", True),
 }
 TANGENTIAL_LAWS = {
     "coulomb": Law(friction.coulomb, ("mu", "K_t"), doc="regularized Coulomb (eq. 2.16)"),
@@ -50,6 +54,21 @@ def capillary_constant_volume(g, p, s):
     return F, dict(s, V=jnp.where(s["bonded"] > 0, V, 0.0))
 
 
+def capillary_liquid(g, p, s):
+    """Soulié capillary bridge (eqs. 2.9–2.11) whose volume is managed by a liquid model
+    (:mod:`dem_jax.liquid`: RAY, RES+, RES0, GRAV1, GRAVn). The force is scaled by the
+    bridge ``weight`` (1 for a real bridge; a smooth value in (0, 1) only for the relaxed,
+    differentiable bridge-density selection of :func:`dem_jax.liquid.distribute`).
+    Pair state: ``bonded``, ``V`` [m³], ``weight``.
+    """
+    F, s = cohesion.capillary(g, p, s)
+    return F * s["weight"], s
+
+
+def capillary_liquid_state(dim):
+    return {"bonded": (), "V": (), "weight": ()}
+
+
 COHESION_LAWS = {
     "uniform": Law(cohesion.uniform, ("f0", "D_form", "D_rupt"), cohesion.uniform_state,
                    "constant −f0 with hysteresis (eq. 2.4)"),
@@ -57,9 +76,19 @@ COHESION_LAWS = {
                   "affine capillary (eq. 2.7)"),
     "capillary": Law(capillary_constant_volume, ("theta", "gamma", "D_form", "V_b"),
                      cohesion.capillary_state, "Soulié (eqs. 2.9–2.11)"),
+    "capillary_liquid": Law(capillary_liquid, ("theta", "gamma", "D_form"),
+                            capillary_liquid_state,
+                            "Soulié with volumes from a liquid model (§3.1)"),
+    "dmt": Law(cohesion.dmt, ("w_adh",), doc="Hertz + DMT pull-off −2πRw (eq. 2.5)"),
+    "jkr": Law(cohesion.jkr, ("w_adh",), doc="Hertz + JKR pull-off −1.5πRw (eq. 2.5)"),
 }
 ROLLING_LAWS = {
     "rolling": Law(friction.rolling, ("mu_roll", "K_roll"), doc="eq. 2.18"),
+}
+JOINT_LAWS = {
+    "delenne": Law(delenne, ("Psi_n_comp", "Psi_n_trac", "Psi_t", "Psi_bend", "Psi_twist",
+                             "Fn_rupt", "Ft_rupt", "Mb_rupt", "Mtw_rupt"), delenne_state,
+                   "elastic-brittle solid joint (eqs. 2.12–2.13)"),
 }
 
 
@@ -81,12 +110,18 @@ class InteractionModel:
     """Which laws act between grains (and between grains and walls).
 
     Attributes:
-      normal: 'linear' | 'hertz' | 'plastic'.
+      normal: 'linear' | 'hertz' | 'plastic' | 'jkr_simplified' (complete adhesive normal
+        force, eq. 2.6; its adhesive part is F_coh for the slip threshold; none with walls).
       damping: :class:`Damping` or None.
       tangential: None | 'coulomb' | 'spring_slider' | 'norton_hoff'.
       rolling: None | 'rolling'.
-      cohesion: None | 'uniform' | 'affine' | 'capillary' (grain–grain only: walls are
+      cohesion: None | 'uniform' | 'affine' | 'capillary' | 'dmt' | 'jkr' (pull-off of
+        eq. 2.5 while D_n ≤ 0, meant for normal='hertz') (grain–grain only: walls are
         never cohesive, §2.3.5.1).
+      joint: None | 'delenne' (solid joints, eqs. 2.12–2.13; grain–grain only, created by
+        :func:`dem_jax.joints.create_joints`; needs ``Model(orientation=True)``). An intact
+        joint's forces and moments replace those of all the other slots for its pair; a
+        broken or never-created one leaves the pair to the ordinary laws.
     """
 
     normal: str = "linear"
@@ -94,6 +129,7 @@ class InteractionModel:
     tangential: str | None = None
     rolling: str | None = None
     cohesion: str | None = None
+    joint: str | None = None
 
     def __post_init__(self):
         if self.normal is None:
@@ -102,6 +138,10 @@ class InteractionModel:
         _check("tangential", self.tangential, TANGENTIAL_LAWS)
         _check("rolling", self.rolling, ROLLING_LAWS)
         _check("cohesion", self.cohesion, COHESION_LAWS)
+        _check("joint", self.joint, JOINT_LAWS)
+        if NORMAL_LAWS[self.normal].adhesive and self.cohesion in ("dmt", "jkr"):
+            raise ValueError(f"cohesion={self.cohesion!r} adds a pull-off to a contact law; "
+                             f"normal={self.normal!r} already contains its adhesion (eq. 2.6)")
         if self.damping is not None and not isinstance(self.damping, Damping):
             raise ValueError(f"damping must be a Damping(...) or None, got {self.damping!r}")
 
@@ -113,6 +153,8 @@ class InteractionModel:
             out.append(TANGENTIAL_LAWS[self.tangential])
         if self.rolling is not None:
             out.append(ROLLING_LAWS[self.rolling])
+        if self.joint is not None and not walls:
+            out.append(JOINT_LAWS[self.joint])
         return out
 
     def required_params(self, walls=False) -> tuple:
@@ -130,7 +172,7 @@ class InteractionModel:
 
     @property
     def has_torque(self) -> bool:
-        return self.tangential is not None or self.rolling is not None
+        return self.tangential is not None or self.rolling is not None or self.joint is not None
 
     def evaluate(self, g, p, s, dt, cohesive=True):
         """Forces and moments of one pair, in the fixed order. Returns (out, s_new).
@@ -139,15 +181,20 @@ class InteractionModel:
         out: F_n [N] (total normal, > 0 repulsive), F_t [N] (on i), force (on i, global
         frame), and if some law makes moments, torque_i, torque_j [N·m].
         """
-        F_el, K_eff, s = NORMAL_LAWS[self.normal].fn(g, p, s)
+        law_n = NORMAL_LAWS[self.normal]
+        if law_n.adhesive:  # eq. 2.6: its adhesive part F_adh ≤ 0 counts as F_coh; walls: none
+            F_el, K_eff, s, F_adh = law_n.fn(g, p if cohesive else dict(p, w_adh=0 * p["w_adh"]), s)
+        else:
+            F_el, K_eff, s = law_n.fn(g, p, s)
         F_rep = F_el
         if self.damping is not None:
             F_rep = F_el + damping.viscous(g, p, K_eff)
             if not self.damping.allow_attractive:
                 F_rep = jnp.maximum(F_rep, 0.0)
-        F_coh = jnp.zeros_like(F_rep)
+        F_coh = F_adh if law_n.adhesive else jnp.zeros_like(F_rep)
         if self.cohesion is not None and cohesive:
-            F_coh, s = COHESION_LAWS[self.cohesion].fn(g, p, s)  # F_coh ≤ 0
+            F_c, s = COHESION_LAWS[self.cohesion].fn(g, p, s)  # F_coh ≤ 0
+            F_coh = F_coh + F_c if law_n.adhesive else F_c
         F_n = F_rep + F_coh
         F_thr = jnp.maximum(F_n - F_coh, 0.0)  # eq. 2.16: μ(F_n − F_coh), never negative
         n = g["n"]
@@ -166,4 +213,12 @@ class InteractionModel:
                 M_i, M_j, s = ROLLING_LAWS[self.rolling].fn(g, p, s, F_thr)
                 tq_i, tq_j = tq_i + M_i, tq_j + M_j
             out["torque_i"], out["torque_j"] = tq_i, tq_j
+        if self.joint is not None and cohesive:
+            # an intact joint replaces every output above; a broken one leaves them (the
+            # ordinary laws' state evolves as if there were no joint)
+            J, s, intact = JOINT_LAWS[self.joint].fn(g, p, s, dt)
+            for k in out:
+                out[k] = jnp.where(intact.reshape(intact.shape + (1,) * (out[k].ndim
+                                                                          - intact.ndim)),
+                                   J[k], out[k])
         return out, s
