@@ -7,7 +7,7 @@ them with ``python -m`` does not import it twice.
 
 import importlib
 
-__all__ = ["capillary", "deposit", "impact"]
+__all__ = ["capillary", "deposit", "impact", "wet"]
 
 
 def __getattr__(name):

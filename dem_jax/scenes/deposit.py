@@ -118,7 +118,8 @@ def deposit(n=3000, d_min=0.8e-3, d_max=1.2e-3, density=2500.0, K_n=1e3, restitu
                                times=np.array([f["t"] for f in frames]))
     return dict(n=n, steps=done, time=done * dt, dt=dt, wall_s=wall_s,
                 particle_steps_per_s=n * done / wall_s, compacity=phi, z=z, z_mechanical=z_mech,
-                floor_force_over_weight=-base / weight, h5=h5, pvd=pvd)
+                floor_force_over_weight=-base / weight, h5=h5, pvd=pvd, x=xs, R=R, lo=lo,
+                hi=hi)
 
 
 def main(argv=None):
