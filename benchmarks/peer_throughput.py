@@ -38,9 +38,11 @@ def read_pack(path):
     return x, data[:, 4], lo, hi
 
 
-def build(x, R, lo, hi, dtype=None, wet=False):
+def build(x, R, lo, hi, dtype=None, wet=False, liquid=None):
     """The peer scene; ``wet`` adds Soulié bridges as YADE's viscelcap (V_b = 1e-12 m³,
-    γ = 0.072 N/m, θ = 0, formed at contact)."""
+    γ = 0.072 N/m, θ = 0, formed at contact); ``liquid`` (a model name such as 'RES+')
+    instead manages the bridge volumes with that liquid model, the same total volume
+    (1e-12 m³ per contact at the start) distributed by eqs. 3.2–3.3."""
     import dem_jax as dj
     m = 2500.0 * 4.0 / 3.0 * np.pi * R.mean() ** 3
     k_n, gamma_n = 1e4, 5.3e4
@@ -48,14 +50,22 @@ def build(x, R, lo, hi, dtype=None, wet=False):
     a_wall = gamma_n * np.sqrt(m) / (2 * np.sqrt(k_n))
     P = dj.make_particles(x, R, density=2500.0, dtype=dtype)
     laws = dj.InteractionModel("linear", dj.Damping(allow_attractive=True), tangential="spring_slider",
-                               cohesion="capillary" if wet else None)
+                               cohesion=("capillary_liquid" if liquid else "capillary") if (wet or liquid) else None)
     species = dict(K_n=k_n, alpha_n=a_pair, mu=0.5, K_t=2.0 / 7.0 * k_n)
-    if wet:
-        species.update(theta=0.0, gamma=0.072, D_form=0.0, V_b=1e-12)
+    if wet or liquid:
+        species.update(theta=0.0, gamma=0.072, D_form=0.0)
+    kw = {}
+    if wet and not liquid:
+        species["V_b"] = 1e-12
+    if liquid:
+        d = x[:, None, :] - x[None, :, :] if len(x) <= 4000 else None
+        n_c = (int(np.sum(np.linalg.norm(d, axis=-1) < 2 * R.max())) - len(x)) // 2 if d is not None else 3 * len(x)
+        kw = dict(liquid=dj.Liquid(liquid), liquid_volume=1e-12 * max(n_c, 1),
+                  max_bridge_volume=2e-12)
     return dj.Simulation.create(
         P, laws=laws, species=species,
         wall_params=dict(alpha_n=a_wall), walls=dj.box_walls(lo, hi), dt=1e-6,
-        skin=0.1 * 2 * R.max())
+        skin=0.1 * 2 * R.max(), **kw)
 
 
 def measure(sim, steps, chunk=500):
@@ -73,14 +83,16 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--x64", action="store_true", help="float64 (default float32)")
     ap.add_argument("--wet", action="store_true", help="add capillary bridges (viscelcap)")
+    ap.add_argument("--liquid", default=None, help="liquid model for the bridges (e.g. RES+)")
     a = ap.parse_args(argv)
     import jax
     if a.x64:
         jax.config.update("jax_enable_x64", True)
-    prec = ("float64" if a.x64 else "float32") + ("/wet" if a.wet else "")
+    prec = ("float64" if a.x64 else "float32") + ("/wet" if a.wet else "") + (
+        f"/{a.liquid}" if a.liquid else "")
     for N in a.ns:
         x, R, lo, hi = read_pack(os.path.join(a.packs, f"pack_{N}.xyzr"))
-        sim = build(x, R, lo, hi, wet=a.wet)
+        sim = build(x, R, lo, hi, wet=a.wet, liquid=a.liquid)
         wall = measure(sim, a.steps)
         pairs = int(np.sum(np.asarray(sim.state.nbrs.idx[0]) < N))
         print(f"dem_jax,{prec},{N},{a.steps},{wall:.3f},{N * a.steps / wall:.1f},{pairs}",
