@@ -13,17 +13,7 @@ import numpy as np
 
 def contacts(state, model=None):
     """Grain–grain pairs in contact (D_n < 0) as an (Nc, 2) int array (i < j)."""
-    P = state.particles
-    N = P.n
-    idx = np.asarray(state.nbrs.idx)
-    ok = idx[0] < N
-    i, j = idx[0][ok], idx[1][ok]
-    x = np.asarray(P.x)
-    R = np.asarray(P.radius)
-    d = x[i] - x[j]
-    if model is not None and model.space.any_periodic:
-        d = np.asarray(model.space.displacement(d, np.zeros_like(d)))
-    D_n = np.linalg.norm(d, axis=1) - R[i] - R[j]
+    i, j, D_n, _, _ = _listed_pairs(state, model)
     c = D_n < 0
     return np.stack([i[c], j[c]], axis=1)
 
