@@ -21,7 +21,8 @@ from .model import Model
 from .params import PARAMETERS, Params, make_params
 from .simulation import FIELDS, Simulation, observer
 from .space import Space, free, mono_periodic, periodic
-from .state import Particles, PlaneWalls, SimState, box_walls, make_particles, no_walls, plane_walls
+from .state import (Clumps, Particles, PlaneWalls, SimState, Walls, box_walls, make_clumps,
+                    make_particles, no_walls, plane_walls)
 from .timestep import check_time_step, contact_duration, critical_time_step, hertz_contact_duration
 
 __version__ = "0.1.0"

@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import liquid, neighbor
+from . import drivers, liquid, neighbor
 from .laws.geometry import pair_geometry, vdot
 from .params import pair_params
 from .state import SimState
@@ -79,16 +79,19 @@ def pair_forces(model, params, P, m_in, v, w, nbrs, pair_state):
 
 
 def accelerations(model, params, state, x, v, w):
-    """All forces at (x, v, w): returns (a, ω̇, pair_out, pair state, wall_force, wall state)."""
+    """All forces at (x, v, w): returns (a, ω̇, pair_out, pair state, wall_force, wall state,
+    extra) with extra = {wall_torque, F (contact force on each grain, without weight)}."""
     P = state.particles
     P = dataclasses.replace(P, x=x)
     kappa = params.mass_factor
     m_in = kappa * P.mass
     F, T, pair_out, pstate = pair_forces(model, params, P, m_in, v, w, state.nbrs, state.pair)
     wall_force = jnp.zeros((0, model.dim), x.dtype)
+    wall_torque = jnp.zeros((0, w.shape[1] if model.dim == 3 else 1), x.dtype)
     wstate = state.wall_pair
     if model.n_walls:
-        Fw, Tw, wall_force, wstate = wall_forces(model, params, P, state.walls, m_in, v, w, wstate)
+        Fw, Tw, wall_force, wstate, wall_torque = wall_forces(model, params, P, state.walls, m_in,
+                                                              v, w, wstate)
         F = F + Fw
         if T is not None:
             T = T + Tw
@@ -99,7 +102,23 @@ def accelerations(model, params, state, x, v, w):
         dw = jnp.zeros_like(w)
     else:
         dw = jnp.where(free, T / (kappa * P.inertia)[:, None], 0.0)
-    return a, dw, pair_out, pstate, wall_force, wstate
+    return a, dw, pair_out, pstate, wall_force, wstate, dict(wall_torque=wall_torque, F=F)
+
+
+def _clump_members(cl, x, v):
+    """Members' positions and velocities from their clump (rigid translation)."""
+    mem = cl.member >= 0
+    k = jnp.maximum(cl.member, 0)
+    x = jnp.where(mem[:, None], cl.point[k] + cl.offset, x)
+    v = jnp.where(mem[:, None], cl.velocity[k], v)
+    return x, v
+
+
+def _clump_reaction(cl, F):
+    """Resultant contact force on each clump (K, dim)."""
+    mem = cl.member >= 0
+    return jax.ops.segment_sum(jnp.where(mem[:, None], F, 0.0), jnp.where(mem, cl.member, cl.n),
+                               num_segments=cl.n + 1)[:-1]
 
 
 def _quat_step(q, w, dt):
@@ -130,17 +149,22 @@ def step(model, params, state: SimState) -> SimState:
     q = P.q
     if model.orientation and q is not None:
         q = _quat_step(q, w_half, dt)
+    y = dt - state.t_err  # Kahan summation of the clock
+    t_new = state.t + y
+    clumps = state.clumps
+    if clumps is not None:
+        clumps = drivers.first_half(clumps, t_new, dt)
+        x, v_half = _clump_members(clumps, x, v_half)
     x = model.space.wrap(x)
     walls = state.walls
     if model.n_walls:
-        walls = dataclasses.replace(walls, point=walls.point + walls.velocity * dt)
+        walls = drivers.first_half(walls, t_new, dt)
     nbrs, pstate, rebuilt, released = neighbor.update(model, state.nbrs, x, state.pair,
                                                       state.since_rebuild, P.radius)
-    # forces at t+dt see the orientations q(t+dt) (solid joints; nothing else reads q)
-    st = dataclasses.replace(state, particles=dataclasses.replace(P, q=q), nbrs=nbrs,
-                             pair=pstate, walls=walls)
-    a, dw, pair_out, new_pstate, wall_force, wstate = accelerations(model, params, st, x, v_half,
-                                                                    w_half)
+    st = dataclasses.replace(state, nbrs=nbrs, pair=pstate, walls=walls,
+                             particles=dataclasses.replace(P, q=q))
+    a, dw, pair_out, new_pstate, wall_force, wstate, extra = accelerations(model, params, st, x,
+                                                                           v_half, w_half)
     lstate = state.liquid
     if model.liquid is not None:
         lm = model.liquid
@@ -151,16 +175,23 @@ def step(model, params, state: SimState) -> SimState:
     pstate = new_pstate
     v = v_half + 0.5 * a * dt
     w = w_half + 0.5 * dw * dt
+    if model.n_walls:
+        walls = drivers.second_half(walls, wall_force, params.gravity, t_new, dt)
+    clump_force = state.clump_force
+    if clumps is not None:
+        clump_force = _clump_reaction(clumps, extra["F"])
+        clumps = drivers.second_half(clumps, clump_force, params.gravity, t_new, dt)
+        _, v = _clump_members(clumps, x, v)
     finite = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(v))
     bad = jnp.where((state.bad_step < 0) & ~finite, state.step, state.bad_step)
     P = dataclasses.replace(P, x=x, v=v, w=w, a=a, dw=dw, q=q)
-    y = dt - state.t_err  # Kahan summation of the clock
-    t = state.t + y
+    t = t_new
     return SimState(
         particles=P, walls=walls, nbrs=nbrs, pair=pstate, wall_pair=wstate, pair_out=pair_out,
         wall_force=wall_force, t=t, t_err=(t - state.t) - y, step=state.step + 1,
         since_rebuild=jnp.where(rebuilt, 0, state.since_rebuild + 1),
         n_rebuilds=state.n_rebuilds + rebuilt.astype(jnp.int32), bad_step=bad, liquid=lstate,
+        wall_torque=extra["wall_torque"], clumps=clumps, clump_force=clump_force,
     )
 
 
@@ -210,8 +241,11 @@ def run_frames(model, params, state, n_frames, max_frames, steps_per_frame, obse
     return jax.lax.fori_loop(0, n_frames, frame, (state, buf))
 
 
-def init_state(model, params, particles, walls, capacity_multiplier=None) -> SimState:
-    """Allocate the neighbour list, zero the pair state and compute a(0), ω̇(0)."""
+def init_state(model, params, particles, walls, capacity_multiplier=None,
+               clumps=None) -> SimState:
+    """Allocate the neighbour list, zero the pair state and compute a(0), ω̇(0).
+
+    clumps: optional :class:`~dem_jax.state.Clumps` (see :func:`dem_jax.make_clumps`)."""
     if particles.dim != model.dim:
         raise ValueError(f"particles are {particles.dim}D but the model's space is {model.dim}D")
     if walls.n != model.n_walls:
@@ -239,7 +273,15 @@ def init_state(model, params, particles, walls, capacity_multiplier=None) -> Sim
         step=jnp.zeros((), jnp.int32), since_rebuild=jnp.zeros((), jnp.int32),
         n_rebuilds=jnp.zeros((), jnp.int32), bad_step=jnp.full((), -1, jnp.int32),
         liquid={} if model.liquid is None else liquid.init_liquid_state(N, dtype),
+        wall_torque=jnp.zeros((W, 3 if model.dim == 3 else 1), dtype),
     )
+    if W:
+        state = dataclasses.replace(state, walls=drivers.default_masses(walls, particles))
+    if clumps is not None:
+        if clumps.member.shape[0] != N:
+            raise ValueError(f"clumps.member has {clumps.member.shape[0]} entries for {N} grains")
+        state = dataclasses.replace(state, clumps=clumps,
+                                    clump_force=jnp.zeros((clumps.n, model.dim), dtype))
     return refresh_accelerations(model, params, state)
 
 
@@ -247,6 +289,14 @@ def init_state(model, params, particles, walls, capacity_multiplier=None) -> Sim
 def refresh_accelerations(model, params, state):
     """Recompute a, ω̇ (and pair outputs) at the current positions without moving."""
     P = state.particles
-    a, dw, pair_out, _, wall_force, _ = accelerations(model, params, state, P.x, P.v, P.w)
+    a, dw, pair_out, _, wall_force, _, extra = accelerations(model, params, state, P.x, P.v, P.w)
     P = dataclasses.replace(P, a=a, dw=dw)
-    return dataclasses.replace(state, particles=P, pair_out=pair_out, wall_force=wall_force)
+    walls, clumps, clump_force = state.walls, state.clumps, state.clump_force
+    if model.n_walls:
+        walls = drivers.with_acceleration(walls, wall_force, params.gravity, state.t)
+    if clumps is not None:
+        clump_force = _clump_reaction(clumps, extra["F"])
+        clumps = drivers.with_acceleration(clumps, clump_force, params.gravity, state.t)
+    return dataclasses.replace(state, particles=P, pair_out=pair_out, wall_force=wall_force,
+                               wall_torque=extra["wall_torque"], walls=walls, clumps=clumps,
+                               clump_force=clump_force)

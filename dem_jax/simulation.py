@@ -37,6 +37,10 @@ FIELDS = {
     "t": lambda s: s.t,
     "wall_force": lambda s: s.wall_force,
     "wall_point": lambda s: s.walls.point,
+    "wall_velocity": lambda s: s.walls.velocity,
+    "wall_torque": lambda s: s.wall_torque,
+    "clump_point": lambda s: None if s.clumps is None else s.clumps.point,
+    "clump_force": lambda s: s.clump_force,
     "pair_idx": lambda s: s.nbrs.idx,
     "pair_force": lambda s: s.pair_out["force"],
     "pair_F_n": lambda s: s.pair_out["F_n"],
@@ -116,14 +120,15 @@ class Simulation:
                mass_factor=1.0, dt_fraction=0.05, dt_warn_fraction=0.1, v_max=1.0,
                capacity_multiplier=1.5, liquid=None, liquid_volume=None, water_content=None,
                bridge_density=1.0, seed=0, wet=None, bridge_temperature=0.0,
-               max_bridge_volume=None):
+               max_bridge_volume=None, clumps=None):
         """Build a simulation from particles, laws, parameter tables and walls.
 
         species / wall_params: parameter tables (see :func:`dem_jax.params.make_params`).
         dt [s]: default ``dt_fraction`` × Δt_c; a warning is issued when dt exceeds
         ``dt_warn_fraction`` × Δt_c. gravity: default (0, −9.81[, 0]) m/s² (Y vertical).
         space: default a free domain bounding the grains and walls. skin: default 0.1 × the
-        largest diameter. n_regen: optional forced rebuild period (steps).
+        largest diameter. n_regen: optional forced rebuild period (steps). clumps: rigid
+        clumps of grains (:func:`dem_jax.make_clumps`).
 
         Wet samples (§3.1): ``liquid`` a :class:`~dem_jax.liquid.Liquid` model with
         ``laws.cohesion == 'capillary_liquid'``, and exactly one of ``liquid_volume`` V_ℓ
@@ -185,7 +190,7 @@ class Simulation:
             raise ValueError(f"dt must be > 0 (s), got {dt}")
         check_time_step(float(dt), dt_c, dt_warn_fraction)
         params = dataclasses.replace(params, dt=jnp.asarray(float(dt), particles.x.dtype))
-        state = init_state(model, params, particles, walls)
+        state = init_state(model, params, particles, walls, clumps=clumps)
         if liquid is None:
             return cls(model, params, state)
         from . import liquid as dliq
@@ -197,8 +202,8 @@ class Simulation:
             V_big = 2.0 * float(np.max(np.asarray(state.pair["V"]), initial=0.0))
             if V_big > V_range:  # widen the list to the bridges actually present
                 model = build(V_big)
-                state = dliq.distribute(model, init_state(model, params, particles, walls),
-                                        V_total, **wetting)
+                state = dliq.distribute(model, init_state(model, params, particles, walls,
+                                                          clumps=clumps), V_total, **wetting)
         sim = cls(model, params, state)
         sim.liquid_volume = V_total
         return sim

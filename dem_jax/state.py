@@ -46,20 +46,160 @@ class Particles:
         return self.x.shape[1]
 
 
+WALL_KINDS = ("plane", "cylinder", "shear_box", "segment")
+POSITION_DRIVERS = ("fixed", "velocity", "cyclic", "after")
+FORCE_DRIVERS = ("force", "ramp")
+DRIVERS = POSITION_DRIVERS + FORCE_DRIVERS
+
+
 @_register
 @dataclasses.dataclass
-class PlaneWalls:
-    """W plane walls (lines in 2D). point (W, dim) [m] a point of the plane, normal (W, dim)
-    unit normal pointing to the side of the grains, velocity (W, dim) prescribed [m/s].
+class Walls:
+    """W rigid walls (thesis §2.3.5.1): frictional contact with the grains only.
+
+    Geometry (per wall; the meaning of the arrays depends on its ``kind``, see
+    :mod:`dem_jax.walls`): point (W, dim) [m] the reference point, which moves with the
+    wall; normal (W, dim) a unit vector (plane normal towards the grains, cylinder axis, ...);
+    edge (W, dim) [m] a second vector (segment: end − start); size (W, 4) scalar shape
+    parameters [m] (radii, heights; unused entries 0).
+    Motion (per wall and per translation axis, walls never rotate): ``drivers[w][a]`` is the
+    static kind of axis a of wall w — position functions 'fixed', 'velocity' (constant
+    ``velocity``), 'cyclic' (x = x0 + A cos(ωt + φ) − A cos φ, table 2.3), 'after' (fixed
+    until t0, then constant velocity), or force functions 'force' (constant F) and 'ramp'
+    (F = min(R t, F_max), table 2.4) under which the wall of ``mass`` [kg] moves with the
+    grains' reaction, the applied force and its weight. drive (W, dim, 3): the driver's
+    values per axis — velocity: unused (``velocity`` is used); cyclic: (A [m], ω [rad/s],
+    φ [rad]); after: (v [m/s], t0 [s], –); force: (F [N], –, –); ramp: (R [N/s], F_max [N], –).
+    origin (W, dim): reference point at t = 0 (position drivers); accel (W, dim) [m/s²].
+    kinds, drivers: static (part of the compiled trace); only the kinds present in a scene
+    appear in its trace.
     """
 
     point: jax.Array
     normal: jax.Array
     velocity: jax.Array
+    edge: Any = None
+    size: Any = None
+    origin: Any = None
+    accel: Any = None
+    drive: Any = None
+    mass: Any = None
+    kinds: tuple = dataclasses.field(default=(), metadata=dict(static=True))
+    drivers: tuple = dataclasses.field(default=(), metadata=dict(static=True))
+
+    def __post_init__(self):
+        # Fill the optional fields when a user builds Walls(point, normal, velocity). Pytree
+        # unflattening passes every field, so this is skipped there (leaves may be tracers
+        # or placeholders).
+        opt = (self.edge, self.size, self.origin, self.accel, self.drive, self.mass)
+        if all(o is not None for o in opt) or not hasattr(self.point, "shape"):
+            return
+        W, d = self.point.shape
+        dt = self.point.dtype
+        self.edge = jnp.zeros((W, d), dt) if self.edge is None else self.edge
+        self.size = jnp.zeros((W, 4), dt) if self.size is None else self.size
+        self.origin = self.point if self.origin is None else self.origin
+        self.accel = jnp.zeros((W, d), dt) if self.accel is None else self.accel
+        self.drive = jnp.zeros((W, d, 3), dt) if self.drive is None else self.drive
+        self.mass = jnp.zeros((W,), dt) if self.mass is None else self.mass  # 0: automatic
+        if not self.kinds:
+            self.kinds = ("plane",) * W
+        if not self.drivers:
+            self.drivers = (("velocity",) * d,) * W
+        if len(self.kinds) != W or len(self.drivers) != W:
+            raise ValueError(f"walls: {W} walls but {len(self.kinds)} kinds and "
+                             f"{len(self.drivers)} driver entries")
+        for k in self.kinds:
+            if k not in WALL_KINDS:
+                raise ValueError(f"unknown wall kind {k!r}; accepted: {list(WALL_KINDS)}")
+        for dr in self.drivers:
+            if len(dr) != d or any(a not in DRIVERS for a in dr):
+                raise ValueError(f"wall drivers must give one of {list(DRIVERS)} per axis "
+                                 f"({d} axes), got {dr!r}")
 
     @property
     def n(self) -> int:
         return self.point.shape[0]
+
+    @property
+    def dim(self) -> int:
+        return self.point.shape[1]
+
+    def __add__(self, other):
+        """Concatenate two wall sets (kinds and drivers follow)."""
+        if not isinstance(other, Walls):
+            return NotImplemented
+        cat = lambda a, b: jnp.concatenate([jnp.asarray(a), jnp.asarray(b)])
+        return Walls(cat(self.point, other.point), cat(self.normal, other.normal),
+                     cat(self.velocity, other.velocity), cat(self.edge, other.edge),
+                     cat(self.size, other.size), cat(self.origin, other.origin),
+                     cat(self.accel, other.accel), cat(self.drive, other.drive),
+                     cat(self.mass, other.mass), self.kinds + other.kinds,
+                     self.drivers + other.drivers)
+
+
+PlaneWalls = Walls  # the name of the first release (plane walls only)
+
+
+@_register
+@dataclasses.dataclass
+class Clumps:
+    """K rigid clumps of grains, each moving as one driven body (translation only: a clump
+    does not rotate), e.g. the track shoe of fig. 4.24.
+
+    point (K, dim) [m] reference point (the members' centre of mass at creation), velocity,
+    accel, origin, drive (K, dim, 3), mass (K,) [kg] and ``drivers`` (static) as for
+    :class:`Walls`; member (N,) int32: the clump of each grain (−1: none); offset (N, dim)
+    [m]: member position relative to its clump's point. Members are blocked grains whose
+    position and velocity follow the clump.
+    """
+
+    point: jax.Array
+    velocity: jax.Array
+    origin: jax.Array
+    accel: jax.Array
+    drive: jax.Array
+    mass: jax.Array
+    member: jax.Array
+    offset: jax.Array
+    drivers: tuple = dataclasses.field(default=(), metadata=dict(static=True))
+
+    @property
+    def n(self) -> int:
+        return self.point.shape[0]
+
+
+def make_clumps(particles, groups, dtype=None):
+    """Group grains into rigid clumps. ``groups``: a list of K index arrays (disjoint).
+    Returns (particles with the members blocked, :class:`Clumps` with every axis
+    'velocity'-driven at velocity 0; set drivers with :func:`dem_jax.drivers.drive`)."""
+    N, d = particles.x.shape
+    dtype = dtype or particles.x.dtype
+    member = np.full(N, -1, np.int32)
+    x = np.asarray(particles.x, float)
+    m = np.asarray(particles.mass, float)
+    pts, mass = [], []
+    for k, g in enumerate(groups):
+        g = np.atleast_1d(np.asarray(g, int))
+        if g.size == 0 or g.min() < 0 or g.max() >= N:
+            raise ValueError(f"clump {k}: grain indices must be in [0, {N}), got {g.tolist()[:10]}")
+        if np.any(member[g] >= 0):
+            raise ValueError(f"clump {k} shares grains with another clump")
+        member[g] = k
+        mass.append(m[g].sum())
+        pts.append((m[g, None] * x[g]).sum(0) / m[g].sum())
+    K = len(groups)
+    if K == 0:
+        raise ValueError("groups must hold at least one clump")
+    pts = np.array(pts)
+    offset = np.where(member[:, None] >= 0, x - pts[np.maximum(member, 0)], 0.0)
+    f = lambda a: jnp.asarray(a, dtype)
+    cl = Clumps(point=f(pts), velocity=f(np.zeros((K, d))), origin=f(pts),
+                accel=f(np.zeros((K, d))), drive=f(np.zeros((K, d, 3))), mass=f(mass),
+                member=jnp.asarray(member), offset=f(offset), drivers=(("velocity",) * d,) * K)
+    P = dataclasses.replace(particles, blocked=jnp.asarray(np.asarray(particles.blocked) | (member >= 0)),
+                            v=jnp.where(jnp.asarray(member >= 0)[:, None], 0.0, particles.v))
+    return P, cl
 
 
 @_register
@@ -75,7 +215,10 @@ class SimState:
     runs of millions of steps keep an exact clock); step; since_rebuild; n_rebuilds;
     bad_step: first step at which a non-finite value appeared (−1: none);
     liquid: per-grain liquid state of the model's liquid model ({} when dry): ``reserve``
-    (N,) [m³] and ``discarded`` [m³] (see :mod:`dem_jax.liquid`).
+    (N,) [m³] and ``discarded`` [m³] (see :mod:`dem_jax.liquid`); wall_torque (W, 3 or 1):
+    moment of the grains' forces on each wall about its reference point [N·m];
+    clumps: :class:`Clumps` or None; clump_force (K, dim): resultant force of the grains
+    (and walls) on each clump [N].
     """
 
     particles: Particles
@@ -92,6 +235,9 @@ class SimState:
     n_rebuilds: jax.Array
     bad_step: jax.Array
     liquid: dict = dataclasses.field(default_factory=dict)
+    wall_torque: Any = None
+    clumps: Any = None
+    clump_force: Any = None
 
 
 def _as(a, dtype, shape, name):

@@ -12,7 +12,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .laws.geometry import vdot, wall_geometry
+from .laws.geometry import cross_rf, vdot, wall_geometry
 from .params import wall_params
 
 
@@ -51,4 +51,9 @@ def wall_forces(model, params, P, walls, m_in, v, w, wall_state):
     out, new_state = jax.lax.optimization_barrier((out, new_state))
     F = jnp.sum(out["force"], axis=1)
     T = jnp.sum(out["torque_i"], axis=1) if laws.has_torque else None
-    return F, T, -jnp.sum(out["force"], axis=0), new_state
+    # reaction of the grains on each wall: force, and moment about the wall's reference
+    # point of the forces applied at the contact points x_i − R_i n
+    f_w = -out["force"]                                       # (N, W, dim) on the walls
+    arm = P.x[:, None, :] - P.radius[:, None, None] * g["n"] - walls.point[None, :, :]
+    torque_w = jnp.sum(cross_rf(arm, f_w), axis=0)
+    return F, T, jnp.sum(f_w, axis=0), new_state, torque_w
