@@ -24,6 +24,8 @@ from .space import Space, free, mono_periodic, periodic
 from .state import (Clumps, Particles, PlaneWalls, SimState, Walls, box_walls, make_clumps,
                     make_particles, no_walls, plane_walls)
 from .timestep import check_time_step, contact_duration, critical_time_step, hertz_contact_duration
+from . import walls
+from .walls import cylinder_wall, polyline, segments, shear_box_half
 
 __version__ = "0.1.0"
 
@@ -35,4 +37,5 @@ __all__ = [
     "PlaneWalls", "SimState", "box_walls", "make_particles", "no_walls", "plane_walls",
     "check_time_step", "contact_duration", "critical_time_step", "hertz_contact_duration",
     "joints", "create_joints",
+    "walls", "cylinder_wall", "shear_box_half", "segments", "polyline",
 ]
