@@ -148,7 +148,8 @@ class Simulation:
         skin = 0.2 * R_max if skin is None else float(skin)
         if space is None:
             x = np.asarray(particles.x)
-            pts = np.concatenate([x, np.asarray(walls.point)]) if walls.n else x
+            wp = np.asarray(walls.point)
+            pts = np.concatenate([x, wp, wp + np.asarray(walls.edge)]) if walls.n else x
             lo, hi = pts.min(0) - 2 * R_max, pts.max(0) + 2 * R_max
             space = free(tuple(lo), tuple(hi))
         if gravity is None:
