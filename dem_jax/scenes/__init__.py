@@ -7,7 +7,7 @@ them with ``python -m`` does not import it twice.
 
 import importlib
 
-__all__ = ["capillary", "deposit", "impact", "wet"]
+__all__ = ["capillary", "deposit", "impact", "janssen", "wet"]
 
 
 def __getattr__(name):
