@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test impact clean
+.PHONY: demo test impact bench clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -19,6 +19,11 @@ test: $(VENV)/.installed
 
 impact: $(VENV)/.installed
 	$(BIN)/dem-jax impact out/impact
+
+# benchmarks (never part of `make test`): `make bench BENCH_ARGS="--quick"` for a smoke run,
+# `--peers` to run LAMMPS/YADE side by side, `--only NAME ...` for some sections
+bench: $(VENV)/.installed
+	$(BIN)/python benchmarks/run_all.py --out out/bench $(BENCH_ARGS)
 
 clean:
 	rm -rf out
