@@ -241,6 +241,24 @@ def run_frames(model, params, state, n_frames, max_frames, steps_per_frame, obse
     return jax.lax.fori_loop(0, n_frames, frame, (state, buf))
 
 
+def _check_coincident(model, P, nbrs):
+    """Coincident centres leave the contact normal undefined: refuse them at set-up."""
+    idx = np.asarray(nbrs.idx)
+    N = P.n
+    ok = idx[0] < N
+    i, j = idx[0][ok], idx[1][ok]
+    if not len(i):
+        return
+    x, R = np.asarray(P.x, float), np.asarray(P.radius, float)
+    d = np.asarray(model.space.displacement(x[i], x[j]))
+    dist = np.linalg.norm(d, axis=1)
+    bad = dist <= 1e-9 * (R[i] + R[j])
+    if np.any(bad):
+        pairs = np.stack([i[bad], j[bad]], 1)[:10].tolist()
+        raise ValueError(f"particles with coincident centres (distance <= 1e-9 (R_i + R_j)): "
+                         f"{pairs}; the contact normal is undefined — move them apart")
+
+
 def init_state(model, params, particles, walls, capacity_multiplier=None,
                clumps=None) -> SimState:
     """Allocate the neighbour list, zero the pair state and compute a(0), ω̇(0).
@@ -260,6 +278,7 @@ def init_state(model, params, particles, walls, capacity_multiplier=None,
                              f"{n_species - 1} is used")
     dtype = particles.x.dtype
     nbrs = neighbor.allocate(model, particles.x, capacity_multiplier)
+    _check_coincident(model, particles, nbrs)
     C = nbrs.idx.shape[1]
     spec = model.laws.state_spec(model.dim)
     N, W = particles.n, walls.n

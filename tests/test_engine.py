@@ -347,3 +347,10 @@ def test_unused_physics_is_absent_from_the_trace():
         jaxpr = jax.make_jaxpr(lambda p, s: dj.step(sim.model, p, s))(sim.params, sim.state)
         sizes[name] = _n_eqns(jaxpr.jaxpr)
     assert sizes["bare"] < sizes["damped"] < sizes["friction"] < sizes["rolling"]
+
+
+def test_coincident_centres_are_refused_at_set_up():
+    x = np.array([[0.0, 0.0, 0.0], [2e-3, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    P = dj.make_particles(x, 5e-4, density=2500.0)
+    with pytest.raises(ValueError, match=r"coincident centres.*\[\[0, 2\]\]"):
+        dj.Simulation.create(P, dj.InteractionModel(), dict(K_n=1e3, alpha_n=0.1))
