@@ -13,6 +13,6 @@ def test_base_force_saturates_with_filling_height():
     assert high["height"] > 3 * low["height"]
     r_low, r_high = low["base"] / low["weight"], high["base"] / high["weight"]
     assert r_low > 0.8  # a shallow filling weighs nearly fully on the base
-    assert r_high < 0.8 * r_low  # the tube wall carries a growing share
+    assert r_high < 0.6 * r_low  # the tube wall carries a growing share
     marginal = (high["base"] - low["base"]) / (high["weight"] - low["weight"])
-    assert marginal < 0.75  # the base force grows more slowly than the weight poured
+    assert marginal < 0.5  # the base force grows more slowly than the weight poured

@@ -22,7 +22,7 @@ from ..state import make_particles, plane_walls
 from ..walls import cylinder_wall
 
 
-def fill(n, radius=2.5e-3, d_min=0.9e-3, d_max=1.1e-3, mu=0.5, mu_wall=0.5, K_n=1e3,
+def fill(n, radius=2e-3, d_min=0.9e-3, d_max=1.1e-3, mu=0.5, mu_wall=0.8, K_n=1e3,
          density=2500.0, seed=0, progress=False):
     """Deposit ``n`` grains in a tube of ``radius`` [m]; returns dict(n, weight [N],
     base [N]: the force on the floor, height [m]: top of the column, ke_ratio)."""
