@@ -26,6 +26,7 @@ from .state import (Clumps, Particles, PlaneWalls, SimState, Walls, box_walls, m
 from .timestep import check_time_step, contact_duration, critical_time_step, hertz_contact_duration
 from . import walls
 from .walls import cylinder_wall, polyline, segments, shear_box_half
+from . import prepare
 
 __version__ = "0.1.0"
 
@@ -38,4 +39,5 @@ __all__ = [
     "check_time_step", "contact_duration", "critical_time_step", "hertz_contact_duration",
     "joints", "create_joints",
     "walls", "cylinder_wall", "shear_box_half", "segments", "polyline",
+    "prepare",
 ]

@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from .. import analysis
+from .. import analysis, prepare
 from ..laws.damping import alpha_from_restitution
 from ..laws.model import Damping, InteractionModel
 from ..simulation import Simulation
@@ -66,43 +66,32 @@ def deposit(n=3000, d_min=0.8e-3, d_max=1.2e-3, density=2500.0, K_n=1e3, restitu
     sim = Simulation.create(P, laws=laws, species=species, walls=box_walls(lo, hi), dt=dt,
                            dt_fraction=dt_fraction)
     dt = float(sim.params.dt)
-    m_bar = float(np.mean(np.asarray(sim.state.particles.mass)))
-    ke_ref = ke_tol * m_bar * 9.81 * (d_min + d_max) / 2
-    n_max = int(np.ceil(max_time / dt / check_every)) * check_every
     h5 = None
     if out:
         os.makedirs(out, exist_ok=True)
         h5 = os.path.join(out, "deposit.h5")
     t0 = time.perf_counter()
-    done, frames = 0, []
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-        bar = tqdm(total=n_max, unit="step", desc=f"deposit N={n}")
+    frames = []
     writer = None
     if h5:
         from ..io import TrajectoryWriter
         writer = TrajectoryWriter(h5, attrs=dict(dt=dt, n=n, K_n=K_n, mu=mu, scene="deposit"),
                                   static=dict(radius=R, mass=np.asarray(P.mass)))
+
+    def on_frame(frame):
+        frames.append(frame)
+        if writer is not None:
+            writer.append(frame)
+
     try:
-        while done < n_max:
-            r = sim.run(check_every, every=check_every, fields=("t", "x", "v", "wall_force"),
-                        progress=False)
-            done += check_every
-            frames.append({k: v[-1] for k, v in r.items()})
-            if writer is not None:
-                writer.append(frames[-1])
-            ke = analysis.kinetic_energy(sim.state) / n
-            if bar is not None:
-                bar.update(check_every)
-                bar.set_postfix(ke_ratio=f"{ke / ke_ref:.2g}")
-            if ke < ke_ref and done * dt > 0.02:
-                break
+        res = prepare.deposit(sim, ke_tol=ke_tol, max_time=max_time, min_time=0.02,
+                              check_every=check_every, d_mean=(d_min + d_max) / 2,
+                              fields=("t", "x", "v", "wall_force"), on_frame=on_frame,
+                              progress=progress, desc=f"deposit N={n}")
     finally:
-        if bar is not None:
-            bar.close()
         if writer is not None:
             writer.close()
+    done = res["steps"]
     wall_s = time.perf_counter() - t0
     xs = np.asarray(sim.state.particles.x)
     phi = analysis.bed_compacity(xs, R, lo, hi)
