@@ -198,15 +198,18 @@ def load_pytree(path, like):
     """
     leaves, treedef = jax.tree_util.tree_flatten_with_path(like)
     with h5py.File(os.fspath(path), "r") as f:
-        saved_def = _decode(f.attrs.get("treedef", ""))
-        if saved_def != str(treedef):
-            raise ValueError("pytree structure mismatch:\n"
-                             f"  checkpoint: {saved_def}\n  template:   {treedef}")
+        # The structure is checked by leaf key paths and shapes, not by the treedef string:
+        # static fields (e.g. jax-md's cell-list closure) print with process-specific
+        # addresses, and the template supplies them.
         names = [_leaf_name(kp) for kp, _ in leaves]
         if set(names) != set(f.keys()):
             raise ValueError("pytree structure mismatch: checkpoint leaves "
                              f"{sorted(f.keys())} != template leaves {sorted(names)}")
         values = [f[name][()] for name in names]
+        for name, (_, leaf), v in zip(names, leaves, values):
+            if tuple(np.shape(leaf)) != tuple(np.shape(v)):
+                raise ValueError(f"pytree structure mismatch: leaf {name} has shape "
+                                 f"{np.shape(v)} in the checkpoint, {np.shape(leaf)} in the template")
     if not jax.config.jax_enable_x64 and any(np.dtype(v.dtype).itemsize == 8 for v in values):
         warnings.warn("checkpoint has 64-bit leaves but jax_enable_x64 is off; "
                       "they are downcast to 32 bit", stacklevel=2)

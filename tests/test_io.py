@@ -155,3 +155,30 @@ def test_write_vtu_single(tmp_path):
     assert 'NumberOfPoints="4"' in header
     with pytest.raises(ValueError):
         dio.write_vtu(tmp_path / "bad", np.zeros((4, 4)), 0.02)
+
+
+def test_checkpoint_reloads_in_a_new_process(tmp_path):
+    # the treedef holds jax-md closures printed with process-specific addresses: the
+    # structure is checked by leaf paths and shapes, so another process can resume
+    import subprocess
+    import sys
+    script = tmp_path / "ck.py"
+    script.write_text(f'''
+import sys, numpy as np, jax
+jax.config.update("jax_enable_x64", True)
+import dem_jax as dj
+x = np.array([[0.0, 1e-3, 0.0], [1.2e-3, 1e-3, 0.0], [0.6e-3, 2.2e-3, 0.0]])
+P = dj.make_particles(x, 5e-4, density=2500.0)
+sim = dj.Simulation.create(P, dj.InteractionModel("linear", dj.Damping(), tangential="spring_slider"),
+    dict(K_n=1e3, alpha_n=0.2, mu=0.3, K_t=300.0), walls=dj.box_walls([-2e-3, 0, -2e-3], [3e-3, 5e-3, 2e-3]))
+d = {str(tmp_path)!r}
+if sys.argv[1] == "save":
+    sim.run(100, progress=False); sim.save(d + "/ck.h5"); sim.run(100, progress=False)
+    np.save(d + "/x.npy", np.asarray(sim.state.particles.x))
+else:
+    sim.load(d + "/ck.h5"); sim.run(100, progress=False)
+    assert np.array_equal(np.asarray(sim.state.particles.x), np.load(d + "/x.npy"))
+''')
+    for mode in ("save", "load"):
+        r = subprocess.run([sys.executable, str(script), mode], capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr[-2000:]
