@@ -309,3 +309,23 @@ def timed_run(sim, steps, chunk):
 
 def median(v):
     return float(np.median(np.asarray(v, float))) if len(v) else float("nan")
+
+
+# -- plots ----------------------------------------------------------------------------------------
+def pyplot():
+    """matplotlib.pyplot with the non-interactive Agg backend."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def save_figure(fig, out_dir, name):
+    """Lay out, write ``out_dir/name`` (120 dpi), close; returns the path."""
+    import matplotlib.pyplot as plt
+    from pathlib import Path
+    fig.tight_layout()
+    p = Path(out_dir) / name
+    fig.savefig(p, dpi=120)
+    plt.close(fig)
+    return p

@@ -21,7 +21,6 @@ loads: its setting is reported in the machine description (XLA_FLAGS) and should
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -98,9 +97,7 @@ def run(quick: bool, *, out="out/bench", log=print, **_) -> list[dict]:
 
 
 def plot(rows, out_dir):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = bc.pyplot()
     rs = [r for r in rows if "compile_s" in r]
     if not rs:
         return []
@@ -114,8 +111,5 @@ def plot(rows, out_dir):
     ax.set_title("First sim.run minus second identical run")
     ax.legend(fontsize=8)
     ax.grid(True, which="both", alpha=0.3)
-    fig.tight_layout()
-    p = Path(out_dir) / "compile_time.png"
-    fig.savefig(p, dpi=120)
-    plt.close(fig)
+    p = bc.save_figure(fig, out_dir, "compile_time.png")
     return [p]

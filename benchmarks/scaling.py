@@ -23,7 +23,6 @@ chunk), status.
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -128,9 +127,7 @@ def run(quick: bool, *, out="out/bench", log=print, max_n=None, **_) -> list[dic
 
 
 def plot(rows, out_dir):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = bc.pyplot()
     rs = [r for r in rows if r.get("status") == "ok"]
     if not rs:
         return []
@@ -153,8 +150,5 @@ def plot(rows, out_dir):
     for ax in axes:
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)
-    fig.tight_layout()
-    p = Path(out_dir) / "scaling.png"
-    fig.savefig(p, dpi=120)
-    plt.close(fig)
+    p = bc.save_figure(fig, out_dir, "scaling.png")
     return [p]

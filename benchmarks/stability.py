@@ -611,10 +611,7 @@ def run(quick: bool, *, out="out/bench", log=print, **_) -> list[dict]:
 
 
 def plot(rows, out_dir):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from pathlib import Path
+    plt = bc.pyplot()
     paths = []
     ed = [r for r in rows if r.get("test") == "energy_drift" and r.get("_series")]
     dm = [r for r in rows if r.get("test") == "dt_max" and r.get("_series")]
@@ -642,9 +639,6 @@ def plot(rows, out_dir):
     axes[1].set_title("Column of 10 grains: bisection trials (dotted: 2/ω_max)")
     axes[1].legend(fontsize=7)
     axes[1].grid(True, which="both", alpha=0.3)
-    fig.tight_layout()
-    p = Path(out_dir) / "stability.png"
-    fig.savefig(p, dpi=120)
-    plt.close(fig)
+    p = bc.save_figure(fig, out_dir, "stability.png")
     paths.append(p)
     return paths

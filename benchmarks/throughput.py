@@ -231,9 +231,7 @@ def run(quick: bool, *, out="out/bench", peers=False, log=print, **_) -> list[di
 
 def plot(rows, out_dir):
     """Bar chart of particle-steps/s per N and engine/precision/cores (log scale)."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = bc.pyplot()
     rs = [r for r in rows if r.get("case") == "peer_scene" and "particle_steps_per_s" in r]
     if not rs:
         return []
@@ -254,8 +252,5 @@ def plot(rows, out_dir):
     ax.set_title("Peer scene throughput (settled bed, 5 walls, dt = 1e-6 s)")
     ax.legend(fontsize=7, ncol=2)
     ax.grid(True, axis="y", which="both", alpha=0.3)
-    fig.tight_layout()
-    path = Path(out_dir) / "throughput.png"
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    path = bc.save_figure(fig, out_dir, "throughput.png")
     return [path]

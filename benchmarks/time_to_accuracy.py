@@ -235,9 +235,7 @@ def run(quick: bool, *, out="out/bench", log=print, target=TARGET, **_) -> list[
 
 
 def plot(rows, out_dir):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = bc.pyplot()
     import matplotlib.ticker  # noqa: F401
     scenes = [s for s in ("wall_impact", "hertz_pair", "settled_bed")
               if any(r.get("scene") == s and "wall_s" in r and r.get("case") != "best" for r in rows)]
@@ -265,8 +263,5 @@ def plot(rows, out_dir):
                      fontsize=9)
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)
-    fig.tight_layout()
-    p = Path(out_dir) / "time_to_accuracy.png"
-    fig.savefig(p, dpi=120)
-    plt.close(fig)
+    p = bc.save_figure(fig, out_dir, "time_to_accuracy.png")
     return [p]

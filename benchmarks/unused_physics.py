@@ -101,9 +101,7 @@ def run(quick: bool, *, out="out/bench", log=print, **_) -> list[dict]:
 
 
 def plot(rows, out_dir):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = bc.pyplot()
     rs = [r for r in rows if "ratio_to_absent" in r]
     if not rs:
         return []
@@ -118,8 +116,5 @@ def plot(rows, out_dir):
     ax.set_ylabel("M particle-steps / s")
     ax.set_title(f"Absent vs present-but-zero physics (N = {rs[0]['N']}, "
                  f"{rs[0]['precision']}, 3 alternating repeats)", fontsize=9)
-    fig.tight_layout()
-    p = Path(out_dir) / "unused_physics.png"
-    fig.savefig(p, dpi=120)
-    plt.close(fig)
+    p = bc.save_figure(fig, out_dir, "unused_physics.png")
     return [p]
