@@ -116,6 +116,9 @@ def update(model, nbrs, x, pair_state, since_rebuild, radius=None):
     def rebuild(args):
         nb, ps = args[:2]
         new = nb.update(xs)
+        # jax-md may return the reference in another precision (float32 grains under x64)
+        new = dataclasses.replace(new, reference_position=new.reference_position.astype(
+            nb.reference_position.dtype))
         out = (new, history.remap(nb.idx, new.idx, ps, N))
         if wet:
             from .liquid import released_by_drop

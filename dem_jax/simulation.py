@@ -14,13 +14,15 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import os
+import warnings
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from . import io as dio
-from . import neighbor
+from . import native, neighbor
 from .integrate import init_state, run_frames
 from .laws.model import InteractionModel
 from .model import Model
@@ -101,6 +103,10 @@ def interaction_range(laws, species, bridge_volume=None, R_max=None) -> float:
     return max(r_n, mx("D_form"), mx("D_rupt"))
 
 
+ENGINES = ("auto", "jax", "native")
+_WARNED = []
+
+
 class Simulation:
     """A run: static :class:`Model`, traced :class:`Params` and the current state.
 
@@ -111,6 +117,7 @@ class Simulation:
         self.model, self.params, self.state = model, params, state
         self.capacity_multiplier = model.capacity_multiplier
         self.n_reallocations = 0
+        self.engine = os.environ.get("DEM_JAX_ENGINE", "auto")
         self.liquid_volume = None  # V_ℓ [m³] of a wet sample made by create()
 
     @classmethod
@@ -120,7 +127,7 @@ class Simulation:
                mass_factor=1.0, dt_fraction=0.05, dt_warn_fraction=0.1, v_max=1.0,
                capacity_multiplier=1.5, liquid=None, liquid_volume=None, water_content=None,
                bridge_density=1.0, seed=0, wet=None, bridge_temperature=0.0,
-               max_bridge_volume=None, clumps=None):
+               max_bridge_volume=None, clumps=None, engine=None):
         """Build a simulation from particles, laws, parameter tables and walls.
 
         species / wall_params: parameter tables (see :func:`dem_jax.params.make_params`).
@@ -128,7 +135,8 @@ class Simulation:
         ``dt_warn_fraction`` × Δt_c. gravity: default (0, −9.81[, 0]) m/s² (Y vertical).
         space: default a free domain bounding the grains and walls. skin: default 0.1 × the
         largest diameter. n_regen: optional forced rebuild period (steps). clumps: rigid
-        clumps of grains (:func:`dem_jax.make_clumps`).
+        clumps of grains (:func:`dem_jax.make_clumps`). engine: 'auto' | 'jax' | 'native'
+        (see :attr:`engine`).
 
         Wet samples (§3.1): ``liquid`` a :class:`~dem_jax.liquid.Liquid` model with
         ``laws.cohesion == 'capillary_liquid'``, and exactly one of ``liquid_volume`` V_ℓ
@@ -193,7 +201,10 @@ class Simulation:
         params = dataclasses.replace(params, dt=jnp.asarray(float(dt), particles.x.dtype))
         state = init_state(model, params, particles, walls, clumps=clumps)
         if liquid is None:
-            return cls(model, params, state)
+            sim = cls(model, params, state)
+            if engine is not None:
+                sim.engine = engine
+            return sim
         from . import liquid as dliq
         theta = float(np.max(np.asarray(params.species["theta"])))
         wetting = dict(bridge_density=bridge_density, seed=seed, temperature=bridge_temperature,
@@ -207,13 +218,51 @@ class Simulation:
                                                           clumps=clumps), V_total, **wetting)
         sim = cls(model, params, state)
         sim.liquid_volume = V_total
+        if engine is not None:
+            sim.engine = engine
         return sim
 
     # -- running ---------------------------------------------------------------------
+    @property
+    def engine(self) -> str:
+        """'auto' (default; also ``$DEM_JAX_ENGINE``): the native engine
+        (:mod:`dem_jax.native`) when it covers the scene and can be built, else the JAX
+        engine; 'jax'; 'native' (an error when it does not cover the scene)."""
+        return self._engine
+
+    @engine.setter
+    def engine(self, value):
+        if value not in ENGINES:
+            raise ValueError(f"engine must be one of {ENGINES}, got {value!r}")
+        self._engine = value
+
+    def engine_used(self) -> str:
+        """The engine :meth:`run` uses for this scene: 'native' or 'jax'."""
+        if self._engine == "jax":
+            return "jax"
+        why = native.unsupported(self.model, self.state)
+        if why is not None:
+            if self._engine == "native":
+                raise ValueError(f"engine='native' does not cover this scene ({why}); use "
+                                 "engine='jax' or 'auto'")
+            return "jax"
+        try:
+            native.load()
+        except native.NativeUnavailable as e:
+            if self._engine == "native":
+                raise
+            if not _WARNED:
+                _WARNED.append(True)
+                warnings.warn(f"native engine unavailable, using the JAX engine: {e}",
+                              RuntimeWarning, stacklevel=3)
+            return "jax"
+        return "native"
+
     def _chunk(self, state, n_frames, max_frames, every, observe):
+        frames = native.run_frames if self.engine_used() == "native" else run_frames
         while True:
-            new, obs = run_frames(self.model, self.params, state, n_frames, max_frames, every,
-                                  observe)
+            new, obs = frames(self.model, self.params, state, n_frames, max_frames, every,
+                              observe)
             if not neighbor.overflowed(new.nbrs):
                 return new, obs
             # Overflow: discard the chunk, grow the list at the chunk's start, redo it. The

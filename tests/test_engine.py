@@ -72,7 +72,7 @@ def test_remap_carries_state_by_key():
     np.testing.assert_array_equal(out["xi"][2], [0.0, 0.0, 0.0])
 
 
-def shear_setup(n_regen=None, skin=0.1 * D, capacity_multiplier=1.5, dim=3):
+def shear_setup(n_regen=None, skin=0.1 * D, capacity_multiplier=1.5, dim=3, engine="auto"):
     """A loose lattice collapsing under gravity: contacts form, slide and persist."""
     rng = np.random.default_rng(3)
     shape = (4, 3, 4)[:dim]
@@ -83,7 +83,7 @@ def shear_setup(n_regen=None, skin=0.1 * D, capacity_multiplier=1.5, dim=3):
     P = dj.make_particles(x, radius=rng.uniform(0.45, 0.5, len(x)) * D, density=2500.0, velocity=v)
     return dj.Simulation.create(P, laws=LAWS, species=SPECIES, walls=dj.box_walls(np.zeros(dim), box),
                                 dt=1e-6, skin=skin, n_regen=n_regen,
-                                capacity_multiplier=capacity_multiplier)
+                                capacity_multiplier=capacity_multiplier, engine=engine)
 
 
 def test_trajectory_independent_of_rebuild_frequency():
@@ -100,8 +100,9 @@ def test_trajectory_independent_of_rebuild_frequency():
 
 def test_overflow_is_recovered_and_physics_unchanged():
     # no spare capacity: the settling bed gains pairs, the list overflows and is re-allocated
-    a = shear_setup(capacity_multiplier=3.0)
-    b = shear_setup(capacity_multiplier=1.0)
+    # (the JAX engine's list; tests/test_native.py covers the native one)
+    a = shear_setup(capacity_multiplier=3.0, engine="jax")
+    b = shear_setup(capacity_multiplier=1.0, engine="jax")
     assert b.state.nbrs.idx.shape[1] < a.state.nbrs.idx.shape[1]
     ra = a.run(4000, every=1000, fields=("x", "w"), progress=False)
     rb = b.run(4000, every=1000, fields=("x", "w"), progress=False)

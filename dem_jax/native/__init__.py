@@ -1,0 +1,264 @@
+"""Native engine: many velocity-Verlet steps of a dry 3D scene in one compiled call.
+
+XLA:CPU runs the JAX engine's gathers, scatters and small per-pair kernels at a few
+hundred ns per particle-step, an order of magnitude behind hand-written DEM codes. For the
+scenes that need none of the JAX-only physics, :func:`run_frames` advances the same state
+pytree with a C++ kernel (``engine.cc``, an XLA FFI custom call, OpenMP threads) that
+applies the same laws in the same order, rebuilds the same pair list with a cell list and
+carries the pair history by pair key. It is a drop-in replacement of
+:func:`dem_jax.integrate.run_frames` used by :meth:`dem_jax.Simulation.run`; ``rollout``
+(differentiable, vmappable) always uses the JAX engine.
+
+Covered: 3D; normal 'linear' | 'hertz'; damping (clipped or attractive) or none;
+tangential None | 'coulomb' | 'spring_slider'; no rolling, cohesion, joints, liquid,
+clumps or orientation; plane walls whose axes are 'fixed' or 'velocity'; any periodic
+axes. :func:`unsupported` names what keeps a scene on the JAX engine.
+
+The kernel is compiled on first use with the system C++ compiler (``$CXX``, default g++)
+into ``$DEM_JAX_CACHE`` (default ``~/.cache/dem_jax``), keyed by a hash of the source,
+the jaxlib version and the flags. Threads: ``$DEM_JAX_THREADS`` (default: OpenMP's, i.e.
+the CPUs this process may use). Results agree with the JAX engine to rounding (the sums of
+forces are taken in another order); they are deterministic for a given thread count.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import dataclasses
+import functools
+import hashlib
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import threading
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+_SRC = os.path.join(os.path.dirname(__file__), "engine.cc")
+_TARGET = "dem_jax_native_steps"
+_FLAGS = ["-O3", "-march=native", "-ffp-contract=off", "-fno-math-errno", "-fopenmp", "-fPIC", "-shared",
+          "-std=c++17", "-w"]
+_lock = threading.Lock()
+_state = {"lib": None, "error": None}
+
+
+class NativeUnavailable(RuntimeError):
+    """The native kernel could not be built or loaded (no compiler, ...)."""
+
+
+def _cache_dir():
+    d = os.environ.get("DEM_JAX_CACHE") or os.path.join(os.path.expanduser("~"), ".cache",
+                                                          "dem_jax")
+    os.makedirs(d, exist_ok=True)
+    return d
+
+
+def _cpu_name():
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor()
+
+
+def build(verbose=False) -> str:
+    """Compile the kernel if needed; returns the path of the shared library."""
+    import jaxlib
+    if os.environ.get("DEM_JAX_NATIVE_LIB"):  # a prebuilt library (development)
+        return os.environ["DEM_JAX_NATIVE_LIB"]
+    cxx = os.environ.get("CXX", "g++")
+    with open(_SRC, "rb") as f:
+        src = f.read()
+    key = hashlib.sha256(b"\0".join([src, jaxlib.__version__.encode(), cxx.encode(),
+                                     " ".join(_FLAGS).encode(), platform.machine().encode(),
+                                     _cpu_name().encode()])).hexdigest()[:16]
+    out = os.path.join(_cache_dir(), f"native_{key}.so")
+    if os.path.exists(out):
+        return out
+    fd, tmp = tempfile.mkstemp(suffix=".so", dir=os.path.dirname(out))
+    os.close(fd)
+    cmd = [cxx, *_FLAGS, "-I", jax.ffi.include_dir(), _SRC, "-o", tmp]
+    try:
+        r = subprocess.run(cmd, capture_output=True, text=True)
+    except OSError as e:
+        os.unlink(tmp)
+        raise NativeUnavailable(f"cannot run the C++ compiler {cxx!r}: {e}") from e
+    if r.returncode:
+        os.unlink(tmp)
+        raise NativeUnavailable(f"compiling the native kernel failed ({' '.join(cmd)}):\n"
+                                f"{r.stderr[-2000:]}")
+    os.replace(tmp, out)  # atomic: concurrent processes see a complete library or none
+    if verbose:
+        print(f"dem_jax native kernel built: {out}", file=sys.stderr)
+    return out
+
+
+def load():
+    """Build (if needed), load and register the kernel once per process."""
+    with _lock:
+        if _state["lib"] is not None:
+            return _state["lib"]
+        if _state["error"] is not None:
+            raise NativeUnavailable(_state["error"])
+        try:
+            lib = ctypes.cdll.LoadLibrary(build())
+            jax.ffi.register_ffi_target(_TARGET, jax.ffi.pycapsule(lib.DemJaxNativeSteps),
+                                        platform="cpu")
+        except (NativeUnavailable, OSError) as e:
+            _state["error"] = str(e)
+            raise NativeUnavailable(str(e)) from e
+        _state["lib"] = lib
+        return lib
+
+
+def available() -> bool:
+    try:
+        load()
+        return True
+    except NativeUnavailable:
+        return False
+
+
+def unsupported(model, state) -> str | None:
+    """Why this scene needs the JAX engine (None when the native engine covers it)."""
+    laws = model.laws
+    why = []
+    if model.dim != 3:
+        why.append("2D scenes")
+    if laws.normal not in ("linear", "hertz"):
+        why.append(f"normal={laws.normal!r}")
+    if laws.tangential not in (None, "coulomb", "spring_slider"):
+        why.append(f"tangential={laws.tangential!r}")
+    for slot in ("rolling", "cohesion", "joint"):
+        if getattr(laws, slot) is not None:
+            why.append(f"{slot}={getattr(laws, slot)!r}")
+    if model.liquid is not None:
+        why.append("a liquid model")
+    if model.orientation:
+        why.append("orientation=True")
+    if state.clumps is not None:
+        why.append("clumps")
+    walls = state.walls
+    if walls.n:
+        kinds = set(walls.kinds or ("plane",))
+        if kinds != {"plane"}:
+            why.append(f"wall kinds {sorted(kinds - {'plane'})}")
+        drv = {a for dr in walls.drivers for a in dr} if walls.drivers else set()
+        if drv - {"fixed", "velocity"}:
+            why.append(f"wall drivers {sorted(drv - {'fixed', 'velocity'})}")
+    return ", ".join(why) if why else None
+
+
+_COLS = ("K_n", "alpha_n", "mu", "K_t")
+
+
+def _tables(model, params, dtype):
+    """Per-(species, species) and per-(species, wall) parameter tables (S, S|W, 4) in the
+    kernel's column order [K_n | E*, α_n, μ, K_t], mixed exactly as the JAX engine does."""
+    from ..params import pair_params, wall_params
+    laws = model.laws
+    S = int(next(iter(params.species.values())).shape[0])
+    si, sj = np.meshgrid(np.arange(S), np.arange(S), indexing="ij")
+    names = laws.required_params()
+    p = pair_params(names, params.species, jnp.asarray(si), jnp.asarray(sj))
+    cols = ["E_star" if (c == "K_n" and laws.normal == "hertz") else c for c in _COLS]
+    zero = jnp.zeros((S, S), dtype)
+    pp = jnp.stack([jnp.broadcast_to(p[c], (S, S)).astype(dtype) if c in p else zero
+                    for c in cols], -1)
+    W = model.n_walls
+    if not W:
+        return pp, jnp.zeros((S, 0, 4), dtype)
+    wn = laws.required_params(walls=True)
+    q = wall_params(wn, params.species, params.walls, jnp.arange(S)[:, None],
+                    jnp.arange(W)[None, :])
+    zw = jnp.zeros((S, W), dtype)
+    wp = jnp.stack([jnp.broadcast_to(q[c], (S, W)).astype(dtype) if c in q else zw
+                    for c in cols], -1)
+    return pp, wp
+
+
+def steps(model, params, state, n_steps: int, threads: int | None = None):
+    """``n_steps`` steps of ``state`` with the native kernel (inside or outside jit)."""
+    from jax_md.partition import PartitionErrorCode
+    load()
+    P, walls, nbrs = state.particles, state.walls, state.nbrs
+    dt_ = P.x.dtype
+    N, W = P.n, walls.n
+    C = nbrs.idx.shape[1]
+    i32 = jnp.int32
+    laws = model.laws
+    spring = laws.tangential == "spring_slider"
+    xi = state.pair["xi"] if spring else jnp.zeros((C, 3), dt_)
+    wxi = state.wall_pair["xi"] if spring and W else jnp.zeros((N, W, 3), dt_)
+    pp, wp = _tables(model, params, dt_)
+    space = model.space
+    sc = jnp.concatenate([
+        jnp.stack([params.dt, state.t, state.t_err]).astype(dt_),
+        params.gravity.astype(dt_), jnp.reshape(params.mass_factor, (1,)).astype(dt_),
+        jnp.asarray(space.lo, dt_), jnp.asarray(space.length, dt_),
+        jnp.asarray([model.skin, model.cutoff + model.skin], dt_), jnp.zeros((1,), dt_)])
+    ints = jnp.stack([state.step, state.since_rebuild, state.n_rebuilds,
+                      state.bad_step]).astype(i32)
+    moves = np.array([[a == "velocity" for a in dr] for dr in walls.drivers], np.int32
+                     ).reshape(W, 3) if W else np.zeros((0, 3), np.int32)
+    w = P.w if P.w.shape[1] == 3 else jnp.zeros((N, 3), dt_)
+    dw = P.dw if P.dw.shape[1] == 3 else jnp.zeros((N, 3), dt_)
+    f = lambda a: jnp.asarray(a).astype(dt_)  # every real input in the grains' precision
+    args = (P.x, f(P.v), f(w), f(P.a), f(dw), f(P.radius), f(P.mass), f(P.inertia),
+            P.species.astype(i32), P.blocked.astype(i32), nbrs.idx.astype(i32),
+            f(nbrs.reference_position), f(xi), f(walls.point), f(walls.normal),
+            f(walls.velocity), jnp.asarray(moves), f(wxi), pp, wp, sc, ints)
+    S = jax.ShapeDtypeStruct
+    res = (S((N, 3), dt_),) * 5 + (S((2, C), i32), S((N, 3), dt_), S((C, 3), dt_),
+                                  S((W, 3), dt_), S((W, 3), dt_), S((N, W, 3), dt_),
+                                  S((W, 3), dt_), S((W, 3), dt_), S((C,), dt_), S((C, 3), dt_),
+                                  S((2,), dt_), S((5,), i32))
+    threads = int(os.environ.get("DEM_JAX_THREADS", 0)) if threads is None else int(threads)
+    per = sum(1 << k for k, p in enumerate(space.periodic) if p)
+    call = jax.ffi.ffi_call(_TARGET, res, vmap_method="sequential")
+    o = call(*args, n_steps=np.int64(n_steps), normal=np.int64(laws.normal == "hertz"),
+             damping=np.int64(0 if laws.damping is None else
+                              (2 if laws.damping.allow_attractive else 1)),
+             tangential=np.int64({None: 0, "coulomb": 1, "spring_slider": 2}[laws.tangential]),
+             periodic=np.int64(per), n_regen=np.int64(model.n_regen or 0),
+             threads=np.int64(threads))
+    x, v, w_, a, dw_, idx, ref, xi_, wpoint, wvel, wxi_, wforce, wtorque, Fn, force, sco, io = o
+    overflow = io[4] > 0
+    nbrs = dataclasses.replace(
+        nbrs, idx=idx.astype(nbrs.idx.dtype), reference_position=ref,
+        error=nbrs.error.update(PartitionErrorCode.NEIGHBOR_LIST_OVERFLOW, overflow))
+    if P.w.shape[1] != 3:
+        w_, dw_ = P.w, P.dw
+    P = dataclasses.replace(P, x=x, v=v, w=w_, a=a, dw=dw_)
+    walls = dataclasses.replace(walls, point=wpoint, velocity=wvel) if W else walls
+    new = dataclasses.replace(
+        state, particles=P, walls=walls, nbrs=nbrs,
+        pair=dict(state.pair, xi=xi_) if spring else state.pair,
+        wall_pair=dict(state.wall_pair, xi=wxi_) if spring and W else state.wall_pair,
+        pair_out={"F_n": Fn, "force": force}, wall_force=wforce,
+        wall_torque=wtorque, t=sco[0], t_err=sco[1], step=io[0], since_rebuild=io[1],
+        n_rebuilds=io[2], bad_step=io[3])
+    # each leaf keeps its dtype (e.g. a float64 clock or reference with float32 grains)
+    return jax.tree_util.tree_map(lambda n, o: n.astype(o.dtype), new, state)
+
+
+@functools.partial(jax.jit, static_argnames=("model", "max_frames", "steps_per_frame", "observe"))
+def run_frames(model, params, state, n_frames, max_frames, steps_per_frame, observe):
+    """Same contract as :func:`dem_jax.integrate.run_frames`, native steps."""
+    obs0 = observe(state)
+    buf = jax.tree_util.tree_map(lambda o: jnp.zeros((max_frames,) + o.shape, o.dtype), obs0)
+
+    def frame(k, carry):
+        s, b = carry
+        s = steps(model, params, s, steps_per_frame)
+        b = jax.tree_util.tree_map(lambda B, o: B.at[k].set(o), b, observe(s))
+        return s, b
+
+    return jax.lax.fori_loop(0, n_frames, frame, (state, buf))

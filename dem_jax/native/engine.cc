@@ -1,0 +1,714 @@
+// dem_jax native engine: K velocity-Verlet steps of a dry 3D scene in one XLA FFI call.
+//
+// Same physics, same evaluation order and the same state layout as the JAX engine
+// (dem_jax/integrate.py, laws/): normal linear | Hertz, viscous damping (clipped at zero or
+// attractive), tangential none | regularized Coulomb | spring-slider with history, plane
+// walls with fixed or constant-velocity axes, mono/multi-periodic axes, blocked grains,
+// mass factor kappa. The pair list is the JAX engine's (2, C) list (i < j, padded with N);
+// it is rebuilt here with a cell list when a grain moved more than skin/2 since the last
+// build (or every n_regen steps) and the pair history follows its pair key. A list that
+// would exceed C pairs stops the run with the overflow flag set (the host re-allocates).
+//
+// Inputs (T = float or double, I = int32), in this order:
+//   0 x (N,3) 1 v 2 w 3 a 4 dw 5 radius (N) 6 mass 7 inertia 8 species (N) I 9 blocked I
+//   10 idx (2,C) I 11 ref (N,3) (positions - lo at the last build) 12 xi (C,3)
+//   13 wall point (W,3) 14 wall normal 15 wall velocity 16 wall moves (W,3) I (1: velocity)
+//   17 wall xi (N,W,3) 18 pair table (S,S,4) [K_n|E*, alpha_n, mu, K_t]
+//   19 wall table (S,W,4) 20 scalars (16): dt t t_err g(3) kappa lo(3) L(3) skin r_list
+//   21 ints (4): step since_rebuild n_rebuilds bad_step
+// Outputs: 0 x 1 v 2 w 3 a 4 dw 5 idx 6 ref 7 xi 8 wall point 9 wall velocity 10 wall xi
+//   11 wall force (W,3) 12 wall torque (W,3) 13 pair F_n (C) 14 pair force (C,3)
+//   15 scalars (2): t t_err 16 ints (5): step since_rebuild n_rebuilds bad_step overflow
+// Attributes: n_steps, normal (0 linear, 1 hertz), damping (0 none, 1 clipped,
+//   2 attractive), tangential (0 none, 1 coulomb, 2 spring_slider), periodic (bit mask),
+//   n_regen (0: none), threads (0: OpenMP default).
+
+#include <omp.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <vector>
+
+#include "xla/ffi/api/ffi.h"
+
+namespace ffi = xla::ffi;
+
+namespace {
+
+template <typename T>
+struct Scene {
+  int N, C, W, S;
+  int normal, damping, tangential, n_regen;
+  bool per[3];
+  T dt, g[3], kappa, lo[3], L[3], skin, r_list;
+  const T *radius, *mass, *inertia, *pp, *wp, *wnormal;
+  const int32_t *species, *blocked, *wmove;
+};
+
+template <typename T>
+inline void displacement(const Scene<T>& s, const T* a, const T* b, T* d) {
+  for (int k = 0; k < 3; ++k) {
+    d[k] = a[k] - b[k];
+    if (s.per[k]) d[k] = d[k] - s.L[k] * std::nearbyint(d[k] / s.L[k]);
+  }
+}
+
+template <typename T>
+inline T dot3(const T* a, const T* b) {
+  return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+}
+
+template <typename T>
+inline void cross3(const T* a, const T* b, T* c) {
+  c[0] = a[1] * b[2] - a[2] * b[1];
+  c[1] = a[2] * b[0] - a[0] * b[2];
+  c[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+template <typename T>
+inline T safe_norm(const T* v) {
+  T sq = dot3(v, v);
+  return sq > T(0) ? std::sqrt(sq) : T(0);
+}
+
+// One contact (pair or wall) in the fixed evaluation order of laws/model.py. Inputs: D_n,
+// unit normal n (towards i), v_rel (contact point of i minus that of j), m_eff, R_eff,
+// parameters q = [K_n | E*, alpha_n, mu, K_t], history xi (in/out, 3). Outputs F_n and
+// the tangential force Ft on i.
+template <typename T, int NORMAL, int DAMP, int TANG>
+__attribute__((always_inline)) inline void contact(T D_n, const T* n, const T* v_rel, T m_eff,
+                                                   T R_eff, const T* q, const T* xi, T* xi_new,
+                                                   T& F_n, T* Ft, T dt) {
+  const bool on = D_n < T(0);
+  T F_el, K_eff;
+  if (NORMAL == 0) {
+    F_el = on ? -q[0] * D_n : T(0);
+    K_eff = q[0];
+  } else {
+    T delta = on ? -D_n : T(0);
+    T root = std::sqrt(on ? R_eff * delta : T(1));
+    F_el = on ? (T(4) / T(3)) * q[0] * root * delta : T(0);
+    K_eff = on ? T(2) * q[0] * root : T(0);
+  }
+  const T v_n = dot3(v_rel, n);
+  T F_rep = F_el;
+  if (DAMP) {
+    T nu = q[1] * T(2) * std::sqrt(on ? m_eff * K_eff : T(1));
+    F_rep = F_el + (on ? -nu * v_n : T(0));
+    if (DAMP == 1) F_rep = std::max(F_rep, T(0));
+  }
+  F_n = F_rep;
+  Ft[0] = Ft[1] = Ft[2] = T(0);
+  if (TANG == 0) return;
+  const T thr = q[2] * std::max(F_n, T(0));
+  T v_t[3];
+  for (int k = 0; k < 3; ++k) v_t[k] = v_rel[k] - v_n * n[k];
+  if (TANG == 1) {  // regularized Coulomb (eq. 2.16)
+    for (int k = 0; k < 3; ++k) Ft[k] = -q[3] * v_t[k];
+    T f2 = dot3(Ft, Ft);
+    T f = std::sqrt(f2);
+    T scale = f > thr ? thr / (f > T(0) ? f : T(1)) : T(1);
+    scale = thr > T(0) ? scale : T(0);
+    for (int k = 0; k < 3; ++k) Ft[k] = Ft[k] * scale;
+    return;
+  }
+  // spring-slider with history (laws/friction.py spring_slider)
+  T xn = dot3(xi, n);
+  T xt[3];
+  for (int k = 0; k < 3; ++k) xt[k] = xi[k] - xn * n[k];
+  T old_ = std::sqrt(dot3(xi, xi)), new_ = std::sqrt(dot3(xt, xt));
+  T ratio = new_ > T(0) ? old_ / (new_ > T(0) ? new_ : T(1)) : T(1);
+  for (int k = 0; k < 3; ++k) xt[k] = xt[k] * ratio + v_t[k] * dt;
+  for (int k = 0; k < 3; ++k) Ft[k] = -q[3] * xt[k];
+  T ft = std::sqrt(dot3(Ft, Ft));
+  T scale = ft > thr ? thr / (ft > T(0) ? ft : T(1)) : T(1);
+  for (int k = 0; k < 3; ++k) {
+    Ft[k] = on ? Ft[k] * scale : T(0);
+    xi_new[k] = on ? xt[k] * scale : T(0);
+  }
+}
+
+constexpr int TILE = 512;  // pairs per tile: staged inputs and outputs stay in L1/L2
+constexpr int LD = TILE + 8;  // column stride (not a power of two: no cache-set conflicts)
+enum { I_DR = 0, I_RI = 3, I_RJ, I_VI, I_VJ = 8, I_WI = 11, I_WJ = 14, I_MI = 17, I_MJ, I_Q,
+       I_XI = 23, N_IN = 26 };
+enum { O_F = 0, O_TI = 3, O_TJ = 6, O_FN = 9, O_XI = 10, N_OUT = 13 };
+
+// Forces of n <= TILE staged candidate pairs (contiguous columns in[c * LD + k]; no
+// gathers, no branches: the compiler vectorises it). out[c * LD + k]: force on i (3),
+// moment on i (3), on j (3), F_n, new history (3).
+template <typename T, int NORMAL, int DAMP, int TANG>
+void pair_kernel(int n, const T* __restrict in, T* __restrict out, T dt) {
+#define IN(c) in[(c) * LD + k]
+  for (int k = 0; k < n; ++k) {
+    const T dr[3] = {IN(I_DR), IN(I_DR + 1), IN(I_DR + 2)};
+    const T dist2 = dot3(dr, dr);
+    const T Ri = IN(I_RI), Rj = IN(I_RJ);
+    const bool nz = dist2 > T(0);
+    const T dist = std::sqrt(nz ? dist2 : T(1));
+    const T D_n = nz ? (dist - Ri) - Rj : T(1);
+    T nn[3] = {dr[0] / dist, dr[1] / dist, dr[2] / dist};
+    T rn_i[3] = {-Ri * nn[0], -Ri * nn[1], -Ri * nn[2]}, rn_j[3] = {Rj * nn[0], Rj * nn[1], Rj * nn[2]};
+    const T wi[3] = {IN(I_WI), IN(I_WI + 1), IN(I_WI + 2)};
+    const T wj[3] = {IN(I_WJ), IN(I_WJ + 1), IN(I_WJ + 2)};
+    T ci[3], cj[3];
+    cross3(wi, rn_i, ci);
+    cross3(wj, rn_j, cj);
+    T v_rel[3];
+    for (int c = 0; c < 3; ++c) v_rel[c] = (IN(I_VI + c) + ci[c]) - (IN(I_VJ + c) + cj[c]);
+    const T mi = IN(I_MI), mj = IN(I_MJ);
+    const T m_eff = mi * mj / (mi + mj), R_eff = Ri * Rj / (Ri + Rj);
+    const T q[4] = {IN(I_Q), IN(I_Q + 1), IN(I_Q + 2), IN(I_Q + 3)};
+    const T xo[3] = {IN(I_XI), IN(I_XI + 1), IN(I_XI + 2)};
+    T xnew[3], F_n, Ft[3];
+    contact<T, NORMAL, DAMP, TANG>(D_n, nn, v_rel, m_eff, R_eff, q, xo, xnew, F_n, Ft, dt);
+    T mFt[3] = {-Ft[0], -Ft[1], -Ft[2]}, ti[3], tj[3];
+    cross3(rn_i, Ft, ti);
+    cross3(rn_j, mFt, tj);
+    for (int c = 0; c < 3; ++c) {
+      out[(O_F + c) * LD + k] = F_n * nn[c] + Ft[c];
+      out[(O_TI + c) * LD + k] = ti[c];
+      out[(O_TJ + c) * LD + k] = tj[c];
+      out[(O_XI + c) * LD + k] = xnew[c];
+    }
+    out[O_FN * LD + k] = F_n;
+  }
+#undef IN
+}
+
+template <typename T>
+using PairKernel = void (*)(int, const T*, T*, T);
+
+template <typename T, int NORMAL, int DAMP>
+PairKernel<T> pick3(int tang) {
+  return tang == 0 ? pair_kernel<T, NORMAL, DAMP, 0>
+                   : tang == 1 ? pair_kernel<T, NORMAL, DAMP, 1> : pair_kernel<T, NORMAL, DAMP, 2>;
+}
+
+template <typename T, int NORMAL>
+PairKernel<T> pick2(int damp, int tang) {
+  return damp == 0 ? pick3<T, NORMAL, 0>(tang)
+                   : damp == 1 ? pick3<T, NORMAL, 1>(tang) : pick3<T, NORMAL, 2>(tang);
+}
+
+template <typename T>
+PairKernel<T> pick(int normal, int damp, int tang) {
+  return normal == 0 ? pick2<T, 0>(damp, tang) : pick2<T, 1>(damp, tang);
+}
+
+// The same contact for a grain-wall pair (scalar; laws chosen at run time).
+template <typename T>
+inline void wall_contact(const Scene<T>& s, T D_n, const T* n, const T* v_rel, T m_eff, T R_eff,
+                         const T* q, T* xi, T& F_n, T* Ft, T dt) {
+  T xnew[3] = {0, 0, 0};
+#define DJ_CASE(NO, DA, TA)                                                           \
+  if (s.normal == NO && s.damping == DA && s.tangential == TA)                        \
+    contact<T, NO, DA, TA>(D_n, n, v_rel, m_eff, R_eff, q, xi, xnew, F_n, Ft, dt);
+#define DJ_T(NO, DA) DJ_CASE(NO, DA, 0) DJ_CASE(NO, DA, 1) DJ_CASE(NO, DA, 2)
+#define DJ_D(NO) DJ_T(NO, 0) DJ_T(NO, 1) DJ_T(NO, 2)
+  DJ_D(0) DJ_D(1)
+#undef DJ_D
+#undef DJ_T
+#undef DJ_CASE
+  if (s.tangential == 2)
+    for (int k = 0; k < 3; ++k) xi[k] = xnew[k];
+}
+
+// Half list of the pairs closer than r_list, rows sorted by i (then by j). Returns false
+// when more than C pairs are found.
+template <typename T>
+bool build_list(const Scene<T>& s, const T* x, std::vector<int32_t>& off,
+                std::vector<int32_t>& jj) {
+  const int N = s.N;
+  T lo[3], ext[3], cs[3];
+  int nc[3];
+  for (int k = 0; k < 3; ++k) {
+    T a = s.lo[k], b = s.lo[k] + s.L[k];
+    if (!s.per[k]) {
+      a = b = N ? x[k] : T(0);
+      for (int i = 0; i < N; ++i) {
+        a = std::min(a, x[3 * i + k]);
+        b = std::max(b, x[3 * i + k]);
+      }
+    }
+    lo[k] = a;
+    ext[k] = std::max(b - a, s.r_list);
+  }
+  long long total;
+  T side = s.r_list;
+  for (;;) {  // cells of side >= r_list; coarser when a stray grain would make the grid huge
+    total = 1;
+    for (int k = 0; k < 3; ++k) {
+      nc[k] = std::max(1, int(std::floor(ext[k] / side)));
+      cs[k] = ext[k] / nc[k];
+      total *= nc[k];
+    }
+    if (total <= 8LL * N + 64) break;
+    side *= T(1.5);
+  }
+  std::vector<int32_t> cell(N), start(total + 1, 0), order(N);
+  for (int i = 0; i < N; ++i) {
+    int c[3];
+    for (int k = 0; k < 3; ++k) {
+      T u = (x[3 * i + k] - lo[k]) / cs[k];
+      int ck = std::isfinite(u) ? int(std::floor(u)) : 0;
+      if (s.per[k]) ck = ((ck % nc[k]) + nc[k]) % nc[k];
+      c[k] = std::min(std::max(ck, 0), nc[k] - 1);
+    }
+    cell[i] = (c[0] * nc[1] + c[1]) * nc[2] + c[2];
+    start[cell[i] + 1]++;
+  }
+  for (long long c = 0; c < total; ++c) start[c + 1] += start[c];
+  {
+    std::vector<int32_t> fill(start.begin(), start.end() - 1);
+    for (int i = 0; i < N; ++i) order[fill[cell[i]]++] = i;
+  }
+  const T r2 = s.r_list * s.r_list;
+  std::vector<std::vector<int32_t>> rows(N);
+  std::vector<int32_t> nb;
+  for (int i = 0; i < N; ++i) {
+    int ci[3] = {int(cell[i] / (nc[1] * nc[2])), int((cell[i] / nc[2]) % nc[1]),
+                 int(cell[i] % nc[2])};
+    int cand[3][3], ncand[3];
+    for (int k = 0; k < 3; ++k) {
+      ncand[k] = 0;
+      for (int o = -1; o <= 1; ++o) {
+        int c = ci[k] + o;
+        if (s.per[k]) c = ((c % nc[k]) + nc[k]) % nc[k];
+        if (c < 0 || c >= nc[k]) continue;
+        bool dup = false;
+        for (int m = 0; m < ncand[k]; ++m) dup |= cand[k][m] == c;
+        if (!dup) cand[k][ncand[k]++] = c;
+      }
+    }
+    auto& row = rows[i];
+    for (int a = 0; a < ncand[0]; ++a)
+      for (int b = 0; b < ncand[1]; ++b)
+        for (int e = 0; e < ncand[2]; ++e) {
+          int c = (cand[0][a] * nc[1] + cand[1][b]) * nc[2] + cand[2][e];
+          for (int m = start[c]; m < start[c + 1]; ++m) {
+            int j = order[m];
+            if (j <= i) continue;
+            T d[3];
+            displacement(s, x + 3 * i, x + 3 * j, d);
+            if (dot3(d, d) < r2) row.push_back(j);
+          }
+        }
+    std::sort(row.begin(), row.end());
+  }
+  off.assign(N + 1, 0);
+  for (int i = 0; i < N; ++i) off[i + 1] = off[i] + int32_t(rows[i].size());
+  if (off[N] > s.C) return false;
+  jj.resize(off[N]);
+  for (int i = 0; i < N; ++i) std::copy(rows[i].begin(), rows[i].end(), jj.begin() + off[i]);
+  return true;
+}
+
+template <typename T>
+ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps,
+               int64_t normal, int64_t damping, int64_t tangential, int64_t periodic,
+               int64_t n_regen, int64_t threads) {
+  auto in = [&](int k) { return args.get<ffi::AnyBuffer>(k).value(); };
+  auto out = [&](int k) { return rets.get<ffi::AnyBuffer>(k).value(); };
+  auto inT = [&](int k) { return reinterpret_cast<const T*>(in(k).untyped_data()); };
+  auto inI = [&](int k) { return reinterpret_cast<const int32_t*>(in(k).untyped_data()); };
+  auto outT = [&](int k) { return reinterpret_cast<T*>(out(k)->untyped_data()); };
+  auto outI = [&](int k) { return reinterpret_cast<int32_t*>(out(k)->untyped_data()); };
+
+  Scene<T> s;
+  s.N = int(in(5).element_count());
+  s.C = int(in(10).element_count() / 2);
+  s.W = int(in(13).element_count() / 3);
+  {
+    size_t S2 = in(18).element_count() / 4;
+    s.S = int(std::lround(std::sqrt(double(S2))));
+  }
+  s.normal = int(normal);
+  s.damping = int(damping);
+  s.tangential = int(tangential);
+  s.n_regen = int(n_regen);
+  for (int k = 0; k < 3; ++k) s.per[k] = (periodic >> k) & 1;
+  const T* sc = inT(20);
+  s.dt = sc[0];
+  for (int k = 0; k < 3; ++k) {
+    s.g[k] = sc[3 + k];
+    s.lo[k] = sc[7 + k];
+    s.L[k] = sc[10 + k];
+  }
+  s.kappa = sc[6];
+  s.skin = sc[13];
+  s.r_list = sc[14];
+  s.radius = inT(5);
+  s.mass = inT(6);
+  s.inertia = inT(7);
+  s.species = inI(8);
+  s.blocked = inI(9);
+  s.wnormal = inT(14);
+  s.wmove = inI(16);
+  s.pp = inT(18);
+  s.wp = inT(19);
+  const int N = s.N, C = s.C, W = s.W, S = s.S;
+  const T dt = s.dt;
+
+  T *x = outT(0), *v = outT(1), *w = outT(2), *a = outT(3), *dw = outT(4);
+  std::memcpy(x, inT(0), sizeof(T) * 3 * N);
+  std::memcpy(v, inT(1), sizeof(T) * 3 * N);
+  std::memcpy(w, inT(2), sizeof(T) * 3 * N);
+  std::memcpy(a, inT(3), sizeof(T) * 3 * N);
+  std::memcpy(dw, inT(4), sizeof(T) * 3 * N);
+  T* ref = outT(6);
+  std::memcpy(ref, inT(11), sizeof(T) * 3 * N);
+  T *wpoint = outT(8), *wvel = outT(9), *wxi = outT(10);
+  std::memcpy(wpoint, inT(13), sizeof(T) * 3 * W);
+  std::memcpy(wvel, inT(15), sizeof(T) * 3 * W);
+  std::memcpy(wxi, inT(17), sizeof(T) * 3 * N * W);
+  T *wforce = outT(11), *wtorque = outT(12), *pFn = outT(13), *pF = outT(14);
+  T t = sc[1], t_err = sc[2];
+  const int32_t* iv = inI(21);
+  int32_t step = iv[0], since = iv[1], n_reb = iv[2], bad = iv[3], overflow = 0;
+
+  // the incoming list, sorted by i (counting sort; history carried with its pair)
+  std::vector<int32_t> off(N + 1, 0), jj;
+  std::vector<T> xi;
+  {
+    const int32_t* idx = inI(10);
+    const T* xi_in = inT(12);
+    std::vector<int32_t> ii_, jj_;
+    std::vector<T> xs_;
+    for (int c = 0; c < C; ++c) {
+      int i = idx[c], j = idx[C + c];
+      if (i >= N || j >= N || i < 0 || j < 0 || i == j) continue;
+      T sgn = T(1);
+      if (i > j) std::swap(i, j), sgn = T(-1);
+      ii_.push_back(i);
+      jj_.push_back(j);
+      for (int k = 0; k < 3; ++k) xs_.push_back(sgn * xi_in[3 * c + k]);
+    }
+    for (int i : ii_) off[i + 1]++;
+    for (int i = 0; i < N; ++i) off[i + 1] += off[i];
+    std::vector<int32_t> fill(off.begin(), off.end() - 1);
+    jj.resize(ii_.size());
+    xi.resize(3 * ii_.size());
+    for (size_t m = 0; m < ii_.size(); ++m) {
+      int p = fill[ii_[m]]++;
+      jj[p] = jj_[m];
+      for (int k = 0; k < 3; ++k) xi[3 * p + k] = xs_[3 * m + k];
+    }
+  }
+
+  int nt = threads > 0 ? int(threads) : omp_get_max_threads();
+  nt = std::max(1, std::min(nt, 64));
+  std::vector<T> F(3 * N), Tq(3 * N), Fth(size_t(nt) * 3 * N), Tth(size_t(nt) * 3 * N);
+  std::vector<T> Wth(size_t(nt) * 6 * std::max(W, 1));
+  std::vector<T> vh(3 * N), wh(3 * N);
+  std::vector<int> nonfinite(nt);
+  std::vector<std::vector<int32_t>> cand_th(nt, std::vector<int32_t>(TILE + 1));
+  std::vector<std::vector<int32_t>> flag_th(nt, std::vector<int32_t>(TILE));
+  T pm[3], iL[3];  // minimum image: d - pm rint(d iL), pm = iL = 0 on free axes
+  for (int k = 0; k < 3; ++k) {
+    pm[k] = s.per[k] ? s.L[k] : T(0);
+    iL[k] = s.per[k] ? T(1) / s.L[k] : T(0);
+  }
+  std::vector<std::vector<T>> in_th(nt, std::vector<T>(N_IN * LD + 1)),
+      out_th(nt, std::vector<T>(N_OUT * LD));
+  const PairKernel<T> kernel = pick<T>(s.normal, s.damping, s.tangential);
+  std::vector<int32_t> rowof;  // pair -> i
+  auto rows_from_off = [&]() {
+    rowof.resize(off[N]);
+    for (int i = 0; i < N; ++i)
+      for (int p = off[i]; p < off[i + 1]; ++p) rowof[p] = i;
+  };
+  rows_from_off();
+  const T half_skin2 = (T(0.5) * s.skin) * (T(0.5) * s.skin);
+  std::vector<int32_t> noff, njj;
+  std::vector<T> nxi;
+
+  for (int64_t it = 0; it < n_steps && !overflow; ++it) {
+    const bool last = it == n_steps - 1;
+    // 1. drift (eqs. 2.30-2.32), periodic wrap, clock, walls
+    T y = dt - t_err;
+    T t_new = t + y;
+    t_err = (t_new - t) - y;
+    t = t_new;
+    for (int wI = 0; wI < W; ++wI)
+      for (int k = 0; k < 3; ++k) {
+        if (s.wmove[3 * wI + k]) wpoint[3 * wI + k] = wpoint[3 * wI + k] + wvel[3 * wI + k] * dt;
+        else wvel[3 * wI + k] = T(0);
+      }
+    T dmax = T(0);
+#pragma omp parallel for num_threads(nt) schedule(static) reduction(max : dmax)
+    for (int i = 0; i < N; ++i) {
+      for (int k = 0; k < 3; ++k) {
+        const int q = 3 * i + k;
+        T xn = (x[q] + v[q] * dt) + ((T(0.5) * a[q]) * dt) * dt;
+        if (s.per[k]) {
+          T r = std::fmod(xn - s.lo[k], s.L[k]);
+          if (r != T(0) && ((r < T(0)) != (s.L[k] < T(0)))) r = r + s.L[k];
+          xn = s.lo[k] + r;
+        }
+        x[q] = xn;
+        vh[q] = v[q] + (T(0.5) * a[q]) * dt;
+        wh[q] = w[q] + (T(0.5) * dw[q]) * dt;
+      }
+      T xs[3] = {x[3 * i] - s.lo[0], x[3 * i + 1] - s.lo[1], x[3 * i + 2] - s.lo[2]}, d[3];
+      displacement(s, xs, ref + 3 * i, d);
+      dmax = std::max(dmax, dot3(d, d));
+    }
+    // 2. neighbour list (thesis §2.3.7.1)
+    bool rebuild = dmax > half_skin2;
+    if (s.n_regen > 0) rebuild = rebuild || since + 1 >= s.n_regen;
+    if (rebuild) {
+      if (!build_list(s, x, noff, njj)) {
+        overflow = 1;
+        break;
+      }
+      nxi.assign(3 * size_t(noff[N]), T(0));
+      if (s.tangential == 2) {
+        for (int i = 0; i < N; ++i)
+          for (int p = noff[i]; p < noff[i + 1]; ++p)
+            for (int o = off[i]; o < off[i + 1]; ++o)
+              if (jj[o] == njj[p]) {
+                for (int k = 0; k < 3; ++k) nxi[3 * p + k] = xi[3 * o + k];
+                break;
+              }
+      }
+      off.swap(noff);
+      jj.swap(njj);
+      xi.swap(nxi);
+      rows_from_off();
+      for (int i = 0; i < N; ++i)
+        for (int k = 0; k < 3; ++k) ref[3 * i + k] = x[3 * i + k] - s.lo[k];
+      since = 0;
+      n_reb += 1;
+    } else {
+      since += 1;
+    }
+    const int P = off[N];
+    // 3. pair forces; per-thread accumulators, reduced in a fixed order
+#pragma omp parallel num_threads(nt)
+    {
+      const int tid = omp_get_thread_num();
+      T* Fl = Fth.data() + size_t(tid) * 3 * N;
+      T* Tl = Tth.data() + size_t(tid) * 3 * N;
+      std::fill(Fl, Fl + 3 * N, T(0));
+      if (s.tangential) std::fill(Tl, Tl + 3 * N, T(0));
+      // a contiguous block of pairs per thread: candidates (centres closer than the sum of
+      // the radii, with a margin: the kernel applies the exact test D_n < 0), forces
+      // (vectorised), then the scatter onto the grains
+      const int p0 = int((long long)P * tid / nt), p1 = int((long long)P * (tid + 1) / nt);
+      int32_t* cand = cand_th[tid].data();
+      T* st = in_th[tid].data();
+      T* o = out_th[tid].data();
+      for (int p = p0; p < p1;) {
+        int nc = 0;
+        const int pe = std::min(p1, p + TILE);
+        const int m = pe - p;
+        // contact test of a tile of pairs (vectorised, gathers): centres closer than the sum of
+        // the radii with a margin (the kernel applies the exact test D_n < 0); history reset
+        // for the others
+        const int32_t* __restrict ri = rowof.data() + p;
+        const int32_t* __restrict rj = jj.data() + p;
+        const T* __restrict X = x;
+        const T* __restrict Rad = s.radius;
+        int32_t* __restrict fl = flag_th[tid].data();
+        for (int q = 0; q < m; ++q) {
+          const int i = ri[q], j = rj[q];
+          T d2 = T(0);
+          for (int c = 0; c < 3; ++c) {
+            T d = X[3 * i + c] - X[3 * j + c];
+            d = d - pm[c] * std::nearbyint(d * iL[c]);
+            d2 = d2 + d * d;
+          }
+          const T rs = Rad[i] + Rad[j];
+          fl[q] = d2 < rs * rs * T(1.0001);
+        }
+        if (s.tangential == 2) {
+          T* __restrict xq = xi.data() + 3 * size_t(p);
+          for (int q = 0; q < m; ++q) {
+            const T keep = fl[q] ? T(1) : T(0);
+            for (int c = 0; c < 3; ++c) xq[3 * q + c] *= keep;
+          }
+        }
+        if (last) {
+          std::fill(pFn + p, pFn + pe, T(0));
+          std::fill(pF + 3 * size_t(p), pF + 3 * size_t(pe), T(0));
+        }
+        for (int q = 0; q < m; ++q) {
+          cand[nc] = p + q;
+          nc += fl[q];
+        }
+        p = pe;
+        for (int k = 0; k < nc; ++k) {  // stage their inputs
+          const int pk = cand[k], i = rowof[pk], j = jj[pk];
+          T* q = st + k;
+          T dr[3];
+          displacement(s, x + 3 * i, x + 3 * j, dr);
+          for (int c = 0; c < 3; ++c) {
+            q[(I_DR + c) * LD] = dr[c];
+            q[(I_VI + c) * LD] = vh[3 * i + c];
+            q[(I_VJ + c) * LD] = vh[3 * j + c];
+            q[(I_WI + c) * LD] = wh[3 * i + c];
+            q[(I_WJ + c) * LD] = wh[3 * j + c];
+            q[(I_XI + c) * LD] = xi[3 * pk + c];
+          }
+          q[I_RI * LD] = s.radius[i];
+          q[I_RJ * LD] = s.radius[j];
+          q[I_MI * LD] = s.kappa * s.mass[i];
+          q[I_MJ * LD] = s.kappa * s.mass[j];
+          const T* pq = s.pp + 4 * (size_t(s.species[i]) * S + s.species[j]);
+          for (int c = 0; c < 4; ++c) q[(I_Q + c) * LD] = pq[c];
+        }
+        kernel(nc, st, o, dt);
+        for (int k = 0; k < nc; ++k) {  // scatter onto the grains
+          const int pk = cand[k], i = rowof[pk], j = jj[pk];
+          for (int c = 0; c < 3; ++c) {
+            const T f = o[(O_F + c) * LD + k];
+            Fl[3 * i + c] += f;
+            Fl[3 * j + c] -= f;
+          }
+          if (s.tangential) {
+            for (int c = 0; c < 3; ++c) {
+              Tl[3 * i + c] += o[(O_TI + c) * LD + k];
+              Tl[3 * j + c] += o[(O_TJ + c) * LD + k];
+            }
+          }
+          if (s.tangential == 2)
+            for (int c = 0; c < 3; ++c) xi[3 * pk + c] = o[(O_XI + c) * LD + k];
+          if (last) {
+            pFn[pk] = o[O_FN * LD + k];
+            for (int c = 0; c < 3; ++c) pF[3 * pk + c] = o[(O_F + c) * LD + k];
+          }
+        }
+      }
+#pragma omp barrier
+      // 4. reduce, walls, accelerations (eqs. 2.33-2.37)
+      T* Wl = Wth.data() + size_t(tid) * 6 * std::max(W, 1);
+      int nf = 0;
+      std::fill(Wl, Wl + 6 * std::max(W, 1), T(0));
+#pragma omp for schedule(static)
+      for (int i = 0; i < N; ++i) {
+        T Fi[3] = {0, 0, 0}, Ti[3] = {0, 0, 0};
+        for (int th = 0; th < nt; ++th)
+          for (int k = 0; k < 3; ++k) {
+            Fi[k] += Fth[size_t(th) * 3 * N + 3 * i + k];
+            if (s.tangential) Ti[k] += Tth[size_t(th) * 3 * N + 3 * i + k];
+          }
+        const T Ri = s.radius[i], mi = s.kappa * s.mass[i];
+        for (int wI = 0; wI < W; ++wI) {
+          T dx[3];
+          displacement(s, x + 3 * i, wpoint + 3 * wI, dx);
+          const T* n = s.wnormal + 3 * wI;
+          const T D_n = dot3(dx, n) - Ri;
+          T* xw = wxi + 3 * (size_t(i) * W + wI);
+          if (!(D_n < T(0))) {
+            if (s.tangential == 2) xw[0] = xw[1] = xw[2] = T(0);
+            continue;
+          }
+          T rn_i[3] = {-Ri * n[0], -Ri * n[1], -Ri * n[2]}, ci[3];
+          cross3(wh.data() + 3 * i, rn_i, ci);
+          T v_rel[3];
+          for (int k = 0; k < 3; ++k) v_rel[k] = (vh[3 * i + k] + ci[k]) - wvel[3 * wI + k];
+          const T* q = s.wp + 4 * (size_t(s.species[i]) * W + wI);
+          T F_n, Ft[3];
+          wall_contact(s, D_n, n, v_rel, mi, Ri, q, xw, F_n, Ft, dt);
+          T f[3] = {F_n * n[0] + Ft[0], F_n * n[1] + Ft[1], F_n * n[2] + Ft[2]};
+          for (int k = 0; k < 3; ++k) Fi[k] += f[k];
+          if (s.tangential) {
+            T ti[3];
+            cross3(rn_i, Ft, ti);
+            for (int k = 0; k < 3; ++k) Ti[k] += ti[k];
+          }
+          // reaction on the wall, and its moment about the wall point (contact at x - R n)
+          T cpt[3] = {x[3 * i] + rn_i[0], x[3 * i + 1] + rn_i[1], x[3 * i + 2] + rn_i[2]}, arm[3],
+            tw[3], mf[3] = {-f[0], -f[1], -f[2]};
+          displacement(s, cpt, wpoint + 3 * wI, arm);
+          cross3(arm, mf, tw);
+          for (int k = 0; k < 3; ++k) {
+            Wl[6 * wI + k] += mf[k];
+            Wl[6 * wI + 3 + k] += tw[k];
+          }
+        }
+        const bool free_ = !s.blocked[i];
+        const T kI = s.kappa * s.inertia[i];
+        for (int k = 0; k < 3; ++k) {
+          const int q = 3 * i + k;
+          a[q] = free_ ? (Fi[k] + s.mass[i] * s.g[k]) / mi : T(0);
+          dw[q] = (free_ && s.tangential) ? Ti[k] / kI : T(0);
+          v[q] = vh[q] + (T(0.5) * a[q]) * dt;
+          w[q] = wh[q] + (T(0.5) * dw[q]) * dt;
+          nf |= !(std::isfinite(x[q]) && std::isfinite(v[q]));
+        }
+      }
+      nonfinite[tid] = nf;
+    }
+    for (int wI = 0; wI < W; ++wI)
+      for (int k = 0; k < 6; ++k) {
+        T acc = T(0);
+        for (int th = 0; th < nt; ++th) acc += Wth[size_t(th) * 6 * W + 6 * wI + k];
+        (k < 3 ? wforce[3 * wI + k] : wtorque[3 * wI + k - 3]) = acc;
+      }
+    step += 1;
+    if (bad < 0) {
+      int nf = 0;
+      for (int th = 0; th < nt; ++th) nf |= nonfinite[th];
+      if (nf) bad = step - 1;
+    }
+  }
+  if (W == 0) (void)wforce;
+
+  // the list back in the JAX layout (2, C), padded with N
+  int32_t* idx = outI(5);
+  T* xi_out = outT(7);
+  const int P = off[N];
+  for (int p = 0; p < C; ++p) {
+    idx[p] = p < P ? rowof[p] : N;
+    idx[C + p] = p < P ? jj[p] : N;
+    for (int k = 0; k < 3; ++k) xi_out[3 * p + k] = p < P && s.tangential == 2 ? xi[3 * p + k] : T(0);
+    if (p >= P) {
+      pFn[p] = T(0);
+      pF[3 * p] = pF[3 * p + 1] = pF[3 * p + 2] = T(0);
+    }
+  }
+  T* sc_out = outT(15);
+  sc_out[0] = t;
+  sc_out[1] = t_err;
+  int32_t* io = outI(16);
+  io[0] = step;
+  io[1] = since;
+  io[2] = n_reb;
+  io[3] = bad;
+  io[4] = overflow;
+  return ffi::Error::Success();
+}
+
+ffi::Error dispatch(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps,
+                    int64_t normal, int64_t damping, int64_t tangential, int64_t periodic,
+                    int64_t n_regen, int64_t threads) {
+  if (args.size() != 22 || rets.size() != 17)
+    return ffi::Error::InvalidArgument("dem_jax native step: expected 22 inputs, 17 outputs");
+  auto x = args.get<ffi::AnyBuffer>(0);
+  if (!x.has_value()) return ffi::Error::InvalidArgument("bad input 0");
+  if (x->element_type() == ffi::DataType::F64)
+    return run<double>(args, rets, n_steps, normal, damping, tangential, periodic, n_regen,
+                       threads);
+  if (x->element_type() == ffi::DataType::F32)
+    return run<float>(args, rets, n_steps, normal, damping, tangential, periodic, n_regen,
+                      threads);
+  return ffi::Error::InvalidArgument("dem_jax native step: float32 or float64 only");
+}
+
+}  // namespace
+
+XLA_FFI_DEFINE_HANDLER_SYMBOL(DemJaxNativeSteps, dispatch,
+                              ffi::Ffi::Bind()
+                                  .RemainingArgs()
+                                  .RemainingRets()
+                                  .Attr<int64_t>("n_steps")
+                                  .Attr<int64_t>("normal")
+                                  .Attr<int64_t>("damping")
+                                  .Attr<int64_t>("tangential")
+                                  .Attr<int64_t>("periodic")
+                                  .Attr<int64_t>("n_regen")
+                                  .Attr<int64_t>("threads"));
