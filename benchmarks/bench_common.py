@@ -270,11 +270,12 @@ def lattice_bed(N, d=1e-3, nz=10, spacing=1.0, jitter=0.0, seed=0):
 
 
 def peer_sim(x, R, lo, hi, dt=1e-6, skin=None, rolling=None, cohesion=None, orientation=False,
-             species=None):
+             species=None, engine="auto"):
     """The peer model of ``peer_throughput.build`` (linear + damping with attraction +
     spring–slider, five walls) with a chosen dt [s], skin [m] (default 0.1 d) and optional
     present-but-zero rolling (μ_roll = K_roll = 0) / cohesion ('uniform', f0 = 0) /
-    orientation; ``species`` overrides entries of the species table."""
+    orientation; ``species`` overrides entries of the species table; ``engine`` the
+    Simulation engine."""
     import dem_jax as dj
     R = np.asarray(R, float)
     sp, wp = peer_species(float(np.mean(R)))
@@ -289,7 +290,7 @@ def peer_sim(x, R, lo, hi, dt=1e-6, skin=None, rolling=None, cohesion=None, orie
     return dj.Simulation.create(P, laws=laws, species=sp, wall_params=wp,
                                 walls=dj.box_walls(lo, hi), dt=dt,
                                 skin=0.1 * 2 * R.max() if skin is None else skin,
-                                orientation=orientation)
+                                orientation=orientation, engine=engine)
 
 
 def peer_species(R, rho=2500.0, k_n=1e4, gamma_n=5.3e4):

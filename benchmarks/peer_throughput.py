@@ -9,7 +9,7 @@ tangential spring k_t = 2/7 k_n carrying history, skin 0.1 d, dt = 1e-6 s. (LAMM
 tangential damping γ_t = γ_n/2, which dem_jax does not model yet.)
 
 Usage: python benchmarks/peer_throughput.py --packs DIR [--ns 4000 16000] [--steps 2000]
-       [--x64] [--wet]   (one precision per process; run twice for float32 and float64)
+       [--x64] [--wet] [--engine auto|jax|native]   (one precision per process)
 Prints one CSV line per N: engine,precision,N,steps,wall_s,particle_steps_per_s,pairs.
 """
 
@@ -84,6 +84,8 @@ def main(argv=None):
     ap.add_argument("--x64", action="store_true", help="float64 (default float32)")
     ap.add_argument("--wet", action="store_true", help="add capillary bridges (viscelcap)")
     ap.add_argument("--liquid", default=None, help="liquid model for the bridges (e.g. RES+)")
+    ap.add_argument("--engine", default="auto", choices=("auto", "jax", "native"),
+                    help="Simulation engine (default auto: native where it applies)")
     a = ap.parse_args(argv)
     import jax
     if a.x64:
@@ -93,10 +95,11 @@ def main(argv=None):
     for N in a.ns:
         x, R, lo, hi = read_pack(os.path.join(a.packs, f"pack_{N}.xyzr"))
         sim = build(x, R, lo, hi, wet=a.wet, liquid=a.liquid)
+        sim.engine = a.engine
         wall = measure(sim, a.steps)
         pairs = int(np.sum(np.asarray(sim.state.nbrs.idx[0]) < N))
-        print(f"dem_jax,{prec},{N},{a.steps},{wall:.3f},{N * a.steps / wall:.1f},{pairs}",
-              flush=True)
+        print(f"dem_jax/{sim.engine_used()},{prec},{N},{a.steps},{wall:.3f},"
+              f"{N * a.steps / wall:.1f},{pairs}", flush=True)
 
 
 if __name__ == "__main__":

@@ -50,14 +50,16 @@ YADE_STEPS = {1000: 5000, 4000: 2000, 16000: 1000, 64000: 500}
 
 
 # -- dem_jax (inside a child) -------------------------------------------------------------
-def dem_jax_rows(packs, ns, steps, chunk=500, repeats=1, label=""):
-    """Child: time dem_jax on ``packs/pack_N.xyzr`` for each N; yields one row per N."""
+def dem_jax_rows(packs, ns, steps, chunk=500, repeats=1, label="", engine="auto"):
+    """Child: time dem_jax on ``packs/pack_N.xyzr`` for each N; yields one row per N.
+    ``engine``: the Simulation engine ('native' | 'jax' | 'auto')."""
     import jax
     import peer_throughput as pt
     prec = "float64" if jax.config.jax_enable_x64 else "float32"
     for N in ns:
         x, R, lo, hi = pt.read_pack(os.path.join(packs, f"pack_{N}.xyzr"))
         sim = pt.build(x, R, lo, hi)
+        sim.engine = engine
         n = int(steps[str(N)] if isinstance(steps, dict) else steps)
         walls, cpus = [], []
         t0 = time.perf_counter()
@@ -74,7 +76,7 @@ def dem_jax_rows(packs, ns, steps, chunk=500, repeats=1, label=""):
                    wall_max_s=round(max(walls), 4),
                    particle_steps_per_s=round(N * n / walls[k], 1), cpu_util=round(cpus[k], 2),
                    pairs=pairs, warmup_s=round(warm, 2), n_rebuilds=int(sim.state.n_rebuilds),
-                   threads_method=label)
+                   threads_method=label, dem_jax_engine=sim.engine_used())
 
 
 # -- peers (parent side) ------------------------------------------------------------------
@@ -197,22 +199,26 @@ def run(quick: bool, *, out="out/bench", peers=False, log=print, **_) -> list[di
         peer_rows = lammps_rows(packs, ns, quick, repeats, log=log) + yade_rows(packs, ns, quick,
                                                                                   log=log)
     dj_rows = []
-    for x64 in (False, True):
-        for cores in (1, 2):
-            idle = bc.idle_fraction(1.0)
-            got, status = bc.child("throughput", "dem_jax_rows",
-                                   dict(packs=str(packs), ns=list(ns), steps=steps,
-                                        repeats=repeats, label=f"taskset -c {bc.CORE_SETS[cores]}"),
-                                   x64=x64, cores=cores, timeout=1800)
-            for r in got:
-                r.update(cores=cores, idle_before=idle)
-                dj_rows.append(r)
-                log(f"  dem_jax {r['precision']} N={r['N']} cores={cores}: "
-                    f"{r['particle_steps_per_s'] / 1e6:.3f} M ps/s (cpu_util {r['cpu_util']})")
-            if status != "ok":
-                log(f"  dem_jax x64={x64} cores={cores}: {status}")
-                dj_rows.append(dict(engine="dem_jax", precision="float64" if x64 else "float32",
-                                    cores=cores, case="failed", note=status))
+    # the native engine (the default where it applies) on 1 and 2 cores; the JAX engine on
+    # one core, once (it does not use a second core: cpu_util ≈ 1)
+    configs = [("native", x64, cores, repeats) for x64 in (False, True) for cores in (1, 2)]
+    configs += [("jax", x64, 1, 1) for x64 in (False, True)]
+    for engine, x64, cores, rep in configs:
+        idle = bc.idle_fraction(1.0)
+        got, status = bc.child("throughput", "dem_jax_rows",
+                               dict(packs=str(packs), ns=list(ns), steps=steps, repeats=rep,
+                                    label=f"taskset -c {bc.CORE_SETS[cores]}", engine=engine),
+                               x64=x64, cores=cores, timeout=1800)
+        for r in got:
+            r.update(cores=cores, idle_before=idle)
+            dj_rows.append(r)
+            log(f"  dem_jax {r['dem_jax_engine']} {r['precision']} N={r['N']} cores={cores}: "
+                f"{r['particle_steps_per_s'] / 1e6:.3f} M ps/s (cpu_util {r['cpu_util']})")
+        if status != "ok":
+            log(f"  dem_jax {engine} x64={x64} cores={cores}: {status}")
+            dj_rows.append(dict(engine="dem_jax", precision="float64" if x64 else "float32",
+                                cores=cores, case="failed", note=status,
+                                dem_jax_engine=engine))
     here = {(r["N"], r["cores"]): r["particle_steps_per_s"] for r in peer_rows
             if r["engine"] == "lammps"}
     stored = stored_lammps()
@@ -236,12 +242,16 @@ def plot(rows, out_dir):
     if not rs:
         return []
     ns = sorted({r["N"] for r in rs})
-    keys = sorted({(r["engine"], r["precision"], r["cores"]) for r in rs})
+    def eng(r):  # dem_jax rows are labelled with their engine
+        e = r.get("dem_jax_engine")
+        return f"dem_jax/{e}" if r["engine"] == "dem_jax" and e else r["engine"]
+
+    keys = sorted({(eng(r), r["precision"], r["cores"]) for r in rs})
     fig, ax = plt.subplots(figsize=(7.5, 4.2))
     width = 0.8 / len(keys)
     for k, key in enumerate(keys):
         vals = [next((r["particle_steps_per_s"] for r in rs
-                      if (r["engine"], r["precision"], r["cores"]) == key and r["N"] == N), 0)
+                      if (eng(r), r["precision"], r["cores"]) == key and r["N"] == N), 0)
                 for N in ns]
         ax.bar(np.arange(len(ns)) + (k - (len(keys) - 1) / 2) * width, vals, width,
                label=(f"LAMMPS {key[2]} rank{'s' if key[2] != 1 else ''}" if key[0] == "lammps"

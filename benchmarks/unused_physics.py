@@ -9,7 +9,12 @@ times in one process (float32, 2 cores):
 * ``cohesion0``   — ``cohesion="uniform"`` with f0 = 0, D_form = D_rupt = 0 (zero force,
   no extra list range);
 * ``orientation`` — ``orientation=True`` (quaternions integrated, nothing uses them);
-* ``all0``        — the three together.
+* ``all0``        — the three together;
+* ``absent_native`` — ``absent`` on the native engine (``dem_jax.native``, what
+  ``Simulation.run`` uses for it by default; the other variants need the JAX engine).
+
+The five first variants run on the JAX engine, so that their ratios measure the cost of
+the laws in its trace; ``absent_native`` shows what leaving them out buys in practice.
 
 Each variant is compiled and warmed up, then the timed runs alternate between variants
 (absent, rolling0, ..., absent, rolling0, ...) ``repeats`` = 3 times, so that a slow phase of
@@ -32,11 +37,12 @@ import numpy as np
 import bench_common as bc
 
 VARIANTS = {
-    "absent": dict(rolling=None, cohesion=None, orientation=False),
-    "rolling0": dict(rolling="rolling", cohesion=None, orientation=False),
-    "cohesion0": dict(rolling=None, cohesion="uniform", orientation=False),
-    "orientation": dict(rolling=None, cohesion=None, orientation=True),
-    "all0": dict(rolling="rolling", cohesion="uniform", orientation=True),
+    "absent": dict(rolling=None, cohesion=None, orientation=False, engine="jax"),
+    "rolling0": dict(rolling="rolling", cohesion=None, orientation=False, engine="jax"),
+    "cohesion0": dict(rolling=None, cohesion="uniform", orientation=False, engine="jax"),
+    "orientation": dict(rolling=None, cohesion=None, orientation=True, engine="jax"),
+    "all0": dict(rolling="rolling", cohesion="uniform", orientation=True, engine="jax"),
+    "absent_native": dict(rolling=None, cohesion=None, orientation=False, engine="native"),
 }
 
 
@@ -66,6 +72,8 @@ def unused_rows(packs, N, steps, chunk=500, repeats=3):
         noise = max(spread(walls[name]), spread(walls["absent"]))
         cost = 1.0 - med / base
         verdict = ("reference" if name == "absent" else
+                   f"native engine: {med / base:.1f}x the JAX engine" if name == "absent_native"
+                   else
                    f"costs {100 * cost:.1f} % (beyond the spread {100 * noise:.1f} %)"
                    if cost > noise else
                    f"within noise ({100 * cost:+.1f} %, spread {100 * noise:.1f} %)")

@@ -425,9 +425,29 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
   std::vector<int32_t> noff, njj;
   std::vector<T> nxi;
 
+  std::vector<T> dmax_th(nt, T(0));
+  // x(t+dt), v(t+dt/2), w(t+dt/2) of grain i (eqs. 2.30-2.32), periodic wrap; returns its
+  // squared displacement since the last list build
+  auto drift = [&](int i) -> T {
+    for (int k = 0; k < 3; ++k) {
+      const int q = 3 * i + k;
+      T xn = (x[q] + v[q] * dt) + ((T(0.5) * a[q]) * dt) * dt;
+      if (s.per[k]) {
+        T r = std::fmod(xn - s.lo[k], s.L[k]);
+        if (r != T(0) && ((r < T(0)) != (s.L[k] < T(0)))) r = r + s.L[k];
+        xn = s.lo[k] + r;
+      }
+      x[q] = xn;
+      vh[q] = v[q] + (T(0.5) * a[q]) * dt;
+      wh[q] = w[q] + (T(0.5) * dw[q]) * dt;
+    }
+    T xs[3] = {x[3 * i] - s.lo[0], x[3 * i + 1] - s.lo[1], x[3 * i + 2] - s.lo[2]}, d[3];
+    displacement(s, xs, ref + 3 * i, d);
+    return dot3(d, d);
+  };
   for (int64_t it = 0; it < n_steps && !overflow; ++it) {
     const bool last = it == n_steps - 1;
-    // 1. drift (eqs. 2.30-2.32), periodic wrap, clock, walls
+    // 1. clock, walls, drift
     T y = dt - t_err;
     T t_new = t + y;
     t_err = (t_new - t) - y;
@@ -437,24 +457,13 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
         if (s.wmove[3 * wI + k]) wpoint[3 * wI + k] = wpoint[3 * wI + k] + wvel[3 * wI + k] * dt;
         else wvel[3 * wI + k] = T(0);
       }
+    // the drift of grain i (fused into the previous step's last loop after the first step)
     T dmax = T(0);
+    if (it == 0) {
 #pragma omp parallel for num_threads(nt) schedule(static) reduction(max : dmax)
-    for (int i = 0; i < N; ++i) {
-      for (int k = 0; k < 3; ++k) {
-        const int q = 3 * i + k;
-        T xn = (x[q] + v[q] * dt) + ((T(0.5) * a[q]) * dt) * dt;
-        if (s.per[k]) {
-          T r = std::fmod(xn - s.lo[k], s.L[k]);
-          if (r != T(0) && ((r < T(0)) != (s.L[k] < T(0)))) r = r + s.L[k];
-          xn = s.lo[k] + r;
-        }
-        x[q] = xn;
-        vh[q] = v[q] + (T(0.5) * a[q]) * dt;
-        wh[q] = w[q] + (T(0.5) * dw[q]) * dt;
-      }
-      T xs[3] = {x[3 * i] - s.lo[0], x[3 * i + 1] - s.lo[1], x[3 * i + 2] - s.lo[2]}, d[3];
-      displacement(s, xs, ref + 3 * i, d);
-      dmax = std::max(dmax, dot3(d, d));
+      for (int i = 0; i < N; ++i) dmax = std::max(dmax, drift(i));
+    } else {
+      for (int th = 0; th < nt; ++th) dmax = std::max(dmax, dmax_th[th]);
     }
     // 2. neighbour list (thesis §2.3.7.1)
     bool rebuild = dmax > half_skin2;
@@ -586,6 +595,7 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
       // 4. reduce, walls, accelerations (eqs. 2.33-2.37)
       T* Wl = Wth.data() + size_t(tid) * 6 * std::max(W, 1);
       int nf = 0;
+      T dm = T(0);
       std::fill(Wl, Wl + 6 * std::max(W, 1), T(0));
 #pragma omp for schedule(static)
       for (int i = 0; i < N; ++i) {
@@ -640,8 +650,10 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
           w[q] = wh[q] + (T(0.5) * dw[q]) * dt;
           nf |= !(std::isfinite(x[q]) && std::isfinite(v[q]));
         }
+        if (!last) dm = std::max(dm, drift(i));  // the next step's drift
       }
       nonfinite[tid] = nf;
+      dmax_th[tid] = dm;
     }
     for (int wI = 0; wI < W; ++wI)
       for (int k = 0; k < 6; ++k) {
