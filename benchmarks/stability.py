@@ -3,7 +3,11 @@
 Every test reports whether the run stays finite and, when it does not, whether dem_jax stops
 with a clear error: ``Simulation.run`` raises ``FloatingPointError("non-finite ... at step K
 (particles [...])")`` when a NaN/Inf appears (checked between chunks). A run that returns
-non-finite values without raising is reported as ``SILENT NaN`` — an engine bug.
+non-finite values without raising is reported as ``SILENT NaN`` — an engine bug. A run that
+stays finite but leaves the range of the contact model — two grains overlapping by more than
+the smaller radius, or a grain moving more than half its radius in one step (contacts can be
+missed) — stops with ``dj.IntegrityError("... at step K ...")`` (checked every step, both
+engines).
 
 Tests (d = 1 mm, ρ = 2500 kg/m³ unless stated; linear K_n = 1e4 N/m; Hertz E = 1e8 Pa,
 ν = 0.3; all undamped and frictionless unless stated):
@@ -37,14 +41,15 @@ Tests (d = 1 mm, ρ = 2500 kg/m³ unless stated; linear K_n = 1e4 N/m; Hertz E =
   model with damping, linear and Hertz), default dt: finite? largest speed reached?
 * ``nan_report`` — far too large dt on purpose: 8 grains in a closed box at dt = 2 Δt_c
   (the energy grows until it overflows: the engine must stop with its FloatingPointError),
-  and the open column at dt = 8 Δt_c (the grains are ejected: finite, but nothing warns).
+  and the open column at dt = 8 Δt_c (the grains are ejected: finite, stopped by the
+  integrity check).
 * ``coincident`` — two grains with the same centre (pair normal undefined), a pair whose
   centres are 1e-9 R apart, and a duplicated grain inside a small lattice.
 * ``fast_impact`` — head-on impacts at 100 and 300 m/s (linear: δ_max = v√(m_eff/K) is 1.6 R
   and 4.9 R, i.e. the grains interpenetrate) and a grain against a wall at 100 m/s; Hertz at
   100 m/s with the default dt (Δt_c at v_max = 1 m/s) and with dt from v_max = 100 m/s.
   Reports the restitution (1 expected, undamped), the largest overlap, and whether the
-  grains passed through each other (silently wrong physics).
+  grains passed through each other (silently wrong physics, now an IntegrityError).
 """
 
 from __future__ import annotations
@@ -159,8 +164,14 @@ def _try_run(sim, n_steps, every, fields=("x", "v")):
 
 
 def _clear(error):
-    """Whether an error message names the step and the particles (the engine's contract)."""
-    return bool(error) and "step" in error and "particles" in error
+    """Whether an error message names the step (and, for non-finite values, the particles):
+    the engine's contract. IntegrityError (dem_jax.simulation) stops a run that stays finite
+    but leaves the model's range (overlap beyond a radius, a hop of more than R/2 per step)."""
+    if not error:
+        return False
+    if error.startswith("IntegrityError"):
+        return "at step" in error
+    return "step" in error and "particles" in error
 
 
 # -- dt_max: column on a floor ----------------------------------------------------------------
@@ -272,7 +283,7 @@ def dt_max_rows(kind, n_steps, iters):
         verdict=("SILENT NaN" if silent else
                  f"stable up to {lo:.3f} Δt_c (theory {dt_theory / dt_c:.3f}"
                  f"{'' if kind == 'linear' else f', {dt_theory_2 / dt_c:.3f} at 2 δ_s'}); unstable runs "
-                 f"{'raise a clear FloatingPointError' if errs and all(map(_clear, errs)) else 'stay finite with growing overlaps' if not errs else 'raise an unclear error'}"),
+                 f"{'raise a clear error' if errs and all(map(_clear, errs)) else 'stay finite with growing overlaps' if not errs else 'raise an unclear error'}"),
         wall_s=round(time.perf_counter() - t0, 2),
         max_overlap_ratio_at_max=round(stable_info["max_overlap_ratio"], 3),
         energy_error_ratio_at_max=round(stable_info["energy_ratio"], 3),

@@ -19,7 +19,7 @@ from .laws import (Damping, InteractionModel, alpha_from_restitution,
 from .liquid import Liquid
 from .model import Model
 from .params import PARAMETERS, Params, make_params
-from .simulation import FIELDS, Simulation, observer
+from .simulation import FIELDS, IntegrityError, Simulation, observer
 from .space import Space, free, mono_periodic, periodic
 from .state import (Clumps, Particles, PlaneWalls, SimState, Walls, box_walls, make_clumps,
                     make_particles, no_walls, plane_walls)
@@ -34,7 +34,7 @@ __all__ = [
     "analysis", "io", "laws", "liquid", "Liquid", "timestep", "init_state", "refresh_accelerations", "rollout", "rollout_jit",
     "step", "step_jit", "Damping", "InteractionModel", "alpha_from_restitution",
     "restitution_from_alpha", "Model", "PARAMETERS", "Params", "make_params", "FIELDS",
-    "Simulation", "observer", "Space", "free", "mono_periodic", "periodic", "Particles",
+    "Simulation", "IntegrityError", "observer", "Space", "free", "mono_periodic", "periodic", "Particles",
     "PlaneWalls", "SimState", "box_walls", "make_particles", "no_walls", "plane_walls",
     "check_time_step", "contact_duration", "critical_time_step", "hertz_contact_duration",
     "joints", "create_joints",

@@ -33,9 +33,10 @@ def _zeros_spec(spec, lead, dtype):
     return {k: jnp.zeros(lead + tuple(shape), dtype) for k, shape in spec.items()}
 
 
-def pair_forces(model, params, P, m_in, v, w, nbrs, pair_state):
+def pair_forces(model, params, P, m_in, v, w, nbrs, pair_state, with_overlap=False):
     """Forces/moments of all candidate pairs. Returns (F (N, dim), T or None, pair_out,
-    new pair state)."""
+    new pair state) and, with ``with_overlap``, the largest overlap over the smaller radius
+    max(−D_n / min(R_i, R_j)) (0 without contact)."""
     laws = model.laws
     N = P.n
     i, j = nbrs.idx[0], nbrs.idx[1]
@@ -75,6 +76,10 @@ def pair_forces(model, params, P, m_in, v, w, nbrs, pair_state):
     else:
         F = jnp.zeros((N, f.shape[1]), f.dtype).at[i].add(f, mode="drop").at[j].add(-f, mode="drop")
     pair_out = {"F_n": out["F_n"], "force": f}
+    if with_overlap:
+        ov = jnp.max(jnp.where(valid, -g["D_n"] / jnp.minimum(Ri_[:, 0], Rj_[:, 0]), 0.0),
+                     initial=0.0)
+        return F, T, pair_out, new_state, jax.lax.stop_gradient(ov)
     return F, T, pair_out, new_state
 
 
@@ -85,13 +90,15 @@ def accelerations(model, params, state, x, v, w):
     P = dataclasses.replace(P, x=x)
     kappa = params.mass_factor
     m_in = kappa * P.mass
-    F, T, pair_out, pstate = pair_forces(model, params, P, m_in, v, w, state.nbrs, state.pair)
+    F, T, pair_out, pstate, overlap = pair_forces(model, params, P, m_in, v, w, state.nbrs,
+                                                  state.pair, with_overlap=True)
     wall_force = jnp.zeros((0, model.dim), x.dtype)
     wall_torque = jnp.zeros((0, w.shape[1] if model.dim == 3 else 1), x.dtype)
     wstate = state.wall_pair
     if model.n_walls:
-        Fw, Tw, wall_force, wstate, wall_torque = wall_forces(model, params, P, state.walls, m_in,
-                                                              v, w, wstate)
+        Fw, Tw, wall_force, wstate, wall_torque, ov_w = wall_forces(
+            model, params, P, state.walls, m_in, v, w, wstate, with_overlap=True)
+        overlap = jnp.maximum(overlap, ov_w)
         F = F + Fw
         if T is not None:
             T = T + Tw
@@ -102,7 +109,8 @@ def accelerations(model, params, state, x, v, w):
         dw = jnp.zeros_like(w)
     else:
         dw = jnp.where(free, T / (kappa * P.inertia)[:, None], 0.0)
-    return a, dw, pair_out, pstate, wall_force, wstate, dict(wall_torque=wall_torque, F=F)
+    return a, dw, pair_out, pstate, wall_force, wstate, dict(wall_torque=wall_torque, F=F,
+                                                             overlap=overlap)
 
 
 def _clump_members(cl, x, v):
@@ -144,6 +152,7 @@ def step(model, params, state: SimState) -> SimState:
     dt = params.dt
     P = state.particles
     x = P.x + P.v * dt + 0.5 * P.a * dt * dt
+    hop = x - P.x  # this step's displacement (for the tunnelling check)
     v_half = P.v + 0.5 * P.a * dt
     w_half = P.w + 0.5 * P.dw * dt
     q = P.q
@@ -184,6 +193,11 @@ def step(model, params, state: SimState) -> SimState:
         _, v = _clump_members(clumps, x, v)
     finite = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(v))
     bad = jnp.where((state.bad_step < 0) & ~finite, state.step, state.bad_step)
+    alarm = state.alarm
+    if alarm is not None:  # [overlap > min radius, a hop > R/2 in one step]: first steps
+        hop2 = jax.lax.stop_gradient(vdot(hop, hop) / (P.radius * P.radius))
+        flags = jnp.stack([extra["overlap"] > 1.0, jnp.max(hop2, initial=0.0) > 0.25])
+        alarm = jnp.where((alarm < 0) & flags, state.step, alarm)
     P = dataclasses.replace(P, x=x, v=v, w=w, a=a, dw=dw, q=q)
     t = t_new
     return SimState(
@@ -191,7 +205,7 @@ def step(model, params, state: SimState) -> SimState:
         wall_force=wall_force, t=t, t_err=(t - state.t) - y, step=state.step + 1,
         since_rebuild=jnp.where(rebuilt, 0, state.since_rebuild + 1),
         n_rebuilds=state.n_rebuilds + rebuilt.astype(jnp.int32), bad_step=bad, liquid=lstate,
-        wall_torque=extra["wall_torque"], clumps=clumps, clump_force=clump_force,
+        wall_torque=extra["wall_torque"], clumps=clumps, clump_force=clump_force, alarm=alarm,
     )
 
 
@@ -291,6 +305,7 @@ def init_state(model, params, particles, walls, capacity_multiplier=None,
         t_err=jnp.zeros((), dtype),
         step=jnp.zeros((), jnp.int32), since_rebuild=jnp.zeros((), jnp.int32),
         n_rebuilds=jnp.zeros((), jnp.int32), bad_step=jnp.full((), -1, jnp.int32),
+        alarm=jnp.full((2,), -1, jnp.int32),
         liquid={} if model.liquid is None else liquid.init_liquid_state(N, dtype),
         wall_torque=jnp.zeros((W, 3 if model.dim == 3 else 1), dtype),
     )

@@ -104,6 +104,29 @@ def interaction_range(laws, species, bridge_volume=None, R_max=None) -> float:
 
 
 ENGINES = ("auto", "jax", "native")
+
+
+class IntegrityError(RuntimeError):
+    """The run left the range where the contact model means anything (finite values, but
+    wrong physics): grains interpenetrating beyond a radius, or moving so far in one step
+    that contacts can be missed."""
+
+
+def _check_alarm(state, params):
+    ov, hop = (int(a) for a in np.asarray(state.alarm))
+    dt = float(params.dt)
+    if ov >= 0 and (hop < 0 or ov < hop):  # the earliest of the two
+        raise IntegrityError(
+            f"a grain overlapped another grain or a wall by more than the smaller radius at "
+            f"step {ov}: the time "
+            f"step (dt = {dt:.3g} s) is too large for the stiffness or the impact speed, or "
+            "the initial overlaps are too large; reduce dt (dj.critical_time_step) "
+            "(set sim.checks = False to run on regardless)")
+    if hop >= 0:
+        raise IntegrityError(
+            f"a grain moved more than half its radius in one step at step {hop} (dt = "
+            f"{dt:.3g} s): contacts can be missed (grains passing through each other or "
+            "through walls); reduce dt (set sim.checks = False to run on regardless)")
 _WARNED = []
 
 
@@ -118,6 +141,9 @@ class Simulation:
         self.capacity_multiplier = model.capacity_multiplier
         self.n_reallocations = 0
         self.engine = os.environ.get("DEM_JAX_ENGINE", "auto")
+        #: stop with IntegrityError when grains interpenetrate beyond the smaller radius or
+        #: a grain moves more than half its radius in one step (see SimState.alarm)
+        self.checks = True
         self.liquid_volume = None  # V_ℓ [m³] of a wet sample made by create()
 
     @classmethod
@@ -265,6 +291,8 @@ class Simulation:
                               observe)
             if not neighbor.overflowed(new.nbrs):
                 return new, obs
+            if self.checks and new.alarm is not None:  # a broken run explains the overflow
+                _check_alarm(new, self.params)
             # Overflow: discard the chunk, grow the list at the chunk's start, redo it. The
             # new capacity covers the pairs at the overflowed end state and is at least
             # 1.5 × the old one, so the loop terminates.
@@ -276,8 +304,10 @@ class Simulation:
             target = max(int(1.5 * C_old) + 1, C_end)
             nb, ps = neighbor.reallocate(self.model, state.nbrs, state.particles.x, state.pair,
                                          self.capacity_multiplier, min_capacity=target)
-            if neighbor.capacity(nb) <= C_old:
-                raise RuntimeError(f"neighbour list cannot grow beyond {C_old} pairs")
+            cells_old = state.nbrs.cell_list_capacity or 0
+            if neighbor.capacity(nb) <= C_old and (nb.cell_list_capacity or 0) <= cells_old:
+                raise RuntimeError(f"neighbour list cannot grow beyond {C_old} pairs "
+                                   f"({cells_old} per cell)")
             C = nb.idx.shape[1]
             po = {k: jnp.zeros((C,) + v.shape[1:], v.dtype) for k, v in state.pair_out.items()}
             liq = state.liquid
@@ -337,6 +367,8 @@ class Simulation:
                         f"non-finite positions/velocities appeared at step {bad} "
                         f"(particles {idx[:20].tolist()}{' ...' if idx.size > 20 else ''}); "
                         "reduce dt or check initial overlaps")
+                if self.checks and new.alarm is not None:
+                    _check_alarm(new, self.params)
                 self.state = new
                 obs = jax.tree_util.tree_map(lambda o: np.asarray(o)[:k], obs)
                 for f in fields:

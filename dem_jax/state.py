@@ -218,7 +218,9 @@ class SimState:
     (N,) [m³] and ``discarded`` [m³] (see :mod:`dem_jax.liquid`); wall_torque (W, 3 or 1):
     moment of the grains' forces on each wall about its reference point [N·m];
     clumps: :class:`Clumps` or None; clump_force (K, dim): resultant force of the grains
-    (and walls) on each clump [N].
+    (and walls) on each clump [N]; alarm (2,) int32: first step at which two grains
+    overlapped by more than the smaller radius, and first step at which a grain moved more
+    than half its radius in one step (contacts can be missed), −1: none (None: unchecked).
     """
 
     particles: Particles
@@ -238,6 +240,7 @@ class SimState:
     wall_torque: Any = None
     clumps: Any = None
     clump_force: Any = None
+    alarm: Any = None
 
 
 def _as(a, dtype, shape, name):

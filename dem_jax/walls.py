@@ -234,13 +234,13 @@ def _distances(space, walls, x, R):
     return _over_pairs(walls, pair, (x, R))
 
 
-def wall_forces(model, params, P, walls, m_in, v, w, wall_state):
+def wall_forces(model, params, P, walls, m_in, v, w, wall_state, with_overlap=False):
     """Forces and moments of all walls on all grains.
 
     Returns (force (N, dim), torque (N, r) or None, force of the grains on each wall
     (W, dim) [N], new wall-pair state (N, W, ...), moment of the grains' forces on each wall
     about its ``point`` (W, r) [N·m], r = 3 in 3D, 1 (about Z) in 2D). The forces act at the
-    contact points x_i − R_i n.
+    contact points x_i − R_i n. ``with_overlap`` adds max(−D_n / R_i) (0 without contact).
     """
     laws = model.laws
     names = laws.required_params(walls=True)
@@ -274,6 +274,9 @@ def wall_forces(model, params, P, walls, m_in, v, w, wall_state):
     else:
         arm = dx - P.radius[:, None, None] * g["n"]
     torque_w = jnp.sum(cross_rf(arm, f_w), axis=0)
+    if with_overlap:  # largest overlap over the grain radius (integrity check)
+        ov = jnp.max(-g["D_n"] / P.radius[:, None], initial=0.0)
+        return F, T, jnp.sum(f_w, axis=0), new_state, torque_w, jax.lax.stop_gradient(ov)
     return F, T, jnp.sum(f_w, axis=0), new_state, torque_w
 
 

@@ -204,8 +204,9 @@ def steps(model, params, state, n_steps: int, threads: int | None = None):
         params.gravity.astype(dt_), jnp.reshape(params.mass_factor, (1,)).astype(dt_),
         jnp.asarray(space.lo, dt_), jnp.asarray(space.length, dt_),
         jnp.asarray([model.skin, model.cutoff + model.skin], dt_), jnp.zeros((1,), dt_)])
-    ints = jnp.stack([state.step, state.since_rebuild, state.n_rebuilds,
-                      state.bad_step]).astype(i32)
+    alarm = state.alarm if state.alarm is not None else jnp.full((2,), -1, i32)
+    ints = jnp.concatenate([jnp.stack([state.step, state.since_rebuild, state.n_rebuilds,
+                                       state.bad_step]).astype(i32), alarm.astype(i32)])
     moves = np.array([[a == "velocity" for a in dr] for dr in walls.drivers], np.int32
                      ).reshape(W, 3) if W else np.zeros((0, 3), np.int32)
     w = P.w if P.w.shape[1] == 3 else jnp.zeros((N, 3), dt_)
@@ -219,7 +220,7 @@ def steps(model, params, state, n_steps: int, threads: int | None = None):
     res = (S((N, 3), dt_),) * 5 + (S((2, C), i32), S((N, 3), dt_), S((C, 3), dt_),
                                   S((W, 3), dt_), S((W, 3), dt_), S((N, W, 3), dt_),
                                   S((W, 3), dt_), S((W, 3), dt_), S((C,), dt_), S((C, 3), dt_),
-                                  S((2,), dt_), S((5,), i32))
+                                  S((2,), dt_), S((7,), i32))
     threads = int(os.environ.get("DEM_JAX_THREADS", 0)) if threads is None else int(threads)
     per = sum(1 << k for k, p in enumerate(space.periodic) if p)
     call = jax.ffi.ffi_call(_TARGET, res, vmap_method="sequential")
@@ -244,7 +245,8 @@ def steps(model, params, state, n_steps: int, threads: int | None = None):
         wall_pair=dict(state.wall_pair, xi=wxi_) if spring and W else state.wall_pair,
         pair_out={"F_n": Fn, "force": force}, wall_force=wforce,
         wall_torque=wtorque, t=sco[0], t_err=sco[1], step=io[0], since_rebuild=io[1],
-        n_rebuilds=io[2], bad_step=io[3])
+        n_rebuilds=io[2], bad_step=io[3],
+        alarm=None if state.alarm is None else io[5:7])
     # each leaf keeps its dtype (e.g. a float64 clock or reference with float32 grains)
     return jax.tree_util.tree_map(lambda n, o: n.astype(o.dtype), new, state)
 

@@ -15,10 +15,11 @@
 //   13 wall point (W,3) 14 wall normal 15 wall velocity 16 wall moves (W,3) I (1: velocity)
 //   17 wall xi (N,W,3) 18 pair table (S,S,4) [K_n|E*, alpha_n, mu, K_t]
 //   19 wall table (S,W,4) 20 scalars (16): dt t t_err g(3) kappa lo(3) L(3) skin r_list
-//   21 ints (4): step since_rebuild n_rebuilds bad_step
+//   21 ints (6): step since_rebuild n_rebuilds bad_step overlap_step hop_step
 // Outputs: 0 x 1 v 2 w 3 a 4 dw 5 idx 6 ref 7 xi 8 wall point 9 wall velocity 10 wall xi
 //   11 wall force (W,3) 12 wall torque (W,3) 13 pair F_n (C) 14 pair force (C,3)
-//   15 scalars (2): t t_err 16 ints (5): step since_rebuild n_rebuilds bad_step overflow
+//   15 scalars (2): t t_err 16 ints (7): step since_rebuild n_rebuilds bad_step overflow
+//   overlap_step hop_step (first step with an overlap > min(R_i, R_j) / a hop > R/2)
 // Attributes: n_steps, normal (0 linear, 1 hertz), damping (0 none, 1 clipped,
 //   2 attractive), tangential (0 none, 1 coulomb, 2 spring_slider), periodic (bit mask),
 //   n_regen (0: none), threads (0: OpenMP default).
@@ -134,7 +135,7 @@ constexpr int TILE = 512;  // pairs per tile: staged inputs and outputs stay in 
 constexpr int LD = TILE + 8;  // column stride (not a power of two: no cache-set conflicts)
 enum { I_DR = 0, I_RI = 3, I_RJ, I_VI, I_VJ = 8, I_WI = 11, I_WJ = 14, I_MI = 17, I_MJ, I_Q,
        I_XI = 23, N_IN = 26 };
-enum { O_F = 0, O_TI = 3, O_TJ = 6, O_FN = 9, O_XI = 10, N_OUT = 13 };
+enum { O_F = 0, O_TI = 3, O_TJ = 6, O_FN = 9, O_XI = 10, O_OV = 13, N_OUT = 14 };
 
 // Forces of n <= TILE staged candidate pairs (contiguous columns in[c * LD + k]; no
 // gathers, no branches: the compiler vectorises it). out[c * LD + k]: force on i (3),
@@ -174,6 +175,7 @@ void pair_kernel(int n, const T* __restrict in, T* __restrict out, T dt) {
       out[(O_XI + c) * LD + k] = xnew[c];
     }
     out[O_FN * LD + k] = F_n;
+    out[O_OV * LD + k] = D_n < T(0) ? -D_n / std::min(Ri, Rj) : T(0);  // overlap / min radius
   }
 #undef IN
 }
@@ -368,6 +370,7 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
   T t = sc[1], t_err = sc[2];
   const int32_t* iv = inI(21);
   int32_t step = iv[0], since = iv[1], n_reb = iv[2], bad = iv[3], overflow = 0;
+  int32_t ov_step = iv[4], hop_step = iv[5];
 
   // the incoming list, sorted by i (counting sort; history carried with its pair)
   std::vector<int32_t> off(N + 1, 0), jj;
@@ -426,12 +429,16 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
   std::vector<T> nxi;
 
   std::vector<T> dmax_th(nt, T(0));
+  std::vector<int> hop_th(nt, 0);
+  std::vector<T> ov_th(nt, T(0));
   // x(t+dt), v(t+dt/2), w(t+dt/2) of grain i (eqs. 2.30-2.32), periodic wrap; returns its
   // squared displacement since the last list build
-  auto drift = [&](int i) -> T {
+  auto drift = [&](int i, int& hop) -> T {
+    T h2 = T(0);
     for (int k = 0; k < 3; ++k) {
       const int q = 3 * i + k;
       T xn = (x[q] + v[q] * dt) + ((T(0.5) * a[q]) * dt) * dt;
+      h2 += (xn - x[q]) * (xn - x[q]);
       if (s.per[k]) {
         T r = std::fmod(xn - s.lo[k], s.L[k]);
         if (r != T(0) && ((r < T(0)) != (s.L[k] < T(0)))) r = r + s.L[k];
@@ -441,6 +448,7 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
       vh[q] = v[q] + (T(0.5) * a[q]) * dt;
       wh[q] = w[q] + (T(0.5) * dw[q]) * dt;
     }
+    hop |= h2 > T(0.25) * s.radius[i] * s.radius[i];
     T xs[3] = {x[3 * i] - s.lo[0], x[3 * i + 1] - s.lo[1], x[3 * i + 2] - s.lo[2]}, d[3];
     displacement(s, xs, ref + 3 * i, d);
     return dot3(d, d);
@@ -459,12 +467,17 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
       }
     // the drift of grain i (fused into the previous step's last loop after the first step)
     T dmax = T(0);
+    int hop = 0;
     if (it == 0) {
-#pragma omp parallel for num_threads(nt) schedule(static) reduction(max : dmax)
-      for (int i = 0; i < N; ++i) dmax = std::max(dmax, drift(i));
+#pragma omp parallel for num_threads(nt) schedule(static) reduction(max : dmax) reduction(| : hop)
+      for (int i = 0; i < N; ++i) dmax = std::max(dmax, drift(i, hop));
     } else {
-      for (int th = 0; th < nt; ++th) dmax = std::max(dmax, dmax_th[th]);
+      for (int th = 0; th < nt; ++th) {
+        dmax = std::max(dmax, dmax_th[th]);
+        hop |= hop_th[th];
+      }
     }
+    if (hop && hop_step < 0) hop_step = step;
     // 2. neighbour list (thesis §2.3.7.1)
     bool rebuild = dmax > half_skin2;
     if (s.n_regen > 0) rebuild = rebuild || since + 1 >= s.n_regen;
@@ -509,6 +522,7 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
       const int p0 = int((long long)P * tid / nt), p1 = int((long long)P * (tid + 1) / nt);
       int32_t* cand = cand_th[tid].data();
       T* st = in_th[tid].data();
+      T ovl = T(0);
       T* o = out_th[tid].data();
       for (int p = p0; p < p1;) {
         int nc = 0;
@@ -570,6 +584,7 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
           for (int c = 0; c < 4; ++c) q[(I_Q + c) * LD] = pq[c];
         }
         kernel(nc, st, o, dt);
+        for (int k = 0; k < nc; ++k) ovl = std::max(ovl, o[O_OV * LD + k]);
         for (int k = 0; k < nc; ++k) {  // scatter onto the grains
           const int pk = cand[k], i = rowof[pk], j = jj[pk];
           for (int c = 0; c < 3; ++c) {
@@ -591,11 +606,12 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
           }
         }
       }
+      ov_th[tid] = ovl;
 #pragma omp barrier
       // 4. reduce, walls, accelerations (eqs. 2.33-2.37)
       T* Wl = Wth.data() + size_t(tid) * 6 * std::max(W, 1);
-      int nf = 0;
-      T dm = T(0);
+      int nf = 0, hp = 0;
+      T dm = T(0), ovw = T(0);
       std::fill(Wl, Wl + 6 * std::max(W, 1), T(0));
 #pragma omp for schedule(static)
       for (int i = 0; i < N; ++i) {
@@ -616,6 +632,7 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
             if (s.tangential == 2) xw[0] = xw[1] = xw[2] = T(0);
             continue;
           }
+          ovw = std::max(ovw, -D_n / Ri);
           T rn_i[3] = {-Ri * n[0], -Ri * n[1], -Ri * n[2]}, ci[3];
           cross3(wh.data() + 3 * i, rn_i, ci);
           T v_rel[3];
@@ -650,10 +667,12 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
           w[q] = wh[q] + (T(0.5) * dw[q]) * dt;
           nf |= !(std::isfinite(x[q]) && std::isfinite(v[q]));
         }
-        if (!last) dm = std::max(dm, drift(i));  // the next step's drift
+        if (!last) dm = std::max(dm, drift(i, hp));  // the next step's drift
       }
       nonfinite[tid] = nf;
       dmax_th[tid] = dm;
+      hop_th[tid] = hp;
+      ov_th[tid] = std::max(ov_th[tid], ovw);
     }
     for (int wI = 0; wI < W; ++wI)
       for (int k = 0; k < 6; ++k) {
@@ -661,6 +680,11 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
         for (int th = 0; th < nt; ++th) acc += Wth[size_t(th) * 6 * W + 6 * wI + k];
         (k < 3 ? wforce[3 * wI + k] : wtorque[3 * wI + k - 3]) = acc;
       }
+    if (ov_step < 0) {
+      T ov = T(0);
+      for (int th = 0; th < nt; ++th) ov = std::max(ov, ov_th[th]);
+      if (ov > T(1)) ov_step = step;
+    }
     step += 1;
     if (bad < 0) {
       int nf = 0;
@@ -692,6 +716,8 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
   io[2] = n_reb;
   io[3] = bad;
   io[4] = overflow;
+  io[5] = ov_step;
+  io[6] = hop_step;
   return ffi::Error::Success();
 }
 
