@@ -16,8 +16,9 @@ axes. :func:`unsupported` names what keeps a scene on the JAX engine.
 
 The kernel is compiled on first use with the system C++ compiler (``$CXX``, default g++)
 into ``$DEM_JAX_CACHE`` (default ``~/.cache/dem_jax``), keyed by a hash of the source,
-the jaxlib version and the flags. Threads: ``$DEM_JAX_THREADS`` (default: OpenMP's, i.e.
-the CPUs this process may use). Results agree with the JAX engine to rounding (the sums of
+the jaxlib version and the flags. Threads: ``$DEM_JAX_THREADS``; by default one per
+6 000 listed pairs, at most the CPUs this process may use (OpenMP's count): on small scenes
+the per-step synchronisation costs more than a second thread saves. Results agree with the JAX engine to rounding (the sums of
 forces are taken in another order); they are deterministic for a given thread count.
 """
 
@@ -130,6 +131,8 @@ def unsupported(model, state) -> str | None:
     """Why this scene needs the JAX engine (None when the native engine covers it)."""
     laws = model.laws
     why = []
+    if jax.default_backend() != "cpu":
+        why.append(f"the default JAX backend is {jax.default_backend()!r} (the kernel is CPU-only)")
     if model.dim != 3:
         why.append("2D scenes")
     if laws.normal not in ("linear", "hertz"):
@@ -221,7 +224,7 @@ def steps(model, params, state, n_steps: int, threads: int | None = None):
                                   S((W, 3), dt_), S((W, 3), dt_), S((N, W, 3), dt_),
                                   S((W, 3), dt_), S((W, 3), dt_), S((C,), dt_), S((C, 3), dt_),
                                   S((2,), dt_), S((7,), i32))
-    threads = int(os.environ.get("DEM_JAX_THREADS", 0)) if threads is None else int(threads)
+    threads = int(os.environ.get("DEM_JAX_THREADS") or 0) if threads is None else int(threads)
     per = sum(1 << k for k, p in enumerate(space.periodic) if p)
     call = jax.ffi.ffi_call(_TARGET, res, vmap_method="sequential")
     o = call(*args, n_steps=np.int64(n_steps), normal=np.int64(laws.normal == "hertz"),

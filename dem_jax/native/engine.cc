@@ -401,7 +401,11 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
     }
   }
 
-  int nt = threads > 0 ? int(threads) : omp_get_max_threads();
+  // threads: as asked, or by default one per 6 000 listed pairs up to OpenMP's count (the
+  // per-step synchronisation costs more than it saves on small scenes: measured 2 threads
+  // slower than 1 at N = 1000 on the 2-core benchmark machine)
+  int nt = threads > 0 ? int(threads)
+                       : std::min(omp_get_max_threads(), std::max(1, int(off[N] / 6000)));
   nt = std::max(1, std::min(nt, 64));
   std::vector<T> F(3 * N), Tq(3 * N), Fth(size_t(nt) * 3 * N), Tth(size_t(nt) * 3 * N);
   std::vector<T> Wth(size_t(nt) * 6 * std::max(W, 1));
