@@ -3,7 +3,7 @@
 Scene: a dense simple-cubic lattice bed (``bench_common.lattice_bed``: touching 1 mm
 spheres, 10 layers on a square base, five walls; ≈ 3 listed pairs per grain) with the peer
 model (``bench_common.peer_sim``: linear + damping + spring–slider, dt = 1e-6 s, skin
-0.1 d). N = 1000 × 4^k up to 4 096 000 (quick: up to 16 000), float32 (full run: float32
+0.1 d), run by the default engine (the native one for this model). N = 1000 × 4^k up to 4 096 000 (quick: up to 16 000), float32 (full run: float32
 and float64), each N in its own child process with a timeout, so a size that does not fit
 stops the series gracefully (MemoryError, OOM kill or timeout are reported, larger N are
 skipped). Before starting a size the harness predicts its peak memory from the previous
