@@ -291,9 +291,8 @@ class Simulation:
                               observe)
             if not neighbor.overflowed(new.nbrs):
                 return new, obs
-            if self.checks and new.alarm is not None:  # a broken run explains the overflow
-                _check_alarm(new, self.params)
-            # Overflow: discard the chunk, grow the list at the chunk's start, redo it. The
+            # Overflow: discard the chunk (its physics misses pairs: no alarm is read from
+            # it), grow the list at the chunk's start, redo it. The
             # new capacity covers the pairs at the overflowed end state and is at least
             # 1.5 × the old one, so the loop terminates.
             self.capacity_multiplier *= 1.5
