@@ -68,16 +68,10 @@ inline void cross3(const T* a, const T* b, T* c) {
   c[2] = a[0] * b[1] - a[1] * b[0];
 }
 
-template <typename T>
-inline T safe_norm(const T* v) {
-  T sq = dot3(v, v);
-  return sq > T(0) ? std::sqrt(sq) : T(0);
-}
-
 // One contact (pair or wall) in the fixed evaluation order of laws/model.py. Inputs: D_n,
 // unit normal n (towards i), v_rel (contact point of i minus that of j), m_eff, R_eff,
-// parameters q = [K_n | E*, alpha_n, mu, K_t], history xi (in/out, 3). Outputs F_n and
-// the tangential force Ft on i.
+// parameters q = [K_n | E*, alpha_n, mu, K_t], history xi (3). Outputs F_n, the new history
+// xi_new (zero when apart) and the tangential force Ft on i.
 template <typename T, int NORMAL, int DAMP, int TANG>
 __attribute__((always_inline)) inline void contact(T D_n, const T* n, const T* v_rel, T m_eff,
                                                    T R_eff, const T* q, const T* xi, T* xi_new,
@@ -407,7 +401,7 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
   int nt = threads > 0 ? int(threads)
                        : std::min(omp_get_max_threads(), std::max(1, int(off[N] / 6000)));
   nt = std::max(1, std::min(nt, 64));
-  std::vector<T> F(3 * N), Tq(3 * N), Fth(size_t(nt) * 3 * N), Tth(size_t(nt) * 3 * N);
+  std::vector<T> Fth(size_t(nt) * 3 * N), Tth(size_t(nt) * 3 * N);  // per-thread sums
   std::vector<T> Wth(size_t(nt) * 6 * std::max(W, 1));
   std::vector<T> vh(3 * N), wh(3 * N);
   std::vector<int> nonfinite(nt);
@@ -696,7 +690,6 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
       if (nf) bad = step - 1;
     }
   }
-  if (W == 0) (void)wforce;
 
   // the list back in the JAX layout (2, C), padded with N
   int32_t* idx = outI(5);
