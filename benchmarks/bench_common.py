@@ -196,15 +196,21 @@ def idle_fraction(seconds=1.0):
 
 
 # -- memory -------------------------------------------------------------------------------
-def peak_rss_bytes():
-    """Peak resident set size of this process (VmHWM of /proc/self/status) [bytes]."""
+def proc_kib_field(path, key):
+    """A ``key: N kB`` line of a /proc file in bytes, or None when unreadable."""
     try:
-        for line in open("/proc/self/status"):
-            if line.startswith("VmHWM:"):
+        for line in open(path):
+            if line.startswith(key + ":"):
                 return int(line.split()[1]) * 1024
     except OSError:
         pass
-    return -1
+    return None
+
+
+def peak_rss_bytes():
+    """Peak resident set size of this process (VmHWM of /proc/self/status) [bytes]."""
+    v = proc_kib_field("/proc/self/status", "VmHWM")
+    return -1 if v is None else v
 
 
 def live_buffer_bytes():

@@ -33,13 +33,7 @@ NS_QUICK = (1000, 4000, 16000)
 
 
 def _mem_available():
-    try:
-        for line in open("/proc/meminfo"):
-            if line.startswith("MemAvailable:"):
-                return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    return None
+    return bc.proc_kib_field("/proc/meminfo", "MemAvailable")
 
 
 def scaling_row(N, budget):
