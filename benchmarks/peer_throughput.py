@@ -10,7 +10,8 @@ tangential damping γ_t = γ_n/2, which dem_jax does not model yet.)
 
 Usage: python benchmarks/peer_throughput.py --packs DIR [--ns 4000 16000] [--steps 2000]
        [--x64] [--wet] [--engine auto|jax|native]   (one precision per process)
-Prints one CSV line per N: engine,precision,N,steps,wall_s,particle_steps_per_s,pairs.
+Prints one CSV line per N: engine,precision,N,steps,wall_s,particle_steps_per_s,pairs
+(``--wet``: and the active bridges at the end).
 """
 
 from __future__ import annotations
@@ -68,9 +69,28 @@ def build(x, R, lo, hi, dtype=None, wet=False, liquid=None):
         skin=0.1 * 2 * R.max(), **kw)
 
 
-def measure(sim, steps, chunk=500):
-    """Wall time of ``steps`` steps after a warm-up chunk of the same shape (compiled)."""
+def shrink(sim, factor=0.97):
+    """YADE ``viscelcap_wet``: every radius times ``factor`` (masses and inertias kept), so
+    that the bridges formed at contact during the warm-up are stretched (gap 0.03 d, below
+    the rupture distance V_b^(1/3) = 0.1 d) and their Soulié force acts."""
+    import dataclasses
+    P = sim.state.particles
+    sim.state = dataclasses.replace(sim.state, particles=dataclasses.replace(
+        P, radius=P.radius * factor))
+
+
+def bridges(sim):
+    """Number of active bridges (pairs with a cohesion status 1)."""
+    b = sim.state.pair.get("bonded")
+    return 0 if b is None else int(np.sum(np.asarray(b) > 0))
+
+
+def measure(sim, steps, chunk=500, wet=False):
+    """Wall time of ``steps`` steps after a warm-up chunk of the same shape (compiled);
+    ``wet``: the radii shrink by 3 % after the warm-up (as YADE's viscelcap_wet)."""
     sim.run(chunk, every=chunk, fields=("t",), progress=False)
+    if wet:
+        shrink(sim)
     t0 = time.perf_counter()
     sim.run(steps, every=chunk, fields=("t",), progress=False)
     return time.perf_counter() - t0
@@ -82,7 +102,9 @@ def main(argv=None):
     ap.add_argument("--ns", type=int, nargs="+", default=[4000, 16000])
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--x64", action="store_true", help="float64 (default float32)")
-    ap.add_argument("--wet", action="store_true", help="add capillary bridges (viscelcap)")
+    ap.add_argument("--wet", action="store_true",
+                    help="capillary bridges formed at contact, radii shrunk 3%% after the "
+                         "warm-up (YADE viscelcap_wet)")
     ap.add_argument("--liquid", default=None, help="liquid model for the bridges (e.g. RES+)")
     ap.add_argument("--engine", default="auto", choices=("auto", "jax", "native"),
                     help="Simulation engine (default auto: native where it applies)")
@@ -96,10 +118,11 @@ def main(argv=None):
         x, R, lo, hi = read_pack(os.path.join(a.packs, f"pack_{N}.xyzr"))
         sim = build(x, R, lo, hi, wet=a.wet, liquid=a.liquid)
         sim.engine = a.engine
-        wall = measure(sim, a.steps)
+        wall = measure(sim, a.steps, wet=a.wet)
         pairs = int(np.sum(np.asarray(sim.state.nbrs.idx[0]) < N))
         print(f"dem_jax/{sim.engine_used()},{prec},{N},{a.steps},{wall:.3f},"
-              f"{N * a.steps / wall:.1f},{pairs}", flush=True)
+              f"{N * a.steps / wall:.1f},{pairs}" + (f",bridges={bridges(sim)}" if a.wet else ""),
+              flush=True)
 
 
 if __name__ == "__main__":

@@ -50,21 +50,27 @@ YADE_STEPS = {1000: 5000, 4000: 2000, 16000: 1000, 64000: 500}
 
 
 # -- dem_jax (inside a child) -------------------------------------------------------------
-def dem_jax_rows(packs, ns, steps, chunk=500, repeats=1, label="", engine="auto"):
+def dem_jax_rows(packs, ns, steps, chunk=500, repeats=1, label="", engine="auto", wet=False):
     """Child: time dem_jax on ``packs/pack_N.xyzr`` for each N; yields one row per N.
-    ``engine``: the Simulation engine ('native' | 'jax' | 'auto')."""
+    ``engine``: the Simulation engine ('native' | 'jax' | 'auto'); ``wet``: YADE's
+    viscelcap_wet scene (Soulié bridges formed at contact in the warm-up, then every radius
+    shrunk by 3 % so that they are stretched; peer_throughput.shrink)."""
     import jax
     import peer_throughput as pt
     prec = "float64" if jax.config.jax_enable_x64 else "float32"
     for N in ns:
         x, R, lo, hi = pt.read_pack(os.path.join(packs, f"pack_{N}.xyzr"))
-        sim = pt.build(x, R, lo, hi)
+        sim = pt.build(x, R, lo, hi, wet=wet)
         sim.engine = engine
         n = int(steps[str(N)] if isinstance(steps, dict) else steps)
         walls, cpus = [], []
         t0 = time.perf_counter()
         sim.run(chunk, every=chunk, fields=("t",), progress=False)  # compile + warm-up
         warm = time.perf_counter() - t0
+        extra = {}
+        if wet:
+            pt.shrink(sim)
+            extra["bridges_start"] = pt.bridges(sim)
         for _ in range(repeats):
             w, c = bc.timed_run(sim, n, chunk)
             walls.append(w)
@@ -76,7 +82,8 @@ def dem_jax_rows(packs, ns, steps, chunk=500, repeats=1, label="", engine="auto"
                    wall_max_s=round(max(walls), 4),
                    particle_steps_per_s=round(N * n / walls[k], 1), cpu_util=round(cpus[k], 2),
                    pairs=pairs, warmup_s=round(warm, 2), n_rebuilds=int(sim.state.n_rebuilds),
-                   threads_method=label, dem_jax_engine=sim.engine_used())
+                   threads_method=label, dem_jax_engine=sim.engine_used(), **extra,
+                   **({"bridges_end": pt.bridges(sim)} if wet else {}))
 
 
 # -- peers (parent side) ------------------------------------------------------------------
@@ -121,8 +128,9 @@ def lammps_rows(packs, ns, quick, repeats, log=print):
     return rows
 
 
-def yade_rows(packs, ns, quick, log=print):
-    """YADE ``frict`` scene with -j1 / -j2 when ``yade`` is on PATH."""
+def yade_rows(packs, ns, quick, scene="frict", log=print):
+    """YADE ``scene`` (bench_yade.py: 'frict' dry, 'viscelcap_wet' Soulié bridges) with
+    -j1 / -j2 when ``yade`` is on PATH."""
     if not shutil.which("yade"):
         return []
     rows = []
@@ -131,16 +139,22 @@ def yade_rows(packs, ns, quick, log=print):
         for j in (1, 2):
             p = subprocess.run(["yade", "-j", str(j), "-n", "-x",
                                 str(bc.PEERS / "yade" / "bench_yade.py"), f"pack_{N}.xyzr",
-                                "frict", str(steps)], cwd=str(packs), capture_output=True,
+                                scene, str(steps)], cwd=str(packs), capture_output=True,
                                text=True)
             m = re.search(r"^RESULT .*wall_s=(\S+)", p.stdout, re.M)
             if not m:
-                log(f"  YADE N={N} -j{j} failed: {(p.stderr or p.stdout)[-300:]}")
+                log(f"  YADE {scene} N={N} -j{j} failed: {(p.stderr or p.stdout)[-300:]}")
                 continue
             w = float(m.group(1))
-            rows.append(dict(engine="yade", precision="float64", N=N, cores=j, steps=steps,
-                             repeats=1, wall_s=w, particle_steps_per_s=round(N * steps / w, 1),
-                             threads_method="-j threads"))
+            row = dict(engine="yade", precision="float64", N=N, cores=j, steps=steps,
+                       repeats=1, wall_s=w, particle_steps_per_s=round(N * steps / w, 1),
+                       threads_method="-j threads", scene=scene)
+            for k in ("bridges_at_start", "active_bridges"):
+                b = re.search(rf"{k}=(\d+)", p.stdout)
+                if b:
+                    row["bridges_start" if k == "bridges_at_start" else "bridges_end"] = int(b.group(1))
+            rows.append(row)
+            log(f"  YADE {scene} N={N} -j{j}: {N * steps / w / 1e6:.2f} M particle-steps/s")
     return rows
 
 
@@ -232,7 +246,46 @@ def run(quick: bool, *, out="out/bench", peers=False, log=print, **_) -> list[di
             if ref:
                 r[f"ratio_lammps_{k}"] = round(r["particle_steps_per_s"] / ref, 4)
                 r["lammps_source"] = src
-    return rows + peer_rows + dj_rows
+    return rows + peer_rows + dj_rows + wet_rows(packs, quick, peers, log=log)
+
+
+WET_NS_FULL, WET_NS_QUICK = (4000, 16000), (1000,)
+
+
+def wet_rows(packs, quick, peers, log=print):
+    """Case ``wet_scene``: YADE's viscelcap_wet (Soulié bridges, V_b = 1e-12 m³, γ = 0.072
+    N/m, θ = 0, formed at contact during the warm-up, radii then shrunk by 3 % so that they
+    are stretched) against dem_jax's copy of it (``peer_throughput --wet``: capillary law
+    'capillary', the same bridge volume, formation at contact, the same shrink), one timed
+    window right after the shrink for each (the bed then collapses by 0.03 d)."""
+    ns = WET_NS_QUICK if quick else WET_NS_FULL
+    steps = {str(N): (500 if quick else YADE_STEPS[N]) for N in ns}
+    yade = yade_rows(packs, ns, quick, scene="viscelcap_wet", log=log) if peers else []
+    rows = []
+    for x64 in (False, True):
+        for cores in (1, 2):
+            got, status = bc.child("throughput", "dem_jax_rows",
+                                   dict(packs=str(Path(packs).resolve()), ns=list(ns),
+                                        steps=steps, repeats=1,
+                                        label=f"taskset -c {bc.CORE_SETS[cores]}", wet=True),
+                                   x64=x64, cores=cores, timeout=1800)
+            for r in got:
+                r.update(cores=cores)
+                rows.append(r)
+                log(f"  dem_jax wet {r['dem_jax_engine']} {r['precision']} N={r['N']} "
+                    f"cores={cores}: {r['particle_steps_per_s'] / 1e6:.3f} M ps/s, "
+                    f"{r['bridges_start']} → {r['bridges_end']} bridges")
+            if status != "ok":
+                log(f"  dem_jax wet x64={x64} cores={cores}: {status}")
+                rows.append(dict(engine="dem_jax", precision="float64" if x64 else "float32",
+                                 cores=cores, note=status))
+    ref = {(r["N"], r["cores"]): r["particle_steps_per_s"] for r in yade}
+    for r in rows + yade:
+        r["case"] = "wet_scene"
+        for k in (1, 2):
+            if "N" in r and (r["N"], k) in ref:
+                r[f"ratio_yade_{k}"] = round(r["particle_steps_per_s"] / ref[(r["N"], k)], 4)
+    return yade + rows
 
 
 def plot(rows, out_dir):

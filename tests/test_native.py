@@ -13,7 +13,7 @@ pytestmark = pytest.mark.skipif(not native.available(), reason="no C++ compiler 
 
 
 def _scene(laws, n=48, seed=0, periodic=False, species2=False, moving_lid=True, skin=0.2e-3,
-           engine="jax", dtype=None, capacity_multiplier=1.5):
+           engine="jax", dtype=None, capacity_multiplier=1.5, cohesion=None):
     """Grains on a loose lattice in a box (five planes, the lid moving down), random
     velocities, one blocked grain; optional periodic X axis and two species."""
     rng = np.random.default_rng(seed)
@@ -41,6 +41,7 @@ def _scene(laws, n=48, seed=0, periodic=False, species2=False, moving_lid=True, 
               nu=0.3, mu_roll=0.01, K_roll=1e-4)
     if laws.tangential == "coulomb":  # K_t is a viscosity [N s/m] here: K_t dt/m << 1
         sp["K_t"] = [0.5, 0.3] if species2 else 0.5
+    sp.update(cohesion or {})
     sp = {k: v for k, v in sp.items() if k in laws.required_params() or k in ("E", "nu")
           and laws.normal == "hertz"}
     wK_t = 0.5 if laws.tangential == "coulomb" else 3e3
@@ -119,6 +120,41 @@ def test_native_periodic_two_species():
     a.run(600, every=300, progress=False)
     b.run(600, every=300, progress=False)
     _compare(a, b)
+
+
+# bonds that form before contact (D_form > 0), break beyond D_rupt and re-form; two species
+# mix f0 (mean) and V_b
+COHESIVE = [
+    ("uniform", dict(f0=[2e-3, 1e-3], D_form=2e-5, D_rupt=6e-5)),
+    ("affine", dict(f0=[2e-3, 1e-3], D_form=0.0, D_rupt=8e-5)),
+    ("capillary", dict(theta=0.3, gamma=0.072, D_form=1e-5, V_b=[2e-12, 1e-12])),
+]
+
+
+@pytest.mark.parametrize("law,params", COHESIVE, ids=[c[0] for c in COHESIVE])
+def test_native_cohesion_matches_jax(law, params):
+    laws = dj.InteractionModel("linear", dj.Damping(), tangential="spring_slider", cohesion=law)
+    kw = dict(species2=True, seed=1, cohesion=params)
+    a, b = _scene(laws, engine="jax", **kw), _scene(laws, engine="native", **kw)
+    assert a.engine_used() == "jax" and b.engine_used() == "native"
+    seen = []
+    for _ in range(4):
+        a.run(200, every=200, progress=False)
+        b.run(200, every=200, progress=False)
+        _compare(a, b)
+        for name in ("bonded", "V") if law == "capillary" else ("bonded",):
+            ka, kb = _keyed(a.state, name), _keyed(b.state, name)
+            assert set(ka) == set(kb)
+            big = max(abs(float(v)) for v in ka.values()) + 1e-30
+            assert max(abs(float(ka[k] - kb[k])) for k in ka) <= 1e-9 * big, name
+        bonded = {k for k, v in _keyed(b.state, "bonded").items() if v > 0}
+        seen.append(bonded)
+        # some bonds act across a gap (D_n > 0): the stretched bridges the kernel must keep
+        x, R = np.asarray(b.state.particles.x), np.asarray(b.state.particles.radius)
+        gaps = [np.linalg.norm(x[i] - x[j]) - R[i] - R[j] for i, j in bonded]
+    assert int(b.state.n_rebuilds) >= 1
+    assert all(seen) and any(seen[k] - seen[k + 1] for k in range(3))  # bonds broke
+    assert max(gaps) > 0
 
 
 def test_native_overflow_recovered():

@@ -1,4 +1,4 @@
-"""Native engine: many velocity-Verlet steps of a dry 3D scene in one compiled call.
+"""Native engine: many velocity-Verlet steps of a 3D scene in one compiled call.
 
 XLA:CPU runs the JAX engine's gathers, scatters and small per-pair kernels at a few
 hundred ns per particle-step, an order of magnitude behind hand-written DEM codes. For the
@@ -10,16 +10,19 @@ carries the pair history by pair key. It is a drop-in replacement of
 (differentiable, vmappable) always uses the JAX engine.
 
 Covered: 3D; normal 'linear' | 'hertz'; damping (clipped or attractive) or none;
-tangential None | 'coulomb' | 'spring_slider'; no rolling, cohesion, joints, liquid,
-clumps or orientation; plane walls whose axes are 'fixed' or 'velocity'; any periodic
-axes. :func:`unsupported` names what keeps a scene on the JAX engine.
+tangential None | 'coulomb' | 'spring_slider'; cohesion None | 'uniform' | 'affine' |
+'capillary' (Soulié bridges of volume V_b, eqs. 2.9–2.11; grain–grain only, as in the JAX
+engine); no rolling, joints, liquid models, clumps or orientation; plane walls whose axes
+are 'fixed' or 'velocity'; any periodic axes. :func:`unsupported` names what keeps a scene
+on the JAX engine.
 
 The kernel is compiled on first use with the system C++ compiler (``$CXX``, default g++)
 into ``$DEM_JAX_CACHE`` (default ``~/.cache/dem_jax``), keyed by a hash of the source,
 the jaxlib version and the flags. Threads: ``$DEM_JAX_THREADS``; by default one per
 6 000 listed pairs, at most the CPUs this process may use (OpenMP's count): on small scenes
-the per-step synchronisation costs more than a second thread saves. Results agree with the JAX engine to rounding (the sums of
-forces are taken in another order); they are deterministic for a given thread count.
+the per-step synchronisation costs more than a second thread saves. Results agree with the
+JAX engine to rounding (the sums of forces are taken in another order, libm's exp/log/pow
+differ from XLA's in the last bit); they are deterministic for a given thread count.
 """
 
 from __future__ import annotations
@@ -139,9 +142,11 @@ def unsupported(model, state) -> str | None:
         why.append(f"normal={laws.normal!r}")
     if laws.tangential not in (None, "coulomb", "spring_slider"):
         why.append(f"tangential={laws.tangential!r}")
-    for slot in ("rolling", "cohesion", "joint"):
+    for slot in ("rolling", "joint"):
         if getattr(laws, slot) is not None:
             why.append(f"{slot}={getattr(laws, slot)!r}")
+    if laws.cohesion not in _COHESION:
+        why.append(f"cohesion={laws.cohesion!r}")
     if model.liquid is not None:
         why.append("a liquid model")
     if model.orientation:
@@ -160,6 +165,10 @@ def unsupported(model, state) -> str | None:
 
 
 _COLS = ("K_n", "alpha_n", "mu", "K_t")
+# cohesion law -> (kernel code, its parameter columns); None: a zero column
+_COHESION = {None: (0, ()), "uniform": (1, ("f0", "D_form", "D_rupt", None)),
+             "affine": (2, ("f0", "D_form", "D_rupt", None)),
+             "capillary": (3, ("theta", "gamma", "D_form", "V_b"))}
 
 
 def _tables(model, params, dtype):
@@ -175,16 +184,19 @@ def _tables(model, params, dtype):
     zero = jnp.zeros((S, S), dtype)
     pp = jnp.stack([jnp.broadcast_to(p[c], (S, S)).astype(dtype) if c in p else zero
                     for c in cols], -1)
+    ccols = _COHESION[laws.cohesion][1]
+    cq = (jnp.stack([jnp.broadcast_to(p[c], (S, S)).astype(dtype) if c is not None else zero
+                     for c in ccols], -1) if ccols else jnp.zeros((S, S, 4), dtype))
     W = model.n_walls
     if not W:
-        return pp, jnp.zeros((S, 0, 4), dtype)
+        return pp, jnp.zeros((S, 0, 4), dtype), cq
     wn = laws.required_params(walls=True)
     q = wall_params(wn, params.species, params.walls, jnp.arange(S)[:, None],
                     jnp.arange(W)[None, :])
     zw = jnp.zeros((S, W), dtype)
     wp = jnp.stack([jnp.broadcast_to(q[c], (S, W)).astype(dtype) if c in q else zw
                     for c in cols], -1)
-    return pp, wp
+    return pp, wp, cq
 
 
 def steps(model, params, state, n_steps: int, threads: int | None = None):
@@ -200,7 +212,10 @@ def steps(model, params, state, n_steps: int, threads: int | None = None):
     spring = laws.tangential == "spring_slider"
     xi = state.pair["xi"] if spring else jnp.zeros((C, 3), dt_)
     wxi = state.wall_pair["xi"] if spring and W else jnp.zeros((N, W, 3), dt_)
-    pp, wp = _tables(model, params, dt_)
+    pp, wp, cq = _tables(model, params, dt_)
+    coh, ps = _COHESION[laws.cohesion][0], state.pair
+    bond = (jnp.stack([ps["bonded"], ps["V"] if "V" in ps else jnp.zeros_like(ps["bonded"])],
+                      -1).astype(dt_) if coh else jnp.zeros((C, 2), dt_))
     space = model.space
     sc = jnp.concatenate([
         jnp.stack([params.dt, state.t, state.t_err]).astype(dt_),
@@ -218,12 +233,12 @@ def steps(model, params, state, n_steps: int, threads: int | None = None):
     args = (P.x, f(P.v), f(w), f(P.a), f(dw), f(P.radius), f(P.mass), f(P.inertia),
             P.species.astype(i32), P.blocked.astype(i32), nbrs.idx.astype(i32),
             f(nbrs.reference_position), f(xi), f(walls.point), f(walls.normal),
-            f(walls.velocity), jnp.asarray(moves), f(wxi), pp, wp, sc, ints)
+            f(walls.velocity), jnp.asarray(moves), f(wxi), pp, wp, sc, ints, cq, bond)
     S = jax.ShapeDtypeStruct
     res = (S((N, 3), dt_),) * 5 + (S((2, C), i32), S((N, 3), dt_), S((C, 3), dt_),
                                   S((W, 3), dt_), S((W, 3), dt_), S((N, W, 3), dt_),
                                   S((W, 3), dt_), S((W, 3), dt_), S((C,), dt_), S((C, 3), dt_),
-                                  S((2,), dt_), S((7,), i32))
+                                  S((2,), dt_), S((7,), i32), S((C, 2), dt_))
     threads = int(os.environ.get("DEM_JAX_THREADS") or 0) if threads is None else int(threads)
     per = sum(1 << k for k, p in enumerate(space.periodic) if p)
     call = jax.ffi.ffi_call(_TARGET, res, vmap_method="sequential")
@@ -232,8 +247,9 @@ def steps(model, params, state, n_steps: int, threads: int | None = None):
                               (2 if laws.damping.allow_attractive else 1)),
              tangential=np.int64({None: 0, "coulomb": 1, "spring_slider": 2}[laws.tangential]),
              periodic=np.int64(per), n_regen=np.int64(model.n_regen or 0),
-             threads=np.int64(threads))
-    x, v, w_, a, dw_, idx, ref, xi_, wpoint, wvel, wxi_, wforce, wtorque, Fn, force, sco, io = o
+             threads=np.int64(threads), cohesion=np.int64(coh))
+    (x, v, w_, a, dw_, idx, ref, xi_, wpoint, wvel, wxi_, wforce, wtorque, Fn, force, sco, io,
+     bond_) = o
     overflow = io[4] > 0
     nbrs = dataclasses.replace(
         nbrs, idx=idx.astype(nbrs.idx.dtype), reference_position=ref,
@@ -242,9 +258,13 @@ def steps(model, params, state, n_steps: int, threads: int | None = None):
         w_, dw_ = P.w, P.dw
     P = dataclasses.replace(P, x=x, v=v, w=w_, a=a, dw=dw_)
     walls = dataclasses.replace(walls, point=wpoint, velocity=wvel) if W else walls
+    pair = dict(state.pair, xi=xi_) if spring else dict(state.pair)
+    if coh:
+        pair["bonded"] = bond_[:, 0]
+        if "V" in pair:
+            pair["V"] = bond_[:, 1]
     new = dataclasses.replace(
-        state, particles=P, walls=walls, nbrs=nbrs,
-        pair=dict(state.pair, xi=xi_) if spring else state.pair,
+        state, particles=P, walls=walls, nbrs=nbrs, pair=pair,
         wall_pair=dict(state.wall_pair, xi=wxi_) if spring and W else state.wall_pair,
         pair_out={"F_n": Fn, "force": force}, wall_force=wforce,
         wall_torque=wtorque, t=sco[0], t_err=sco[1], step=io[0], since_rebuild=io[1],

@@ -1,8 +1,9 @@
-// dem_jax native engine: K velocity-Verlet steps of a dry 3D scene in one XLA FFI call.
+// dem_jax native engine: K velocity-Verlet steps of a 3D scene in one XLA FFI call.
 //
 // Same physics, same evaluation order and the same state layout as the JAX engine
 // (dem_jax/integrate.py, laws/): normal linear | Hertz, viscous damping (clipped at zero or
-// attractive), tangential none | regularized Coulomb | spring-slider with history, plane
+// attractive), tangential none | regularized Coulomb | spring-slider with history, cohesion
+// none | uniform | affine | Soulie capillary bridges of constant volume (grain-grain), plane
 // walls with fixed or constant-velocity axes, mono/multi-periodic axes, blocked grains,
 // mass factor kappa. The pair list is the JAX engine's (2, C) list (i < j, padded with N);
 // it is rebuilt here with a cell list when a grain moved more than skin/2 since the last
@@ -16,13 +17,17 @@
 //   17 wall xi (N,W,3) 18 pair table (S,S,4) [K_n|E*, alpha_n, mu, K_t]
 //   19 wall table (S,W,4) 20 scalars (16): dt t t_err g(3) kappa lo(3) L(3) skin r_list
 //   21 ints (6): step since_rebuild n_rebuilds bad_step overlap_step hop_step
+//   22 cohesion table (S,S,4) (uniform, affine: [f0, D_form, D_rupt, -]; capillary:
+//   [theta, gamma_L, D_form, V_b]) 23 cohesion pair state (C,2) [bonded, V]
 // Outputs: 0 x 1 v 2 w 3 a 4 dw 5 idx 6 ref 7 xi 8 wall point 9 wall velocity 10 wall xi
 //   11 wall force (W,3) 12 wall torque (W,3) 13 pair F_n (C) 14 pair force (C,3)
 //   15 scalars (2): t t_err 16 ints (7): step since_rebuild n_rebuilds bad_step overflow
 //   overlap_step hop_step (first step with an overlap > min(R_i, R_j) / a hop > R/2)
+//   17 cohesion pair state (C,2)
 // Attributes: n_steps, normal (0 linear, 1 hertz), damping (0 none, 1 clipped,
 //   2 attractive), tangential (0 none, 1 coulomb, 2 spring_slider), periodic (bit mask),
-//   n_regen (0: none), threads (0: OpenMP default).
+//   n_regen (0: none), threads (0: OpenMP default), cohesion (0 none, 1 uniform, 2 affine,
+//   3 capillary with constant bridge volume).
 
 #include <omp.h>
 
@@ -41,10 +46,10 @@ namespace {
 template <typename T>
 struct Scene {
   int N, C, W, S;
-  int normal, damping, tangential, n_regen;
+  int normal, damping, tangential, n_regen, cohesion;
   bool per[3];
   T dt, g[3], kappa, lo[3], L[3], skin, r_list;
-  const T *radius, *mass, *inertia, *pp, *wp, *wnormal;
+  const T *radius, *mass, *inertia, *pp, *wp, *wnormal, *cq;
   const int32_t *species, *blocked, *wmove;
 };
 
@@ -75,7 +80,7 @@ inline void cross3(const T* a, const T* b, T* c) {
 template <typename T, int NORMAL, int DAMP, int TANG>
 __attribute__((always_inline)) inline void contact(T D_n, const T* n, const T* v_rel, T m_eff,
                                                    T R_eff, const T* q, const T* xi, T* xi_new,
-                                                   T& F_n, T* Ft, T dt) {
+                                                   T& F_n, T* Ft, T dt, T F_coh = T(0)) {
   const bool on = D_n < T(0);
   T F_el, K_eff;
   if (NORMAL == 0) {
@@ -94,10 +99,10 @@ __attribute__((always_inline)) inline void contact(T D_n, const T* n, const T* v
     F_rep = F_el + (on ? -nu * v_n : T(0));
     if (DAMP == 1) F_rep = std::max(F_rep, T(0));
   }
-  F_n = F_rep;
+  F_n = F_rep + F_coh;  // F_coh <= 0: the cohesive term (eq. 2.16)
   Ft[0] = Ft[1] = Ft[2] = T(0);
   if (TANG == 0) return;
-  const T thr = q[2] * std::max(F_n, T(0));
+  const T thr = q[2] * std::max(F_n - F_coh, T(0));
   T v_t[3];
   for (int k = 0; k < 3; ++k) v_t[k] = v_rel[k] - v_n * n[k];
   if (TANG == 1) {  // regularized Coulomb (eq. 2.16)
@@ -128,14 +133,62 @@ __attribute__((always_inline)) inline void contact(T D_n, const T* n, const T* v
 constexpr int TILE = 512;  // pairs per tile: staged inputs and outputs stay in L1/L2
 constexpr int LD = TILE + 8;  // column stride (not a power of two: no cache-set conflicts)
 enum { I_DR = 0, I_RI = 3, I_RJ, I_VI, I_VJ = 8, I_WI = 11, I_WJ = 14, I_MI = 17, I_MJ, I_Q,
-       I_XI = 23, N_IN = 26 };
-enum { O_F = 0, O_TI = 3, O_TJ = 6, O_FN = 9, O_XI = 10, O_OV = 13, N_OUT = 14 };
+       I_XI = 23, I_CQ = 26, I_BD = 30, I_V, N_IN = 32 };
+enum { O_F = 0, O_TI = 3, O_TJ = 6, O_FN = 9, O_XI = 10, O_OV = 13, O_BD, O_V, N_OUT = 16 };
+enum { COH_NONE = 0, COH_UNIFORM, COH_AFFINE, COH_CAPILLARY };
+
+// Cohesion status with hysteresis (laws/cohesion.py _status): forms at D_n <= D_form,
+// breaks at D_n > D_rupt.
+template <typename T>
+inline T coh_status(T D_n, T D_form, T D_rupt, T bonded) {
+  return D_n <= D_form ? T(1) : (D_n > D_rupt ? T(0) : bonded);
+}
+
+// Cohesive term F_coh <= 0 [N] of one pair and its new state (bonded, V), in the JAX
+// engine's expression order (laws/cohesion.py, laws/model.py):
+//   uniform (eq. 2.4)   c = [f0, D_form, D_rupt]: F = -f0 while bonded;
+//   affine (eq. 2.7)    c = [f0, D_form, D_rupt]: F = -f0 clip(1 - max(D_n, 0)/D_rupt, 0, 1);
+//   capillary (eqs. 2.9-2.11, Soulie et al. 2006, bridge volume V_b at formation)
+//     c = [theta, gamma_L, D_form, V_b]: F = -pi gamma sqrt(R1 R2) (exp(A D/R2 + B) + C),
+//     R2 the larger radius, D = max(D_n, 0), rupture at D_n > (1 + theta/2) V^(1/3).
+template <typename T>
+inline T cohesion(int law, T D_n, T Ri, T Rj, const T* c, T& bonded, T& V) {
+  if (law == COH_UNIFORM) {
+    bonded = coh_status(D_n, c[1], c[2], bonded);
+    return bonded > T(0) ? -c[0] : T(0);
+  }
+  if (law == COH_AFFINE) {
+    const T D_rupt = c[2];
+    bonded = coh_status(D_n, c[1], D_rupt, bonded);
+    const bool pos = D_rupt > T(0);
+    const T frac = std::max(D_n, T(0)) / (pos ? D_rupt : T(1));
+    const T F = -c[0] * std::min(std::max(T(1) - frac, T(0)), T(1));
+    return bonded > T(0) ? (pos ? F : -c[0]) : T(0);
+  }
+  const T theta = c[0], gam = c[1];
+  const T Vb = V > T(0) ? V : c[3];
+  const bool wet = Vb > T(0);
+  const T D_rupt = wet ? (T(1) + T(0.5) * theta) * std::cbrt(wet ? Vb : T(1)) : T(0);
+  bonded = coh_status(D_n, c[2], D_rupt, bonded);
+  const T rs = std::min(Ri, Rj), rl = std::max(Ri, Rj);
+  const T vs = (wet ? Vb : T(1)) / ((rl * rl) * rl);
+  const T ln_v = std::log(vs);
+  const T A = T(-1.1) * std::pow(vs, T(-0.53));
+  const T B = ((T(-0.148) * ln_v + T(-0.96)) * (theta * theta) + T(-0.0082) * ln_v) + T(0.48);
+  const T Cc = T(0.0018) * ln_v + T(0.078);
+  const T gap = D_n > T(0) ? D_n : T(0);
+  T F = ((T(-M_PI) * gam) * std::sqrt(rs * rl)) * (std::exp((A * gap) / rl + B) + Cc);
+  F = wet ? F : T(0);
+  F = bonded > T(0) ? F : T(0);
+  V = bonded > T(0) ? Vb : T(0);
+  return F;
+}
 
 // Forces of n <= TILE staged candidate pairs (contiguous columns in[c * LD + k]; no
 // gathers, no branches: the compiler vectorises it). out[c * LD + k]: force on i (3),
 // moment on i (3), on j (3), F_n, new history (3).
-template <typename T, int NORMAL, int DAMP, int TANG>
-void pair_kernel(int n, const T* __restrict in, T* __restrict out, T dt) {
+template <typename T, int NORMAL, int DAMP, int TANG, bool COH>
+void pair_kernel(int n, const T* __restrict in, T* __restrict out, T dt, int coh) {
 #define IN(c) in[(c) * LD + k]
   for (int k = 0; k < n; ++k) {
     const T dr[3] = {IN(I_DR), IN(I_DR + 1), IN(I_DR + 2)};
@@ -157,8 +210,16 @@ void pair_kernel(int n, const T* __restrict in, T* __restrict out, T dt) {
     const T m_eff = mi * mj / (mi + mj), R_eff = Ri * Rj / (Ri + Rj);
     const T q[4] = {IN(I_Q), IN(I_Q + 1), IN(I_Q + 2), IN(I_Q + 3)};
     const T xo[3] = {IN(I_XI), IN(I_XI + 1), IN(I_XI + 2)};
-    T xnew[3], F_n, Ft[3];
-    contact<T, NORMAL, DAMP, TANG>(D_n, nn, v_rel, m_eff, R_eff, q, xo, xnew, F_n, Ft, dt);
+    T xnew[3], F_n, Ft[3], F_coh = T(0);
+    if (COH) {
+      const T c[4] = {IN(I_CQ), IN(I_CQ + 1), IN(I_CQ + 2), IN(I_CQ + 3)};
+      T bonded = IN(I_BD), V = IN(I_V);
+      F_coh = cohesion(coh, D_n, Ri, Rj, c, bonded, V);
+      out[O_BD * LD + k] = bonded;
+      out[O_V * LD + k] = V;
+    }
+    contact<T, NORMAL, DAMP, TANG>(D_n, nn, v_rel, m_eff, R_eff, q, xo, xnew, F_n, Ft, dt,
+                                   F_coh);
     T mFt[3] = {-Ft[0], -Ft[1], -Ft[2]}, ti[3], tj[3];
     cross3(rn_i, Ft, ti);
     cross3(rn_j, mFt, tj);
@@ -175,23 +236,31 @@ void pair_kernel(int n, const T* __restrict in, T* __restrict out, T dt) {
 }
 
 template <typename T>
-using PairKernel = void (*)(int, const T*, T*, T);
+using PairKernel = void (*)(int, const T*, T*, T, int);
+
+// one instantiation per law combination; the cohesive ones (COH: scalar, libm calls) pick
+// the cohesion law at run time
+template <typename T, int NORMAL, int DAMP, bool COH>
+PairKernel<T> pick4(int tang) {
+  return tang == 0 ? pair_kernel<T, NORMAL, DAMP, 0, COH>
+                   : tang == 1 ? pair_kernel<T, NORMAL, DAMP, 1, COH>
+                               : pair_kernel<T, NORMAL, DAMP, 2, COH>;
+}
 
 template <typename T, int NORMAL, int DAMP>
-PairKernel<T> pick3(int tang) {
-  return tang == 0 ? pair_kernel<T, NORMAL, DAMP, 0>
-                   : tang == 1 ? pair_kernel<T, NORMAL, DAMP, 1> : pair_kernel<T, NORMAL, DAMP, 2>;
+PairKernel<T> pick3(int tang, bool coh) {
+  return coh ? pick4<T, NORMAL, DAMP, true>(tang) : pick4<T, NORMAL, DAMP, false>(tang);
 }
 
 template <typename T, int NORMAL>
-PairKernel<T> pick2(int damp, int tang) {
-  return damp == 0 ? pick3<T, NORMAL, 0>(tang)
-                   : damp == 1 ? pick3<T, NORMAL, 1>(tang) : pick3<T, NORMAL, 2>(tang);
+PairKernel<T> pick2(int damp, int tang, bool coh) {
+  return damp == 0 ? pick3<T, NORMAL, 0>(tang, coh)
+                   : damp == 1 ? pick3<T, NORMAL, 1>(tang, coh) : pick3<T, NORMAL, 2>(tang, coh);
 }
 
 template <typename T>
-PairKernel<T> pick(int normal, int damp, int tang) {
-  return normal == 0 ? pick2<T, 0>(damp, tang) : pick2<T, 1>(damp, tang);
+PairKernel<T> pick(int normal, int damp, int tang, bool coh) {
+  return normal == 0 ? pick2<T, 0>(damp, tang, coh) : pick2<T, 1>(damp, tang, coh);
 }
 
 // The same contact for a grain-wall pair (scalar; laws chosen at run time).
@@ -305,7 +374,7 @@ bool build_list(const Scene<T>& s, const T* x, std::vector<int32_t>& off,
 template <typename T>
 ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps,
                int64_t normal, int64_t damping, int64_t tangential, int64_t periodic,
-               int64_t n_regen, int64_t threads) {
+               int64_t n_regen, int64_t threads, int64_t cohesion_law) {
   auto in = [&](int k) { return args.get<ffi::AnyBuffer>(k).value(); };
   auto out = [&](int k) { return rets.get<ffi::AnyBuffer>(k).value(); };
   auto inT = [&](int k) { return reinterpret_cast<const T*>(in(k).untyped_data()); };
@@ -325,6 +394,10 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
   s.damping = int(damping);
   s.tangential = int(tangential);
   s.n_regen = int(n_regen);
+  s.cohesion = int(cohesion_law);
+  const bool coh = s.cohesion != COH_NONE;
+  // pair state kept by pair key: the spring-slider history, the cohesion state
+  const bool keep_xi = s.tangential == 2, keep = keep_xi || coh;
   for (int k = 0; k < 3; ++k) s.per[k] = (periodic >> k) & 1;
   const T* sc = inT(20);
   s.dt = sc[0];
@@ -345,6 +418,7 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
   s.wmove = inI(16);
   s.pp = inT(18);
   s.wp = inT(19);
+  s.cq = inT(22);
   const int N = s.N, C = s.C, W = s.W, S = s.S;
   const T dt = s.dt;
 
@@ -368,12 +442,13 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
 
   // the incoming list, sorted by i (counting sort; history carried with its pair)
   std::vector<int32_t> off(N + 1, 0), jj;
-  std::vector<T> xi;
+  std::vector<T> xi, bd;  // per pair: history (3), cohesion state [bonded, V]
   {
     const int32_t* idx = inI(10);
     const T* xi_in = inT(12);
+    const T* bd_in = inT(23);
     std::vector<int32_t> ii_, jj_;
-    std::vector<T> xs_;
+    std::vector<T> xs_, bs_;
     for (int c = 0; c < C; ++c) {
       int i = idx[c], j = idx[C + c];
       if (i >= N || j >= N || i < 0 || j < 0 || i == j) continue;
@@ -382,16 +457,24 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
       ii_.push_back(i);
       jj_.push_back(j);
       for (int k = 0; k < 3; ++k) xs_.push_back(sgn * xi_in[3 * c + k]);
+      for (int k = 0; k < 2; ++k) bs_.push_back(bd_in[2 * c + k]);
     }
     for (int i : ii_) off[i + 1]++;
     for (int i = 0; i < N; ++i) off[i + 1] += off[i];
-    std::vector<int32_t> fill(off.begin(), off.end() - 1);
+    // rows sorted by j, as build_list makes them (the rebuild merges sorted rows)
+    std::vector<int32_t> order(ii_.size());
+    for (size_t m = 0; m < order.size(); ++m) order[m] = int32_t(m);
+    std::sort(order.begin(), order.end(), [&](int32_t a, int32_t b) {
+      return ii_[a] != ii_[b] ? ii_[a] < ii_[b] : jj_[a] < jj_[b];
+    });
     jj.resize(ii_.size());
     xi.resize(3 * ii_.size());
-    for (size_t m = 0; m < ii_.size(); ++m) {
-      int p = fill[ii_[m]]++;
+    bd.resize(2 * ii_.size());
+    for (size_t p = 0; p < order.size(); ++p) {
+      const size_t m = order[p];
       jj[p] = jj_[m];
       for (int k = 0; k < 3; ++k) xi[3 * p + k] = xs_[3 * m + k];
+      for (int k = 0; k < 2; ++k) bd[2 * p + k] = bs_[2 * m + k];
     }
   }
 
@@ -414,7 +497,14 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
   }
   std::vector<std::vector<T>> in_th(nt, std::vector<T>(N_IN * LD + 1)),
       out_th(nt, std::vector<T>(N_OUT * LD));
-  const PairKernel<T> kernel = pick<T>(s.normal, s.damping, s.tangential);
+  const PairKernel<T> kernel = pick<T>(s.normal, s.damping, s.tangential, coh);
+  // cohesive pairs act up to D_form before contact, and while bonded up to rupture: the
+  // candidate test widens by the largest formation distance and keeps every bonded pair
+  T reach = T(0);
+  if (coh) {
+    const int kf = s.cohesion == COH_CAPILLARY ? 2 : 1;
+    for (int c = 0; c < S * S; ++c) reach = std::max(reach, s.cq[4 * c + kf]);
+  }
   std::vector<int32_t> rowof;  // pair -> i
   auto rows_from_off = [&]() {
     rowof.resize(off[N]);
@@ -424,7 +514,7 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
   rows_from_off();
   const T half_skin2 = (T(0.5) * s.skin) * (T(0.5) * s.skin);
   std::vector<int32_t> noff, njj;
-  std::vector<T> nxi;
+  std::vector<T> nxi, nbd;
 
   std::vector<T> dmax_th(nt, T(0));
   std::vector<int> hop_th(nt, 0);
@@ -485,18 +575,23 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
         break;
       }
       nxi.assign(3 * size_t(noff[N]), T(0));
-      if (s.tangential == 2) {
-        for (int i = 0; i < N; ++i)
-          for (int p = noff[i]; p < noff[i + 1]; ++p)
-            for (int o = off[i]; o < off[i + 1]; ++o)
-              if (jj[o] == njj[p]) {
-                for (int k = 0; k < 3; ++k) nxi[3 * p + k] = xi[3 * o + k];
-                break;
-              }
+      nbd.assign(2 * size_t(noff[N]), T(0));
+      if (keep) {  // both rows sorted by j: one merge per grain
+        for (int i = 0; i < N; ++i) {
+          int o = off[i];
+          for (int p = noff[i]; p < noff[i + 1]; ++p) {
+            while (o < off[i + 1] && jj[o] < njj[p]) ++o;
+            if (o < off[i + 1] && jj[o] == njj[p]) {
+              for (int k = 0; k < 3; ++k) nxi[3 * p + k] = xi[3 * o + k];
+              for (int k = 0; k < 2; ++k) nbd[2 * p + k] = bd[2 * o + k];
+            }
+          }
+        }
       }
       off.swap(noff);
       jj.swap(njj);
       xi.swap(nxi);
+      bd.swap(nbd);
       rows_from_off();
       for (int i = 0; i < N; ++i)
         for (int k = 0; k < 3; ++k) ref[3 * i + k] = x[3 * i + k] - s.lo[k];
@@ -542,8 +637,15 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
             d = d - pm[c] * std::nearbyint(d * iL[c]);
             d2 = d2 + d * d;
           }
-          const T rs = Rad[i] + Rad[j];
+          const T rs = Rad[i] + Rad[j] + reach;
           fl[q] = d2 < rs * rs * T(1.0001);
+        }
+        if (coh) {
+          T* __restrict bq = bd.data() + 2 * size_t(p);
+          for (int q = 0; q < m; ++q) {
+            fl[q] |= bq[2 * q] > T(0);
+            if (!fl[q]) bq[2 * q + 1] = T(0);  // an unbonded bridge holds no liquid
+          }
         }
         if (s.tangential == 2) {
           T* __restrict xq = xi.data() + 3 * size_t(p);
@@ -580,8 +682,14 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
           q[I_MJ * LD] = s.kappa * s.mass[j];
           const T* pq = s.pp + 4 * (size_t(s.species[i]) * S + s.species[j]);
           for (int c = 0; c < 4; ++c) q[(I_Q + c) * LD] = pq[c];
+          if (coh) {
+            const T* cq = s.cq + 4 * (size_t(s.species[i]) * S + s.species[j]);
+            for (int c = 0; c < 4; ++c) q[(I_CQ + c) * LD] = cq[c];
+            q[I_BD * LD] = bd[2 * pk];
+            q[I_V * LD] = bd[2 * pk + 1];
+          }
         }
-        kernel(nc, st, o, dt);
+        kernel(nc, st, o, dt, s.cohesion);
         for (int k = 0; k < nc; ++k) ovl = std::max(ovl, o[O_OV * LD + k]);
         for (int k = 0; k < nc; ++k) {  // scatter onto the grains
           const int pk = cand[k], i = rowof[pk], j = jj[pk];
@@ -598,6 +706,10 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
           }
           if (s.tangential == 2)
             for (int c = 0; c < 3; ++c) xi[3 * pk + c] = o[(O_XI + c) * LD + k];
+          if (coh) {
+            bd[2 * pk] = o[O_BD * LD + k];
+            bd[2 * pk + 1] = o[O_V * LD + k];
+          }
           if (last) {
             pFn[pk] = o[O_FN * LD + k];
             for (int c = 0; c < 3; ++c) pF[3 * pk + c] = o[(O_F + c) * LD + k];
@@ -694,11 +806,13 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
   // the list back in the JAX layout (2, C), padded with N
   int32_t* idx = outI(5);
   T* xi_out = outT(7);
+  T* bd_out = outT(17);
   const int P = off[N];
   for (int p = 0; p < C; ++p) {
     idx[p] = p < P ? rowof[p] : N;
     idx[C + p] = p < P ? jj[p] : N;
-    for (int k = 0; k < 3; ++k) xi_out[3 * p + k] = p < P && s.tangential == 2 ? xi[3 * p + k] : T(0);
+    for (int k = 0; k < 3; ++k) xi_out[3 * p + k] = p < P && keep_xi ? xi[3 * p + k] : T(0);
+    for (int k = 0; k < 2; ++k) bd_out[2 * p + k] = p < P && coh ? bd[2 * p + k] : T(0);
     if (p >= P) {
       pFn[p] = T(0);
       pF[3 * p] = pF[3 * p + 1] = pF[3 * p + 2] = T(0);
@@ -720,17 +834,17 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
 
 ffi::Error dispatch(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps,
                     int64_t normal, int64_t damping, int64_t tangential, int64_t periodic,
-                    int64_t n_regen, int64_t threads) {
-  if (args.size() != 22 || rets.size() != 17)
-    return ffi::Error::InvalidArgument("dem_jax native step: expected 22 inputs, 17 outputs");
+                    int64_t n_regen, int64_t threads, int64_t cohesion) {
+  if (args.size() != 24 || rets.size() != 18)
+    return ffi::Error::InvalidArgument("dem_jax native step: expected 24 inputs, 18 outputs");
   auto x = args.get<ffi::AnyBuffer>(0);
   if (!x.has_value()) return ffi::Error::InvalidArgument("bad input 0");
   if (x->element_type() == ffi::DataType::F64)
     return run<double>(args, rets, n_steps, normal, damping, tangential, periodic, n_regen,
-                       threads);
+                       threads, cohesion);
   if (x->element_type() == ffi::DataType::F32)
     return run<float>(args, rets, n_steps, normal, damping, tangential, periodic, n_regen,
-                      threads);
+                      threads, cohesion);
   return ffi::Error::InvalidArgument("dem_jax native step: float32 or float64 only");
 }
 
@@ -746,4 +860,5 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(DemJaxNativeSteps, dispatch,
                                   .Attr<int64_t>("tangential")
                                   .Attr<int64_t>("periodic")
                                   .Attr<int64_t>("n_regen")
-                                  .Attr<int64_t>("threads"));
+                                  .Attr<int64_t>("threads")
+                                  .Attr<int64_t>("cohesion"));
