@@ -41,6 +41,16 @@
 
 namespace ffi = xla::ffi;
 
+#ifdef DJ_PROF  // development: per-phase wall time of thread 0, printed at the end of a call
+#include <cstdio>
+static double dj_prof[17];
+#define DJ_TIC(v) double v = omp_get_wtime()
+#define DJ_TOC(k, v) do { if (omp_get_thread_num() == 0) { double _t = omp_get_wtime(); dj_prof[k] += _t - v; v = _t; } } while (0)
+#else
+#define DJ_TIC(v)
+#define DJ_TOC(k, v)
+#endif
+
 namespace {
 
 template <typename T>
@@ -281,6 +291,77 @@ inline void wall_contact(const Scene<T>& s, T D_n, const T* n, const T* v_rel, T
     for (int k = 0; k < 3; ++k) xi[k] = xnew[k];
 }
 
+// Kick of a block of nb grains to v(t+dt), w(t+dt) (eqs. 2.33-2.37) from the summed forces
+// and moments acc (stride FS); returns 1 if a position or velocity is not finite (x - x == 0
+// fails only for inf and NaN). Free functions with restrict arguments: the compiler
+// vectorises them (inside the OpenMP region it did not).
+constexpr int FS = 8;  // per-grain slot of the force sums: [F(3), T(3), -, -]
+
+template <typename T>
+__attribute__((noinline)) int kick_block(int nb, const T* __restrict acc, const T* __restrict ms,
+                                         const T* __restrict in_, const int32_t* __restrict bl,
+                                         bool tq, T g0, T g1, T g2, T kap, const T* __restrict X,
+                                         const T* __restrict VH, const T* __restrict WH,
+                                         T* __restrict A, T* __restrict DW, T* __restrict V,
+                                         T* __restrict Wv, T dt) {
+  int nf = 0;
+  for (int q = 0; q < nb; ++q) {
+    const bool fr = !bl[q], ft = fr && tq;
+    const T mq = ms[q], mi = kap * mq, kI = kap * in_[q];
+    const T* F = acc + FS * q;
+    const T a0 = fr ? (F[0] + mq * g0) / mi : T(0);
+    const T a1 = fr ? (F[1] + mq * g1) / mi : T(0);
+    const T a2 = fr ? (F[2] + mq * g2) / mi : T(0);
+    const T e0 = ft ? F[3] / kI : T(0), e1 = ft ? F[4] / kI : T(0), e2 = ft ? F[5] / kI : T(0);
+    A[3 * q] = a0, A[3 * q + 1] = a1, A[3 * q + 2] = a2;
+    DW[3 * q] = e0, DW[3 * q + 1] = e1, DW[3 * q + 2] = e2;
+    const T v0 = VH[3 * q] + (T(0.5) * a0) * dt, v1 = VH[3 * q + 1] + (T(0.5) * a1) * dt,
+            v2 = VH[3 * q + 2] + (T(0.5) * a2) * dt;
+    V[3 * q] = v0, V[3 * q + 1] = v1, V[3 * q + 2] = v2;
+    Wv[3 * q] = WH[3 * q] + (T(0.5) * e0) * dt;
+    Wv[3 * q + 1] = WH[3 * q + 1] + (T(0.5) * e1) * dt;
+    Wv[3 * q + 2] = WH[3 * q + 2] + (T(0.5) * e2) * dt;
+    const T z = ((X[3 * q] - X[3 * q]) + (X[3 * q + 1] - X[3 * q + 1])) +
+                ((X[3 * q + 2] - X[3 * q + 2]) + ((v0 - v0) + ((v1 - v1) + (v2 - v2))));
+    nf |= !(z == T(0));
+  }
+  return nf;
+}
+
+// Drift of n3 = 3 nb coordinates to x(t+dt), v(t+dt/2), w(t+dt/2) (eqs. 2.30-2.32);
+// XO: the squared step of each coordinate.
+template <typename T>
+__attribute__((noinline)) void drift_block(int n3, T* __restrict X, const T* __restrict V,
+                                           const T* __restrict A, const T* __restrict Wv,
+                                           const T* __restrict DW, T* __restrict VH,
+                                           T* __restrict WH, T* __restrict XO, T dt) {
+  for (int e = 0; e < n3; ++e) {
+    const T xo = X[e], ak = T(0.5) * A[e];
+    const T xn = (xo + V[e] * dt) + (ak * dt) * dt;
+    VH[e] = V[e] + ak * dt;
+    WH[e] = Wv[e] + (T(0.5) * DW[e]) * dt;
+    X[e] = xn;
+    XO[e] = (xn - xo) * (xn - xo);
+  }
+}
+
+// Bit `bit` of fb[q] set for the grains of a block closer to plane wall (n, c) than 1e-3
+// of their radius (or touching it): a vectorised test with a margin over the exact one.
+template <typename T>
+__attribute__((noinline)) void wall_flags(int nb, const T* __restrict X, const T* __restrict R,
+                                          T n0, T n1, T n2, T c0, T c1, T c2, T pm0, T pm1,
+                                          T pm2, T iL0, T iL1, T iL2, int bit,
+                                          uint32_t* __restrict fb) {
+  for (int q = 0; q < nb; ++q) {
+    T d0 = X[3 * q] - c0, d1 = X[3 * q + 1] - c1, d2 = X[3 * q + 2] - c2;
+    d0 = d0 - pm0 * std::nearbyint(d0 * iL0);
+    d1 = d1 - pm1 * std::nearbyint(d1 * iL1);
+    d2 = d2 - pm2 * std::nearbyint(d2 * iL2);
+    const bool near = ((d0 * n0 + d1 * n1) + d2 * n2) - R[q] < T(1e-3) * R[q];
+    fb[q] |= uint32_t(near) << bit;
+  }
+}
+
 // Half list of the pairs closer than r_list, rows sorted by i (then by j). Returns false
 // when more than C pairs are found.
 template <typename T>
@@ -484,7 +565,28 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
   int nt = threads > 0 ? int(threads)
                        : std::min(omp_get_max_threads(), std::max(1, int(off[N] / 6000)));
   nt = std::max(1, std::min(nt, 64));
-  std::vector<T> Fth(size_t(nt) * 3 * N), Tth(size_t(nt) * 3 * N);  // per-thread sums
+  // per-thread sums of the pair forces and moments, [F(3), T(3), -, -] per grain (one
+  // 32-byte slot in float32: a pair's scatter touches one cache line per grain)
+  std::vector<T> FTth(size_t(nt) * FS * N);
+  constexpr int GB = 256;  // grains per block of the grain loop
+  std::vector<std::vector<T>> acc_th(nt, std::vector<T>(FS * GB));
+  std::vector<std::vector<int32_t>> wc_th(nt, std::vector<int32_t>(GB + 1));
+  std::vector<std::vector<T>> xo_th(nt, std::vector<T>(3 * GB));
+  std::vector<int> mv_th(nt, 0);
+  std::vector<std::vector<uint32_t>> fb_th(nt, std::vector<uint32_t>(GB));
+  // bit wI of wbits[i]: the wall history of (i, wI) may be nonzero (walls >= 31 share bit 31)
+  std::vector<uint32_t> wbits(N, 0u);
+  for (int i = 0; i < N; ++i)
+    for (int wI = 0; wI < W; ++wI) {
+      const T* xw = wxi + 3 * (size_t(i) * W + wI);
+      if (xw[0] != T(0) || xw[1] != T(0) || xw[2] != T(0)) wbits[i] |= 1u << (wI < 32 ? wI : 31);
+    }
+  bool any_per = s.per[0] || s.per[1] || s.per[2];
+  T Ld[3], Lm[3];  // minimum image as displacement(): d - Lm nearbyint(d / Ld)
+  for (int k = 0; k < 3; ++k) {
+    Ld[k] = s.per[k] ? s.L[k] : T(1);
+    Lm[k] = s.per[k] ? s.L[k] : T(0);
+  }
   std::vector<T> Wth(size_t(nt) * 6 * std::max(W, 1));
   std::vector<T> vh(3 * N), wh(3 * N);
   std::vector<int> nonfinite(nt);
@@ -516,7 +618,6 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
   std::vector<int32_t> noff, njj;
   std::vector<T> nxi, nbd;
 
-  std::vector<T> dmax_th(nt, T(0));
   std::vector<int> hop_th(nt, 0);
   std::vector<T> ov_th(nt, T(0));
   // x(t+dt), v(t+dt/2), w(t+dt/2) of grain i (eqs. 2.30-2.32), periodic wrap; returns its
@@ -541,6 +642,25 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
     displacement(s, xs, ref + 3 * i, d);
     return dot3(d, d);
   };
+  // per-grain record read by the pair loops, one 64-byte line in float32:
+  // [x(3), R, v(t+dt/2)(3), kappa m, w(t+dt/2)(3), species, -(4)]
+  constexpr int GS = 16;
+  std::vector<T> Gbuf(size_t(GS) * N + 64 / sizeof(T));
+  T* G = Gbuf.data();
+  while (reinterpret_cast<uintptr_t>(G) % 64) ++G;
+  for (int i = 0; i < N; ++i) {
+    G[GS * i + 3] = s.radius[i];
+    G[GS * i + 7] = s.kappa * s.mass[i];
+    G[GS * i + 11] = T(s.species[i]);
+  }
+  auto pack = [&](int i0, int i1) {
+    for (int i = i0; i < i1; ++i)
+      for (int c = 0; c < 3; ++c) {
+        G[GS * i + c] = x[3 * i + c];
+        G[GS * i + 4 + c] = vh[3 * i + c];
+        G[GS * i + 8 + c] = wh[3 * i + c];
+      }
+  };
   for (int64_t it = 0; it < n_steps && !overflow; ++it) {
     const bool last = it == n_steps - 1;
     // 1. clock, walls, drift
@@ -554,21 +674,25 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
         else wvel[3 * wI + k] = T(0);
       }
     // the drift of grain i (fused into the previous step's last loop after the first step)
-    T dmax = T(0);
+    bool moved = false;  // a grain moved more than skin/2 since the last build
     int hop = 0;
     if (it == 0) {
+      T dmax = T(0);
 #pragma omp parallel for num_threads(nt) schedule(static) reduction(max : dmax) reduction(| : hop)
       for (int i = 0; i < N; ++i) dmax = std::max(dmax, drift(i, hop));
+      moved = dmax > half_skin2;
+      pack(0, N);
     } else {
       for (int th = 0; th < nt; ++th) {
-        dmax = std::max(dmax, dmax_th[th]);
+        moved = moved || mv_th[th];
         hop |= hop_th[th];
       }
     }
     if (hop && hop_step < 0) hop_step = step;
     // 2. neighbour list (thesis §2.3.7.1)
-    bool rebuild = dmax > half_skin2;
+    bool rebuild = moved;
     if (s.n_regen > 0) rebuild = rebuild || since + 1 >= s.n_regen;
+    DJ_TIC(tr);
     if (rebuild) {
       if (!build_list(s, x, noff, njj)) {
         overflow = 1;
@@ -600,15 +724,17 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
     } else {
       since += 1;
     }
+    DJ_TOC(6, tr);
     const int P = off[N];
+    DJ_TIC(tf);
     // 3. pair forces; per-thread accumulators, reduced in a fixed order
 #pragma omp parallel num_threads(nt)
     {
+      DJ_TOC(7, tf);
       const int tid = omp_get_thread_num();
-      T* Fl = Fth.data() + size_t(tid) * 3 * N;
-      T* Tl = Tth.data() + size_t(tid) * 3 * N;
-      std::fill(Fl, Fl + 3 * N, T(0));
-      if (s.tangential) std::fill(Tl, Tl + 3 * N, T(0));
+      T* FT = FTth.data() + size_t(tid) * FS * N;
+      std::fill(FT, FT + FS * N, T(0));
+      DJ_TOC(8, tf);
       // a contiguous block of pairs per thread: candidates (centres closer than the sum of
       // the radii, with a margin: the kernel applies the exact test D_n < 0), forces
       // (vectorised), then the scatter onto the grains
@@ -617,6 +743,7 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
       T* st = in_th[tid].data();
       T ovl = T(0);
       T* o = out_th[tid].data();
+      DJ_TIC(tp);
       for (int p = p0; p < p1;) {
         int nc = 0;
         const int pe = std::min(p1, p + TILE);
@@ -626,18 +753,17 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
         // for the others
         const int32_t* __restrict ri = rowof.data() + p;
         const int32_t* __restrict rj = jj.data() + p;
-        const T* __restrict X = x;
-        const T* __restrict Rad = s.radius;
+        const T* __restrict Gp = G;
         int32_t* __restrict fl = flag_th[tid].data();
         for (int q = 0; q < m; ++q) {
           const int i = ri[q], j = rj[q];
           T d2 = T(0);
           for (int c = 0; c < 3; ++c) {
-            T d = X[3 * i + c] - X[3 * j + c];
+            T d = Gp[GS * i + c] - Gp[GS * j + c];
             d = d - pm[c] * std::nearbyint(d * iL[c]);
             d2 = d2 + d * d;
           }
-          const T rs = Rad[i] + Rad[j] + reach;
+          const T rs = (Gp[GS * i + 3] + Gp[GS * j + 3]) + reach;
           fl[q] = d2 < rs * rs * T(1.0001);
         }
         if (coh) {
@@ -663,45 +789,56 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
           nc += fl[q];
         }
         p = pe;
+        DJ_TOC(0, tp);
         for (int k = 0; k < nc; ++k) {  // stage their inputs
           const int pk = cand[k], i = rowof[pk], j = jj[pk];
           T* q = st + k;
           T dr[3];
-          displacement(s, x + 3 * i, x + 3 * j, dr);
+          const T* __restrict gi = G + GS * size_t(i);
+          const T* __restrict gj = G + GS * size_t(j);
+          for (int c = 0; c < 3; ++c) {  // displacement() without branches
+            T d = gi[c] - gj[c];
+            dr[c] = d - Lm[c] * std::nearbyint(d / Ld[c]);
+          }
           for (int c = 0; c < 3; ++c) {
             q[(I_DR + c) * LD] = dr[c];
-            q[(I_VI + c) * LD] = vh[3 * i + c];
-            q[(I_VJ + c) * LD] = vh[3 * j + c];
-            q[(I_WI + c) * LD] = wh[3 * i + c];
-            q[(I_WJ + c) * LD] = wh[3 * j + c];
+            q[(I_VI + c) * LD] = gi[4 + c];
+            q[(I_VJ + c) * LD] = gj[4 + c];
+            q[(I_WI + c) * LD] = gi[8 + c];
+            q[(I_WJ + c) * LD] = gj[8 + c];
             q[(I_XI + c) * LD] = xi[3 * pk + c];
           }
-          q[I_RI * LD] = s.radius[i];
-          q[I_RJ * LD] = s.radius[j];
-          q[I_MI * LD] = s.kappa * s.mass[i];
-          q[I_MJ * LD] = s.kappa * s.mass[j];
-          const T* pq = s.pp + 4 * (size_t(s.species[i]) * S + s.species[j]);
+          q[I_RI * LD] = gi[3];
+          q[I_RJ * LD] = gj[3];
+          q[I_MI * LD] = gi[7];
+          q[I_MJ * LD] = gj[7];
+          const size_t pair_sp = size_t(gi[11]) * S + size_t(gj[11]);
+          const T* pq = s.pp + 4 * pair_sp;
           for (int c = 0; c < 4; ++c) q[(I_Q + c) * LD] = pq[c];
           if (coh) {
-            const T* cq = s.cq + 4 * (size_t(s.species[i]) * S + s.species[j]);
+            const T* cq = s.cq + 4 * pair_sp;
             for (int c = 0; c < 4; ++c) q[(I_CQ + c) * LD] = cq[c];
             q[I_BD * LD] = bd[2 * pk];
             q[I_V * LD] = bd[2 * pk + 1];
           }
         }
+        DJ_TOC(1, tp);
         kernel(nc, st, o, dt, s.cohesion);
+        DJ_TOC(2, tp);
         for (int k = 0; k < nc; ++k) ovl = std::max(ovl, o[O_OV * LD + k]);
         for (int k = 0; k < nc; ++k) {  // scatter onto the grains
           const int pk = cand[k], i = rowof[pk], j = jj[pk];
+          T* __restrict Fi = FT + FS * size_t(i);
+          T* __restrict Fj = FT + FS * size_t(j);
           for (int c = 0; c < 3; ++c) {
             const T f = o[(O_F + c) * LD + k];
-            Fl[3 * i + c] += f;
-            Fl[3 * j + c] -= f;
+            Fi[c] += f;
+            Fj[c] -= f;
           }
           if (s.tangential) {
             for (int c = 0; c < 3; ++c) {
-              Tl[3 * i + c] += o[(O_TI + c) * LD + k];
-              Tl[3 * j + c] += o[(O_TJ + c) * LD + k];
+              Fi[3 + c] += o[(O_TI + c) * LD + k];
+              Fj[3 + c] += o[(O_TJ + c) * LD + k];
             }
           }
           if (s.tangential == 2)
@@ -715,75 +852,161 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
             for (int c = 0; c < 3; ++c) pF[3 * pk + c] = o[(O_F + c) * LD + k];
           }
         }
+        DJ_TOC(3, tp);
       }
       ov_th[tid] = ovl;
 #pragma omp barrier
+      DJ_TOC(4, tp);
       // 4. reduce, walls, accelerations (eqs. 2.33-2.37)
       T* Wl = Wth.data() + size_t(tid) * 6 * std::max(W, 1);
       int nf = 0, hp = 0;
-      T dm = T(0), ovw = T(0);
+      T ovw = T(0);
       std::fill(Wl, Wl + 6 * std::max(W, 1), T(0));
-#pragma omp for schedule(static)
-      for (int i = 0; i < N; ++i) {
-        T Fi[3] = {0, 0, 0}, Ti[3] = {0, 0, 0};
-        for (int th = 0; th < nt; ++th)
-          for (int k = 0; k < 3; ++k) {
-            Fi[k] += Fth[size_t(th) * 3 * N + 3 * i + k];
-            if (s.tangential) Ti[k] += Tth[size_t(th) * 3 * N + 3 * i + k];
+      // grains of this thread in blocks: sums (vectorised), walls (a vectorised test with a
+      // margin, the exact law for the few close grains), then kick and next drift
+      const int g0 = int((long long)N * tid / nt), g1 = int((long long)N * (tid + 1) / nt);
+      T* __restrict acc = acc_th[tid].data();
+      int32_t* __restrict wc = wc_th[tid].data();
+      T* __restrict XO = xo_th[tid].data();
+      uint32_t* __restrict fb = fb_th[tid].data();
+      int mv = 0;
+      for (int b0 = g0; b0 < g1; b0 += GB) {
+        const int nb = std::min(g1 - b0, GB);
+        {
+          const T* __restrict src = FTth.data() + FS * size_t(b0);
+          for (int q = 0; q < FS * nb; ++q) acc[q] = src[q];
+          for (int th = 1; th < nt; ++th) {
+            const T* __restrict srt = src + size_t(th) * FS * N;
+            for (int q = 0; q < FS * nb; ++q) acc[q] += srt[q];
           }
-        const T Ri = s.radius[i], mi = s.kappa * s.mass[i];
+        }
+        DJ_TOC(11, tp);
+        // walls a grain is close to: bit wI of fb[q] (a vectorised test with a margin; the
+        // exact law below decides contact)
+        std::fill(fb, fb + nb, 0u);
         for (int wI = 0; wI < W; ++wI) {
-          T dx[3];
-          displacement(s, x + 3 * i, wpoint + 3 * wI, dx);
           const T* n = s.wnormal + 3 * wI;
-          const T D_n = dot3(dx, n) - Ri;
-          T* xw = wxi + 3 * (size_t(i) * W + wI);
-          if (!(D_n < T(0))) {
-            if (s.tangential == 2) xw[0] = xw[1] = xw[2] = T(0);
-            continue;
-          }
-          ovw = std::max(ovw, -D_n / Ri);
-          T rn_i[3] = {-Ri * n[0], -Ri * n[1], -Ri * n[2]}, ci[3];
-          cross3(wh.data() + 3 * i, rn_i, ci);
-          T v_rel[3];
-          for (int k = 0; k < 3; ++k) v_rel[k] = (vh[3 * i + k] + ci[k]) - wvel[3 * wI + k];
-          const T* q = s.wp + 4 * (size_t(s.species[i]) * W + wI);
-          T F_n, Ft[3];
-          wall_contact(s, D_n, n, v_rel, mi, Ri, q, xw, F_n, Ft, dt);
-          T f[3] = {F_n * n[0] + Ft[0], F_n * n[1] + Ft[1], F_n * n[2] + Ft[2]};
-          for (int k = 0; k < 3; ++k) Fi[k] += f[k];
-          if (s.tangential) {
-            T ti[3];
-            cross3(rn_i, Ft, ti);
-            for (int k = 0; k < 3; ++k) Ti[k] += ti[k];
-          }
-          // reaction on the wall, and its moment about the wall point (contact at x - R n)
-          T cpt[3] = {x[3 * i] + rn_i[0], x[3 * i + 1] + rn_i[1], x[3 * i + 2] + rn_i[2]}, arm[3],
-            tw[3], mf[3] = {-f[0], -f[1], -f[2]};
-          displacement(s, cpt, wpoint + 3 * wI, arm);
-          cross3(arm, mf, tw);
-          for (int k = 0; k < 3; ++k) {
-            Wl[6 * wI + k] += mf[k];
-            Wl[6 * wI + 3 + k] += tw[k];
+          const T* wp = wpoint + 3 * wI;
+          wall_flags(nb, x + 3 * size_t(b0), s.radius + b0, n[0], n[1], n[2], wp[0], wp[1],
+                     wp[2], pm[0], pm[1], pm[2], iL[0], iL[1], iL[2], wI < 32 ? wI : 31, fb);
+        }
+        if (s.tangential == 2) {  // history of the walls a grain is away from: zero
+          for (int q = 0; q < nb; ++q) {
+            const int i = b0 + q;
+            uint32_t clear = W > 32 ? ~0u : wbits[i] & ~fb[q];
+            if (!clear) continue;
+            T* xw = wxi + 3 * size_t(i) * W;
+            for (int wI = 0; wI < W; ++wI)
+              if ((clear >> (wI < 32 ? wI : 31)) & 1u && !((fb[q] >> (wI < 32 ? wI : 31)) & 1u))
+                xw[3 * wI] = xw[3 * wI + 1] = xw[3 * wI + 2] = T(0);
+            wbits[i] = fb[q];
           }
         }
-        const bool free_ = !s.blocked[i];
-        const T kI = s.kappa * s.inertia[i];
-        for (int k = 0; k < 3; ++k) {
-          const int q = 3 * i + k;
-          a[q] = free_ ? (Fi[k] + s.mass[i] * s.g[k]) / mi : T(0);
-          dw[q] = (free_ && s.tangential) ? Ti[k] / kI : T(0);
-          v[q] = vh[q] + (T(0.5) * a[q]) * dt;
-          w[q] = wh[q] + (T(0.5) * dw[q]) * dt;
-          nf |= !(std::isfinite(x[q]) && std::isfinite(v[q]));
+        int ncw = 0;
+        for (int q = 0; q < nb; ++q) {
+          wc[ncw] = q;
+          ncw += fb[q] != 0u;
         }
-        if (!last) dm = std::max(dm, drift(i, hp));  // the next step's drift
+        DJ_TOC(15, tp);
+        for (int m = 0; m < ncw; ++m) {
+          const int q = wc[m], i = b0 + q;
+          for (int wI = 0; wI < W; ++wI) {
+            if (!((fb[q] >> (wI < 32 ? wI : 31)) & 1u)) continue;
+            const T* n = s.wnormal + 3 * wI;
+            const T* wp = wpoint + 3 * wI;
+            const T Ri = s.radius[i], mi = s.kappa * s.mass[i];
+            T dx[3];
+            displacement(s, x + 3 * i, wp, dx);
+            const T D_n = dot3(dx, n) - Ri;
+            T* xw = wxi + 3 * (size_t(i) * W + wI);
+            if (!(D_n < T(0))) {
+              if (s.tangential == 2) xw[0] = xw[1] = xw[2] = T(0);
+              continue;
+            }
+            ovw = std::max(ovw, -D_n / Ri);
+            T rn_i[3] = {-Ri * n[0], -Ri * n[1], -Ri * n[2]}, ci[3];
+            cross3(wh.data() + 3 * i, rn_i, ci);
+            T v_rel[3];
+            for (int k = 0; k < 3; ++k) v_rel[k] = (vh[3 * i + k] + ci[k]) - wvel[3 * wI + k];
+            const T* qq = s.wp + 4 * (size_t(s.species[i]) * W + wI);
+            T F_n, Ft[3];
+            wall_contact(s, D_n, n, v_rel, mi, Ri, qq, xw, F_n, Ft, dt);
+            T f[3] = {F_n * n[0] + Ft[0], F_n * n[1] + Ft[1], F_n * n[2] + Ft[2]};
+            for (int k = 0; k < 3; ++k) acc[FS * q + k] += f[k];
+            if (s.tangential) {
+              T ti[3];
+              cross3(rn_i, Ft, ti);
+              for (int k = 0; k < 3; ++k) acc[FS * q + 3 + k] += ti[k];
+            }
+            // reaction on the wall, and its moment about the wall point (contact at x - R n)
+            T cpt[3] = {x[3 * i] + rn_i[0], x[3 * i + 1] + rn_i[1], x[3 * i + 2] + rn_i[2]},
+              arm[3], tw[3], mf[3] = {-f[0], -f[1], -f[2]};
+            displacement(s, cpt, wp, arm);
+            cross3(arm, mf, tw);
+            for (int k = 0; k < 3; ++k) {
+              Wl[6 * wI + k] += mf[k];
+              Wl[6 * wI + 3 + k] += tw[k];
+            }
+          }
+        }
+        DJ_TOC(12, tp);
+        // kick to v(t+dt), w(t+dt) (eqs. 2.33-2.37) and, but after the last step, the next
+        // step's drift (eqs. 2.30-2.32; periodic wrap and list check below)
+        {
+          const T* __restrict ms = s.mass + b0;
+          const T* __restrict in_ = s.inertia + b0;
+          const int32_t* __restrict bl = s.blocked + b0;
+          const T* __restrict Rb = s.radius + b0;
+          T* __restrict X = x + 3 * size_t(b0);
+          T* __restrict V = v + 3 * size_t(b0);
+          T* __restrict Wv = w + 3 * size_t(b0);
+          T* __restrict A = a + 3 * size_t(b0);
+          T* __restrict DW = dw + 3 * size_t(b0);
+          T* __restrict VH = vh.data() + 3 * size_t(b0);
+          T* __restrict WH = wh.data() + 3 * size_t(b0);
+          const bool tq = s.tangential != 0;
+          const T dtl = dt;
+          const T g0_ = s.g[0], g1_ = s.g[1], g2_ = s.g[2], kap = s.kappa;
+          nf |= kick_block(nb, acc, ms, in_, bl, tq, g0_, g1_, g2_, kap, X, VH, WH, A, DW, V, Wv,
+                           dtl);
+          DJ_TOC(13, tp);
+          if (!last) {
+            drift_block(3 * nb, X, V, A, Wv, DW, VH, WH, XO, dtl);
+            for (int q = 0; q < nb; ++q)
+              hp |= (XO[3 * q] + XO[3 * q + 1]) + XO[3 * q + 2] > T(0.25) * Rb[q] * Rb[q];
+            if (any_per)
+              for (int q = 0; q < nb; ++q)
+                for (int k = 0; k < 3; ++k)
+                  if (s.per[k]) {
+                    T r = std::fmod(X[3 * q + k] - s.lo[k], s.L[k]);
+                    if (r != T(0) && ((r < T(0)) != (s.L[k] < T(0)))) r = r + s.L[k];
+                    X[3 * q + k] = s.lo[k] + r;
+                  }
+            pack(b0, b0 + nb);
+            const T* __restrict RF = ref + 3 * size_t(b0);
+            const T l0 = s.lo[0], l1 = s.lo[1], l2 = s.lo[2];
+            const T m0 = Lm[0], m1 = Lm[1], m2 = Lm[2], q0 = Ld[0], q1 = Ld[1], q2 = Ld[2];
+            for (int q = 0; q < nb; ++q) {
+              T d0 = (X[3 * q] - l0) - RF[3 * q];
+              T d1 = (X[3 * q + 1] - l1) - RF[3 * q + 1];
+              T d2 = (X[3 * q + 2] - l2) - RF[3 * q + 2];
+              d0 = d0 - m0 * std::nearbyint(d0 / q0);
+              d1 = d1 - m1 * std::nearbyint(d1 / q1);
+              d2 = d2 - m2 * std::nearbyint(d2 / q2);
+              mv |= ((d0 * d0 + d1 * d1) + d2 * d2) > half_skin2;
+            }
+          }
+          DJ_TOC(14, tp);
+        }
       }
+      DJ_TOC(5, tp);
+      if (tid == 0) DJ_TOC(10, tf);  // (reset only)
       nonfinite[tid] = nf;
-      dmax_th[tid] = dm;
+      mv_th[tid] = mv;
       hop_th[tid] = hp;
       ov_th[tid] = std::max(ov_th[tid], ovw);
     }
+    DJ_TOC(9, tf);
     for (int wI = 0; wI < W; ++wI)
       for (int k = 0; k < 6; ++k) {
         T acc = T(0);
@@ -803,6 +1026,15 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
     }
   }
 
+#ifdef DJ_PROF
+  {
+    const char* nm[] = {"test", "stage", "kernel", "scatter", "barrier", "grains", "rebuild",
+                        "fork", "fill", "join", "-", "g.sum", "g.walls", "g.kick", "g.ref", "g.wfilter"};
+    for (int k = 0; k < 16; ++k)
+      std::fprintf(stderr, "%s %.3f ms/step  ", nm[k], 1e3 * dj_prof[k] / n_steps), dj_prof[k] = 0;
+    std::fprintf(stderr, "\n");
+  }
+#endif
   // the list back in the JAX layout (2, C), padded with N
   int32_t* idx = outI(5);
   T* xi_out = outT(7);
