@@ -142,8 +142,21 @@ __attribute__((always_inline)) inline void contact(T D_n, const T* n, const T* v
 
 constexpr int TILE = 512;  // pairs per tile: staged inputs and outputs stay in L1/L2
 constexpr int LD = TILE + 8;  // column stride (not a power of two: no cache-set conflicts)
-enum { I_DR = 0, I_RI = 3, I_RJ, I_VI, I_VJ = 8, I_WI = 11, I_WJ = 14, I_MI = 17, I_MJ, I_Q,
-       I_XI = 23, I_CQ = 26, I_BD = 30, I_V, N_IN = 32 };
+// per-grain record read by the pair loops, one 64-byte line in float32:
+// [x(3), R, v(t+dt/2)(3), kappa m, w(t+dt/2)(3), species, -(4)]
+constexpr int GS = 16;
+
+// Where the pair kernel reads its inputs: candidate pairs cand[k] (list positions), their
+// grains rowof[pk] < jj[pk], the grain records G, the pair state (history xi (3), cohesion
+// bd (2)), the parameter tables pp (S, S, 4) and cq (S, S, 4), and the minimum image
+// d - Lm nearbyint(d / Ld) (Lm = 0, Ld = 1 on free axes).
+template <typename T>
+struct PairSrc {
+  const int32_t *cand, *rowof, *jj;
+  const T *G, *xi, *bd, *pp, *cq;
+  int S;
+  T Lm[3], Ld[3];
+};
 enum { O_F = 0, O_TI = 3, O_TJ = 6, O_FN = 9, O_XI = 10, O_OV = 13, O_BD, O_V, N_OUT = 16 };
 enum { COH_NONE = 0, COH_UNIFORM, COH_AFFINE, COH_CAPILLARY };
 
@@ -198,32 +211,49 @@ inline T cohesion(int law, T D_n, T Ri, T Rj, const T* c, T& bonded, T& V) {
 // gathers, no branches: the compiler vectorises it). out[c * LD + k]: force on i (3),
 // moment on i (3), on j (3), F_n, new history (3).
 template <typename T, int NORMAL, int DAMP, int TANG, bool COH>
-void pair_kernel(int n, const T* __restrict in, T* __restrict out, T dt, int coh) {
-#define IN(c) in[(c) * LD + k]
+void pair_kernel(int n, const PairSrc<T>& src, T* __restrict out, T dt, int coh) {
+  const int32_t* __restrict cand = src.cand;
+  const int32_t* __restrict rowof = src.rowof;
+  const int32_t* __restrict jj = src.jj;
+  const T* __restrict G = src.G;
+  const T* __restrict xi = src.xi;
+  const T* __restrict bd = src.bd;
+  const T* __restrict pp = src.pp;
+  const T* __restrict cq = src.cq;
+  const int S = src.S;
+  const T L0 = src.Lm[0], L1 = src.Lm[1], L2 = src.Lm[2];
+  const T D0 = src.Ld[0], D1 = src.Ld[1], D2 = src.Ld[2];
   for (int k = 0; k < n; ++k) {
-    const T dr[3] = {IN(I_DR), IN(I_DR + 1), IN(I_DR + 2)};
+    const int pk = cand[k], i = rowof[pk], j = jj[pk];
+    const int oi = GS * i, oj = GS * j;  // (int offsets: the loads become gathers)
+    T dr[3] = {G[oi + 0] - G[oj + 0], G[oi + 1] - G[oj + 1], G[oi + 2] - G[oj + 2]};  // displacement()
+    dr[0] = dr[0] - L0 * std::nearbyint(dr[0] / D0);
+    dr[1] = dr[1] - L1 * std::nearbyint(dr[1] / D1);
+    dr[2] = dr[2] - L2 * std::nearbyint(dr[2] / D2);
     const T dist2 = dot3(dr, dr);
-    const T Ri = IN(I_RI), Rj = IN(I_RJ);
+    const T Ri = G[oi + 3], Rj = G[oj + 3];
     const bool nz = dist2 > T(0);
     const T dist = std::sqrt(nz ? dist2 : T(1));
     const T D_n = nz ? (dist - Ri) - Rj : T(1);
     T nn[3] = {dr[0] / dist, dr[1] / dist, dr[2] / dist};
     T rn_i[3] = {-Ri * nn[0], -Ri * nn[1], -Ri * nn[2]}, rn_j[3] = {Rj * nn[0], Rj * nn[1], Rj * nn[2]};
-    const T wi[3] = {IN(I_WI), IN(I_WI + 1), IN(I_WI + 2)};
-    const T wj[3] = {IN(I_WJ), IN(I_WJ + 1), IN(I_WJ + 2)};
+    const T wi[3] = {G[oi + 8], G[oi + 9], G[oi + 10]};
+    const T wj[3] = {G[oj + 8], G[oj + 9], G[oj + 10]};
     T ci[3], cj[3];
     cross3(wi, rn_i, ci);
     cross3(wj, rn_j, cj);
     T v_rel[3];
-    for (int c = 0; c < 3; ++c) v_rel[c] = (IN(I_VI + c) + ci[c]) - (IN(I_VJ + c) + cj[c]);
-    const T mi = IN(I_MI), mj = IN(I_MJ);
+    for (int c = 0; c < 3; ++c) v_rel[c] = (G[oi + 4 + c] + ci[c]) - (G[oj + 4 + c] + cj[c]);
+    const T mi = G[oi + 7], mj = G[oj + 7];
     const T m_eff = mi * mj / (mi + mj), R_eff = Ri * Rj / (Ri + Rj);
-    const T q[4] = {IN(I_Q), IN(I_Q + 1), IN(I_Q + 2), IN(I_Q + 3)};
-    const T xo[3] = {IN(I_XI), IN(I_XI + 1), IN(I_XI + 2)};
+    const int ps = int(G[oi + 11]) * S + int(G[oj + 11]);  // species pair
+    const T q[4] = {pp[4 * ps], pp[4 * ps + 1], pp[4 * ps + 2], pp[4 * ps + 3]};
+    const T xo[3] = {TANG == 2 ? xi[3 * pk] : T(0), TANG == 2 ? xi[3 * pk + 1] : T(0),
+                     TANG == 2 ? xi[3 * pk + 2] : T(0)};
     T xnew[3], F_n, Ft[3], F_coh = T(0);
     if (COH) {
-      const T c[4] = {IN(I_CQ), IN(I_CQ + 1), IN(I_CQ + 2), IN(I_CQ + 3)};
-      T bonded = IN(I_BD), V = IN(I_V);
+      const T c[4] = {cq[4 * ps], cq[4 * ps + 1], cq[4 * ps + 2], cq[4 * ps + 3]};
+      T bonded = bd[2 * pk], V = bd[2 * pk + 1];
       F_coh = cohesion(coh, D_n, Ri, Rj, c, bonded, V);
       out[O_BD * LD + k] = bonded;
       out[O_V * LD + k] = V;
@@ -242,11 +272,10 @@ void pair_kernel(int n, const T* __restrict in, T* __restrict out, T dt, int coh
     out[O_FN * LD + k] = F_n;
     out[O_OV * LD + k] = D_n < T(0) ? -D_n / std::min(Ri, Rj) : T(0);  // overlap / min radius
   }
-#undef IN
 }
 
 template <typename T>
-using PairKernel = void (*)(int, const T*, T*, T, int);
+using PairKernel = void (*)(int, const PairSrc<T>&, T*, T, int);
 
 // one instantiation per law combination; the cohesive ones (COH: scalar, libm calls) pick
 // the cohesion law at run time
@@ -359,6 +388,18 @@ __attribute__((noinline)) void wall_flags(int nb, const T* __restrict X, const T
     d2 = d2 - pm2 * std::nearbyint(d2 * iL2);
     const bool near = ((d0 * n0 + d1 * n1) + d2 * n2) - R[q] < T(1e-3) * R[q];
     fb[q] |= uint32_t(near) << bit;
+  }
+}
+
+// x, v(t+dt/2), w(t+dt/2) of nb grains into their records (GS apart)
+template <typename T>
+__attribute__((noinline)) void pack_block(int nb, const T* __restrict X, const T* __restrict VH,
+                                          const T* __restrict WH, T* __restrict G) {
+  for (int q = 0; q < nb; ++q) {
+    T* g = G + GS * q;
+    g[0] = X[3 * q], g[1] = X[3 * q + 1], g[2] = X[3 * q + 2];
+    g[4] = VH[3 * q], g[5] = VH[3 * q + 1], g[6] = VH[3 * q + 2];
+    g[8] = WH[3 * q], g[9] = WH[3 * q + 1], g[10] = WH[3 * q + 2];
   }
 }
 
@@ -597,8 +638,7 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
     pm[k] = s.per[k] ? s.L[k] : T(0);
     iL[k] = s.per[k] ? T(1) / s.L[k] : T(0);
   }
-  std::vector<std::vector<T>> in_th(nt, std::vector<T>(N_IN * LD + 1)),
-      out_th(nt, std::vector<T>(N_OUT * LD));
+  std::vector<std::vector<T>> out_th(nt, std::vector<T>(N_OUT * LD));
   const PairKernel<T> kernel = pick<T>(s.normal, s.damping, s.tangential, coh);
   // cohesive pairs act up to D_form before contact, and while bonded up to rupture: the
   // candidate test widens by the largest formation distance and keeps every bonded pair
@@ -642,9 +682,6 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
     displacement(s, xs, ref + 3 * i, d);
     return dot3(d, d);
   };
-  // per-grain record read by the pair loops, one 64-byte line in float32:
-  // [x(3), R, v(t+dt/2)(3), kappa m, w(t+dt/2)(3), species, -(4)]
-  constexpr int GS = 16;
   std::vector<T> Gbuf(size_t(GS) * N + 64 / sizeof(T));
   T* G = Gbuf.data();
   while (reinterpret_cast<uintptr_t>(G) % 64) ++G;
@@ -654,12 +691,8 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
     G[GS * i + 11] = T(s.species[i]);
   }
   auto pack = [&](int i0, int i1) {
-    for (int i = i0; i < i1; ++i)
-      for (int c = 0; c < 3; ++c) {
-        G[GS * i + c] = x[3 * i + c];
-        G[GS * i + 4 + c] = vh[3 * i + c];
-        G[GS * i + 8 + c] = wh[3 * i + c];
-      }
+    pack_block(i1 - i0, x + 3 * size_t(i0), vh.data() + 3 * size_t(i0),
+               wh.data() + 3 * size_t(i0), G + GS * size_t(i0));
   };
   for (int64_t it = 0; it < n_steps && !overflow; ++it) {
     const bool last = it == n_steps - 1;
@@ -740,7 +773,8 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
       // (vectorised), then the scatter onto the grains
       const int p0 = int((long long)P * tid / nt), p1 = int((long long)P * (tid + 1) / nt);
       int32_t* cand = cand_th[tid].data();
-      T* st = in_th[tid].data();
+      PairSrc<T> psrc{cand, rowof.data(), jj.data(), G, xi.data(), bd.data(), s.pp, s.cq, S,
+                      {Lm[0], Lm[1], Lm[2]}, {Ld[0], Ld[1], Ld[2]}};
       T ovl = T(0);
       T* o = out_th[tid].data();
       DJ_TIC(tp);
@@ -790,40 +824,8 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
         }
         p = pe;
         DJ_TOC(0, tp);
-        for (int k = 0; k < nc; ++k) {  // stage their inputs
-          const int pk = cand[k], i = rowof[pk], j = jj[pk];
-          T* q = st + k;
-          T dr[3];
-          const T* __restrict gi = G + GS * size_t(i);
-          const T* __restrict gj = G + GS * size_t(j);
-          for (int c = 0; c < 3; ++c) {  // displacement() without branches
-            T d = gi[c] - gj[c];
-            dr[c] = d - Lm[c] * std::nearbyint(d / Ld[c]);
-          }
-          for (int c = 0; c < 3; ++c) {
-            q[(I_DR + c) * LD] = dr[c];
-            q[(I_VI + c) * LD] = gi[4 + c];
-            q[(I_VJ + c) * LD] = gj[4 + c];
-            q[(I_WI + c) * LD] = gi[8 + c];
-            q[(I_WJ + c) * LD] = gj[8 + c];
-            q[(I_XI + c) * LD] = xi[3 * pk + c];
-          }
-          q[I_RI * LD] = gi[3];
-          q[I_RJ * LD] = gj[3];
-          q[I_MI * LD] = gi[7];
-          q[I_MJ * LD] = gj[7];
-          const size_t pair_sp = size_t(gi[11]) * S + size_t(gj[11]);
-          const T* pq = s.pp + 4 * pair_sp;
-          for (int c = 0; c < 4; ++c) q[(I_Q + c) * LD] = pq[c];
-          if (coh) {
-            const T* cq = s.cq + 4 * pair_sp;
-            for (int c = 0; c < 4; ++c) q[(I_CQ + c) * LD] = cq[c];
-            q[I_BD * LD] = bd[2 * pk];
-            q[I_V * LD] = bd[2 * pk + 1];
-          }
-        }
         DJ_TOC(1, tp);
-        kernel(nc, st, o, dt, s.cohesion);
+        kernel(nc, psrc, o, dt, s.cohesion);
         DJ_TOC(2, tp);
         for (int k = 0; k < nc; ++k) ovl = std::max(ovl, o[O_OV * LD + k]);
         for (int k = 0; k < nc; ++k) {  // scatter onto the grains
