@@ -140,7 +140,7 @@ __attribute__((always_inline)) inline void contact(T D_n, const T* n, const T* v
   }
 }
 
-constexpr int TILE = 512;  // pairs per tile: staged inputs and outputs stay in L1/L2
+constexpr int TILE = 512;  // pairs per tile: the kernel's outputs stay in L1/L2
 constexpr int LD = TILE + 8;  // column stride (not a power of two: no cache-set conflicts)
 // per-grain record read by the pair loops, one 64-byte line in float32:
 // [x(3), R, v(t+dt/2)(3), kappa m, w(t+dt/2)(3), species, -(4)]
@@ -207,9 +207,10 @@ inline T cohesion(int law, T D_n, T Ri, T Rj, const T* c, T& bonded, T& V) {
   return F;
 }
 
-// Forces of n <= TILE staged candidate pairs (contiguous columns in[c * LD + k]; no
-// gathers, no branches: the compiler vectorises it). out[c * LD + k]: force on i (3),
-// moment on i (3), on j (3), F_n, new history (3).
+// Forces of n <= TILE candidate pairs src.cand[k], read from the grain records and the pair
+// state (gathers, no branches: the compiler vectorises it; the cohesive variants are
+// scalar). out[c * LD + k]: force on i (3), moment on i (3), on j (3), F_n, new history (3),
+// overlap / min radius, cohesion state (2).
 template <typename T, int NORMAL, int DAMP, int TANG, bool COH>
 void pair_kernel(int n, const PairSrc<T>& src, T* __restrict out, T dt, int coh) {
   const int32_t* __restrict cand = src.cand;
@@ -628,7 +629,8 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
     Ld[k] = s.per[k] ? s.L[k] : T(1);
     Lm[k] = s.per[k] ? s.L[k] : T(0);
   }
-  std::vector<T> Wth(size_t(nt) * 6 * std::max(W, 1));
+  const int nblk = (N + GB - 1) / GB;
+  std::vector<T> Wblk(size_t(nblk) * 6 * W + 1);  // per block of grains: wall force, moment
   std::vector<T> vh(3 * N), wh(3 * N);
   std::vector<int> nonfinite(nt);
   std::vector<std::vector<int32_t>> cand_th(nt, std::vector<int32_t>(TILE + 1));
@@ -694,9 +696,47 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
     pack_block(i1 - i0, x + 3 * size_t(i0), vh.data() + 3 * size_t(i0),
                wh.data() + 3 * size_t(i0), G + GS * size_t(i0));
   };
-  for (int64_t it = 0; it < n_steps && !overflow; ++it) {
+  // end of a step (one thread): wall loads, integrity and finiteness flags, step counter
+  auto finish_step = [&]() {
+    for (int wI = 0; wI < W; ++wI)
+      for (int k = 0; k < 6; ++k) {
+        T acc = T(0);
+        for (int b = 0; b < nblk; ++b) acc += Wblk[size_t(b) * 6 * W + 6 * wI + k];
+        (k < 3 ? wforce[3 * wI + k] : wtorque[3 * wI + k - 3]) = acc;
+      }
+    if (ov_step < 0) {
+      T ov = T(0);
+      for (int th = 0; th < nt; ++th) ov = std::max(ov, ov_th[th]);
+      if (ov > T(1)) ov_step = step;
+    }
+    step += 1;
+    if (bad < 0) {
+      int nf = 0;
+      for (int th = 0; th < nt; ++th) nf |= nonfinite[th];
+      if (nf) bad = step - 1;
+    }
+  };
+  int P = off[N];
+  T dmax0 = T(0);
+  int hop0 = 0;
+  // One team of threads for the whole call (a fork per step cost ~0.06 ms on 2 cores).
+  // Per step: one thread does the serial part (clock, walls, list check and rebuild), then
+  // each thread its block of pairs, a barrier, its block of grains, a barrier.
+#pragma omp parallel num_threads(nt)
+  {
+  const int tid = omp_get_thread_num();
+  for (int64_t it = 0; it < n_steps; ++it) {
     const bool last = it == n_steps - 1;
-    // 1. clock, walls, drift
+    if (it == 0) {  // the first drift (later ones are fused into the previous grain loop)
+#pragma omp for schedule(static) reduction(max : dmax0) reduction(| : hop0)
+      for (int i = 0; i < N; ++i) dmax0 = std::max(dmax0, drift(i, hop0));
+#pragma omp for schedule(static)
+      for (int i = 0; i < N; i += GB) pack(i, std::min(N, i + GB));
+    }
+#pragma omp single
+    {
+    if (it > 0) finish_step();
+    // 1. clock, walls
     T y = dt - t_err;
     T t_new = t + y;
     t_err = (t_new - t) - y;
@@ -706,15 +746,11 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
         if (s.wmove[3 * wI + k]) wpoint[3 * wI + k] = wpoint[3 * wI + k] + wvel[3 * wI + k] * dt;
         else wvel[3 * wI + k] = T(0);
       }
-    // the drift of grain i (fused into the previous step's last loop after the first step)
     bool moved = false;  // a grain moved more than skin/2 since the last build
     int hop = 0;
     if (it == 0) {
-      T dmax = T(0);
-#pragma omp parallel for num_threads(nt) schedule(static) reduction(max : dmax) reduction(| : hop)
-      for (int i = 0; i < N; ++i) dmax = std::max(dmax, drift(i, hop));
-      moved = dmax > half_skin2;
-      pack(0, N);
+      moved = dmax0 > half_skin2;
+      hop = hop0;
     } else {
       for (int th = 0; th < nt; ++th) {
         moved = moved || mv_th[th];
@@ -726,11 +762,9 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
     bool rebuild = moved;
     if (s.n_regen > 0) rebuild = rebuild || since + 1 >= s.n_regen;
     DJ_TIC(tr);
-    if (rebuild) {
-      if (!build_list(s, x, noff, njj)) {
-        overflow = 1;
-        break;
-      }
+    if (rebuild && !build_list(s, x, noff, njj)) {
+      overflow = 1;
+    } else if (rebuild) {
       nxi.assign(3 * size_t(noff[N]), T(0));
       nbd.assign(2 * size_t(noff[N]), T(0));
       if (keep) {  // both rows sorted by j: one merge per grain
@@ -758,16 +792,13 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
       since += 1;
     }
     DJ_TOC(6, tr);
-    const int P = off[N];
-    DJ_TIC(tf);
+    P = off[N];
+    }  // (single: implicit barrier)
+    if (overflow) break;
     // 3. pair forces; per-thread accumulators, reduced in a fixed order
-#pragma omp parallel num_threads(nt)
     {
-      DJ_TOC(7, tf);
-      const int tid = omp_get_thread_num();
       T* FT = FTth.data() + size_t(tid) * FS * N;
       std::fill(FT, FT + FS * N, T(0));
-      DJ_TOC(8, tf);
       // a contiguous block of pairs per thread: candidates (centres closer than the sum of
       // the radii, with a margin: the kernel applies the exact test D_n < 0), forces
       // (vectorised), then the scatter onto the grains
@@ -860,20 +891,22 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
 #pragma omp barrier
       DJ_TOC(4, tp);
       // 4. reduce, walls, accelerations (eqs. 2.33-2.37)
-      T* Wl = Wth.data() + size_t(tid) * 6 * std::max(W, 1);
       int nf = 0, hp = 0;
       T ovw = T(0);
-      std::fill(Wl, Wl + 6 * std::max(W, 1), T(0));
-      // grains of this thread in blocks: sums (vectorised), walls (a vectorised test with a
-      // margin, the exact law for the few close grains), then kick and next drift
-      const int g0 = int((long long)N * tid / nt), g1 = int((long long)N * (tid + 1) / nt);
+      // grains in blocks, shared out as the threads come free (the walls make some blocks
+      // dearer): sums (vectorised), walls (a vectorised test with a margin, the exact law for
+      // the few close grains), then kick and next drift. The wall loads are summed per block,
+      // then over the blocks in order: deterministic whatever thread takes which block.
       T* __restrict acc = acc_th[tid].data();
       int32_t* __restrict wc = wc_th[tid].data();
       T* __restrict XO = xo_th[tid].data();
       uint32_t* __restrict fb = fb_th[tid].data();
       int mv = 0;
-      for (int b0 = g0; b0 < g1; b0 += GB) {
-        const int nb = std::min(g1 - b0, GB);
+#pragma omp for schedule(dynamic, 1) nowait
+      for (int blk = 0; blk < nblk; ++blk) {
+        const int b0 = blk * GB, nb = std::min(N - b0, GB);
+        T* Wl = Wblk.data() + size_t(blk) * 6 * W;
+        std::fill(Wl, Wl + 6 * W, T(0));
         {
           const T* __restrict src = FTth.data() + FS * size_t(b0);
           for (int q = 0; q < FS * nb; ++q) acc[q] = src[q];
@@ -1002,36 +1035,20 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
         }
       }
       DJ_TOC(5, tp);
-      if (tid == 0) DJ_TOC(10, tf);  // (reset only)
       nonfinite[tid] = nf;
       mv_th[tid] = mv;
       hop_th[tid] = hp;
       ov_th[tid] = std::max(ov_th[tid], ovw);
     }
-    DJ_TOC(9, tf);
-    for (int wI = 0; wI < W; ++wI)
-      for (int k = 0; k < 6; ++k) {
-        T acc = T(0);
-        for (int th = 0; th < nt; ++th) acc += Wth[size_t(th) * 6 * W + 6 * wI + k];
-        (k < 3 ? wforce[3 * wI + k] : wtorque[3 * wI + k - 3]) = acc;
-      }
-    if (ov_step < 0) {
-      T ov = T(0);
-      for (int th = 0; th < nt; ++th) ov = std::max(ov, ov_th[th]);
-      if (ov > T(1)) ov_step = step;
-    }
-    step += 1;
-    if (bad < 0) {
-      int nf = 0;
-      for (int th = 0; th < nt; ++th) nf |= nonfinite[th];
-      if (nf) bad = step - 1;
-    }
+#pragma omp barrier
   }
+  }  // (parallel)
+  if (!overflow && n_steps > 0) finish_step();
 
 #ifdef DJ_PROF
   {
     const char* nm[] = {"test", "stage", "kernel", "scatter", "barrier", "grains", "rebuild",
-                        "fork", "fill", "join", "-", "g.sum", "g.walls", "g.kick", "g.ref", "g.wfilter"};
+                        "-", "-", "-", "-", "g.sum", "g.walls", "g.kick", "g.ref", "g.wfilter"};
     for (int k = 0; k < 16; ++k)
       std::fprintf(stderr, "%s %.3f ms/step  ", nm[k], 1e3 * dj_prof[k] / n_steps), dj_prof[k] = 0;
     std::fprintf(stderr, "\n");
@@ -1041,7 +1058,7 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
   int32_t* idx = outI(5);
   T* xi_out = outT(7);
   T* bd_out = outT(17);
-  const int P = off[N];
+  P = off[N];
   for (int p = 0; p < C; ++p) {
     idx[p] = p < P ? rowof[p] : N;
     idx[C + p] = p < P ? jj[p] : N;
