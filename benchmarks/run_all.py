@@ -161,6 +161,9 @@ def main(argv=None):
     ap.add_argument("--target", type=float, default=1e-3,
                     help="relative accuracy for time_to_accuracy's 'best' rows (default 1e-3)")
     ap.add_argument("--max-n", type=int, default=None, help="largest N of the scaling section")
+    ap.add_argument("--merge", action="store_true",
+                    help="keep the other sections' rows of an earlier run in --out (rerun "
+                         "some sections with --only into an existing results folder)")
     a = ap.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -173,6 +176,15 @@ def main(argv=None):
     if mach["idle_fraction_at_start"] < 0.8:
         log("  warning: the machine is busy (idle < 80 %): timings will be noisy")
     rows, durations, plots = [], {}, {}
+    if a.merge and (out / "results.json").exists():
+        again = set(a.only or SECTIONS)
+        old = json.loads((out / "results.json").read_text())
+        rows = [r for r in old["rows"] if r.get("section") not in again]
+        durations = {k: v for k, v in old.get("durations", {}).items() if k not in again}
+        plots = {k: v for k, v in old.get("plots", {}).items() if k not in again}
+        mach["merged"] = (f"rows of {sorted({r.get('section') for r in rows})} kept from an "
+                          f"earlier run into this folder")
+        log(f"  --merge: kept {len(rows)} rows of the other sections")
     t_all = time.perf_counter()
     for s in (a.only or SECTIONS):
         log(f"== {s}")
@@ -195,8 +207,9 @@ def main(argv=None):
         log(f"   {s}: {len(got)} rows in {durations[s]:.0f} s")
         # write after every section, so an interrupted run keeps what it measured
         write_csv(out / "results.csv", rows)
-        (out / "results.json").write_text(json.dumps(dict(machine=mach, rows=rows), indent=1,
-                                                     default=bc._json_default))
+        (out / "results.json").write_text(json.dumps(
+            dict(machine=mach, rows=rows, durations=durations, plots=plots), indent=1,
+            default=bc._json_default))
         write_md(out / "results.md", rows, mach, sys.argv[1:] if argv is None else argv,
                  durations, plots)
     log(f"done in {time.perf_counter() - t_all:.0f} s: {out / 'results.csv'}, "

@@ -466,6 +466,14 @@ def overlap_rows(kind, n_side, n_steps, max_overlap=0.2):
 
 
 # -- coincident centres ---------------------------------------------------------------------------
+def _refused(case, prec, n, e):
+    """Row of a coincident-centres case that Simulation.create refuses (a clear error)."""
+    msg = str(e)
+    return dict(test="coincident", case=case, precision=prec, n_grains=n, steps=0,
+                finite=True, error=msg[:200], clear_error=True, silent_nan=False,
+                verdict=f"refused at set-up: {msg[:120]}")
+
+
 def coincident_rows():
     dj = _dj()
     prec = _precision()
@@ -474,7 +482,11 @@ def coincident_rows():
     for case, sep in (("identical_centres", 0.0), ("centres_1e-9R_apart", 1e-9 * R0)):
         x = np.array([[0.0, 0.0, 0.0], [sep, 0.0, 0.0]])
         P = dj.make_particles(x, R0, density=RHO)
-        sim = _create(P, _laws("linear"), sp, gravity=(0.0, 0.0, 0.0), space=space)
+        try:
+            sim = _create(P, _laws("linear"), sp, gravity=(0.0, 0.0, 0.0), space=space)
+        except ValueError as e:  # refused at set-up (undefined contact normal)
+            yield _refused(case, prec, 2, e)
+            continue
         F0 = np.asarray(sim.state.particles.a)
         tr, finite, err, silent = _try_run(sim, 200, 10, fields=("x", "v", "pair_F_n"))
         row = dict(test="coincident", case=case, precision=prec, n_grains=2, steps=200,
@@ -505,7 +517,11 @@ def coincident_rows():
     P = dj.make_particles(x, R0, density=RHO)
     walls = dj.box_walls((0, 0, 0), (4 * D, 8 * D, 4 * D))
     spp, wp = bc.peer_species(R0)
-    sim = _create(P, _laws("linear", True, True), spp, wall_params=wp, walls=walls)
+    try:
+        sim = _create(P, _laws("linear", True, True), spp, wall_params=wp, walls=walls)
+    except ValueError as e:
+        yield _refused("duplicate_in_lattice", prec, len(x), e)
+        return
     tr, finite, err, silent = _try_run(sim, 2000, 100)
     row = dict(test="coincident", case="duplicate_in_lattice", precision=prec, n_grains=len(x),
                steps=2000, finite=finite, error=err[:200], clear_error=_clear(err) if err else "",

@@ -150,15 +150,19 @@ class Simulation:
     def create(cls, particles: Particles, laws: InteractionModel | None = None, species=None,
                walls: PlaneWalls | None = None, wall_params=None, dt=None, gravity=None,
                space: Space | None = None, skin=None, n_regen=None, orientation=False,
-               mass_factor=1.0, dt_fraction=0.05, dt_warn_fraction=0.1, v_max=1.0,
+               mass_factor=1.0, dt_fraction=None, dt_warn_fraction=0.1, v_max=1.0,
                capacity_multiplier=1.5, liquid=None, liquid_volume=None, water_content=None,
                bridge_density=1.0, seed=0, wet=None, bridge_temperature=0.0,
                max_bridge_volume=None, clumps=None, engine=None):
         """Build a simulation from particles, laws, parameter tables and walls.
 
         species / wall_params: parameter tables (see :func:`dem_jax.params.make_params`).
-        dt [s]: default ``dt_fraction`` × Δt_c; a warning is issued when dt exceeds
-        ``dt_warn_fraction`` × Δt_c. gravity: default (0, −9.81[, 0]) m/s² (Y vertical).
+        dt [s]: default ``dt_fraction`` × Δt_c (:func:`~dem_jax.critical_time_step`; for
+        Hertz-like laws the impact duration at ``v_max`` [m/s]); ``dt_fraction`` defaults to
+        0.05 (linear, plastic laws) and 0.02 (Hertz, simplified JKR): the cheapest settings
+        that reach 1e-3 relative accuracy with margin in benchmarks/time_to_accuracy.py (wall
+        impact 1.5e-4 at 0.05 Δt_c; a Hertz impact at v_max 1.3e-3 at 0.05 t_c, 1.8e-4 at
+        0.02). A warning is issued when dt exceeds ``dt_warn_fraction`` × Δt_c. gravity: default (0, −9.81[, 0]) m/s² (Y vertical).
         space: default a free domain bounding the grains and walls. skin: default 0.1 × the
         largest diameter. n_regen: optional forced rebuild period (steps). clumps: rigid
         clumps of grains (:func:`dem_jax.make_clumps`). engine: 'auto' | 'jax' | 'native'
@@ -220,6 +224,8 @@ class Simulation:
                              gravity=gravity, mass_factor=mass_factor, dim=dim,
                              dtype=particles.x.dtype)
         dt_c = critical_time_step(laws, params, particles, v_max=v_max)
+        if dt_fraction is None:
+            dt_fraction = 0.02 if laws.normal in ("hertz", "jkr_simplified") else 0.05
         dt = dt_fraction * dt_c if dt is None else dt
         if not float(dt) > 0:
             raise ValueError(f"dt must be > 0 (s), got {dt}")

@@ -273,6 +273,22 @@ def test_large_dt_warns():
         dj.Simulation.create(P, species=dict(K_n=1e4, alpha_n=0.1), dt=1e-3)
 
 
+def test_default_dt_fraction_by_law():
+    """Defaults from benchmarks/time_to_accuracy.py: 5 % of Δt_c for linear contacts, 2 % of
+    the Hertz impact duration (1e-3 accuracy with margin in both)."""
+    P = dj.make_particles(np.zeros((2, 3)) + [[0, 0, 0], [3 * D, 0, 0]], radius=D, density=2500.0)
+    lin = dj.Simulation.create(P, species=dict(K_n=1e4, alpha_n=0.1))
+    dt_c = dj.critical_time_step(lin.model.laws, lin.params, P)
+    assert float(lin.params.dt) == pytest.approx(0.05 * dt_c, rel=1e-12)
+    hz = dj.Simulation.create(P, laws=dj.InteractionModel("hertz", None),
+                              species=dict(E=1e8, nu=0.3))
+    dt_h = dj.critical_time_step(hz.model.laws, hz.params, P)
+    assert float(hz.params.dt) == pytest.approx(0.02 * dt_h, rel=1e-12)
+    custom = dj.Simulation.create(P, laws=dj.InteractionModel("hertz", None),
+                                  species=dict(E=1e8, nu=0.3), dt_fraction=0.05)
+    assert float(custom.params.dt) == pytest.approx(0.05 * dt_h, rel=1e-12)
+
+
 def test_nan_is_reported_with_step_and_particles():
     x = np.array([[0.0, 0, 0], [0.5 * D, 0, 0], [5 * D, 0, 0]])
     P = dj.make_particles(x, radius=0.5 * D, density=2500.0)
