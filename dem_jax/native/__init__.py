@@ -23,6 +23,10 @@ the jaxlib version and the flags. Threads: ``$DEM_JAX_THREADS``; by default one 
 the per-step synchronisation costs more than a second thread saves. Results agree with the
 JAX engine to rounding (the sums of forces are taken in another order, libm's exp/log/pow
 differ from XLA's in the last bit); they are deterministic for a given thread count.
+
+Development: ``$DEM_JAX_NATIVE_LIB`` loads a library built by hand instead, e.g. with
+``-DDJ_PROF`` added to the flags of :func:`build`, which prints the time per step of each
+phase (contact test, kernel, scatter, walls, kick, drift) to stderr after every call.
 """
 
 from __future__ import annotations

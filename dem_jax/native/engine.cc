@@ -855,7 +855,6 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
         }
         p = pe;
         DJ_TOC(0, tp);
-        DJ_TOC(1, tp);
         kernel(nc, psrc, o, dt, s.cohesion);
         DJ_TOC(2, tp);
         for (int k = 0; k < nc; ++k) ovl = std::max(ovl, o[O_OV * LD + k]);
@@ -1047,10 +1046,13 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
 
 #ifdef DJ_PROF
   {
-    const char* nm[] = {"test", "stage", "kernel", "scatter", "barrier", "grains", "rebuild",
-                        "-", "-", "-", "-", "g.sum", "g.walls", "g.kick", "g.ref", "g.wfilter"};
-    for (int k = 0; k < 16; ++k)
-      std::fprintf(stderr, "%s %.3f ms/step  ", nm[k], 1e3 * dj_prof[k] / n_steps), dj_prof[k] = 0;
+    const char* nm[] = {"test", "-", "kernel", "scatter", "barrier", "-", "rebuild", "-", "-",
+                        "-", "-", "grain sums", "walls (exact)", "kick", "drift+check+pack",
+                        "walls (test)"};
+    for (int k = 0; k < 16; ++k) {
+      if (dj_prof[k] > 0) std::fprintf(stderr, "%s %.3f ms/step  ", nm[k], 1e3 * dj_prof[k] / n_steps);
+      dj_prof[k] = 0;
+    }
     std::fprintf(stderr, "\n");
   }
 #endif
