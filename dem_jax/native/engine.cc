@@ -251,7 +251,7 @@ void pair_kernel(int n, const PairSrc<T>& src, T* __restrict out, T dt, int coh)
     const T q[4] = {pp[4 * ps], pp[4 * ps + 1], pp[4 * ps + 2], pp[4 * ps + 3]};
     const T xo[3] = {TANG == 2 ? xi[3 * pk] : T(0), TANG == 2 ? xi[3 * pk + 1] : T(0),
                      TANG == 2 ? xi[3 * pk + 2] : T(0)};
-    T xnew[3], F_n, Ft[3], F_coh = T(0);
+    T xnew[3] = {T(0), T(0), T(0)}, F_n, Ft[3], F_coh = T(0);
     if (COH) {
       const T c[4] = {cq[4 * ps], cq[4 * ps + 1], cq[4 * ps + 2], cq[4 * ps + 3]};
       T bonded = bd[2 * pk], V = bd[2 * pk + 1];
@@ -662,28 +662,6 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
 
   std::vector<int> hop_th(nt, 0);
   std::vector<T> ov_th(nt, T(0));
-  // x(t+dt), v(t+dt/2), w(t+dt/2) of grain i (eqs. 2.30-2.32), periodic wrap; returns its
-  // squared displacement since the last list build
-  auto drift = [&](int i, int& hop) -> T {
-    T h2 = T(0);
-    for (int k = 0; k < 3; ++k) {
-      const int q = 3 * i + k;
-      T xn = (x[q] + v[q] * dt) + ((T(0.5) * a[q]) * dt) * dt;
-      h2 += (xn - x[q]) * (xn - x[q]);
-      if (s.per[k]) {
-        T r = std::fmod(xn - s.lo[k], s.L[k]);
-        if (r != T(0) && ((r < T(0)) != (s.L[k] < T(0)))) r = r + s.L[k];
-        xn = s.lo[k] + r;
-      }
-      x[q] = xn;
-      vh[q] = v[q] + (T(0.5) * a[q]) * dt;
-      wh[q] = w[q] + (T(0.5) * dw[q]) * dt;
-    }
-    hop |= h2 > T(0.25) * s.radius[i] * s.radius[i];
-    T xs[3] = {x[3 * i] - s.lo[0], x[3 * i + 1] - s.lo[1], x[3 * i + 2] - s.lo[2]}, d[3];
-    displacement(s, xs, ref + 3 * i, d);
-    return dot3(d, d);
-  };
   std::vector<T> Gbuf(size_t(GS) * N + 64 / sizeof(T));
   T* G = Gbuf.data();
   while (reinterpret_cast<uintptr_t>(G) % 64) ++G;
@@ -695,6 +673,39 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
   auto pack = [&](int i0, int i1) {
     pack_block(i1 - i0, x + 3 * size_t(i0), vh.data() + 3 * size_t(i0),
                wh.data() + 3 * size_t(i0), G + GS * size_t(i0));
+  };
+  // drift of grains [b0, b0 + nb) to x(t+dt), v(t+dt/2), w(t+dt/2) (eqs. 2.30-2.32), hop
+  // check (> R/2), periodic wrap, record packing, and the list check (moved > skin/2 since
+  // the last build); XO: scratch of 3 nb
+  auto advance = [&](int b0, int nb, T* __restrict XO, int& hp, int& mv) {
+    T* X = x + 3 * size_t(b0);
+    drift_block(3 * nb, X, v + 3 * size_t(b0), a + 3 * size_t(b0), w + 3 * size_t(b0),
+                dw + 3 * size_t(b0), vh.data() + 3 * size_t(b0), wh.data() + 3 * size_t(b0), XO,
+                dt);
+    const T* __restrict Rb = s.radius + b0;
+    for (int q = 0; q < nb; ++q)
+      hp |= (XO[3 * q] + XO[3 * q + 1]) + XO[3 * q + 2] > T(0.25) * Rb[q] * Rb[q];
+    if (any_per)
+      for (int q = 0; q < nb; ++q)
+        for (int k = 0; k < 3; ++k)
+          if (s.per[k]) {
+            T r = std::fmod(X[3 * q + k] - s.lo[k], s.L[k]);
+            if (r != T(0) && ((r < T(0)) != (s.L[k] < T(0)))) r = r + s.L[k];
+            X[3 * q + k] = s.lo[k] + r;
+          }
+    pack(b0, b0 + nb);
+    const T* __restrict RF = ref + 3 * size_t(b0);
+    const T l0 = s.lo[0], l1 = s.lo[1], l2 = s.lo[2];
+    const T m0 = Lm[0], m1 = Lm[1], m2 = Lm[2], q0 = Ld[0], q1 = Ld[1], q2 = Ld[2];
+    for (int q = 0; q < nb; ++q) {
+      T d0 = (X[3 * q] - l0) - RF[3 * q];
+      T d1 = (X[3 * q + 1] - l1) - RF[3 * q + 1];
+      T d2 = (X[3 * q + 2] - l2) - RF[3 * q + 2];
+      d0 = d0 - m0 * std::nearbyint(d0 / q0);
+      d1 = d1 - m1 * std::nearbyint(d1 / q1);
+      d2 = d2 - m2 * std::nearbyint(d2 / q2);
+      mv |= ((d0 * d0 + d1 * d1) + d2 * d2) > half_skin2;
+    }
   };
   // end of a step (one thread): wall loads, integrity and finiteness flags, step counter
   auto finish_step = [&]() {
@@ -717,8 +728,6 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
     }
   };
   int P = off[N];
-  T dmax0 = T(0);
-  int hop0 = 0;
   // One team of threads for the whole call (a fork per step cost ~0.06 ms on 2 cores).
   // Per step: one thread does the serial part (clock, walls, list check and rebuild), then
   // each thread its block of pairs, a barrier, its block of grains, a barrier.
@@ -728,10 +737,13 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
   for (int64_t it = 0; it < n_steps; ++it) {
     const bool last = it == n_steps - 1;
     if (it == 0) {  // the first drift (later ones are fused into the previous grain loop)
-#pragma omp for schedule(static) reduction(max : dmax0) reduction(| : hop0)
-      for (int i = 0; i < N; ++i) dmax0 = std::max(dmax0, drift(i, hop0));
-#pragma omp for schedule(static)
-      for (int i = 0; i < N; i += GB) pack(i, std::min(N, i + GB));
+      int hp = 0, mv = 0;
+#pragma omp for schedule(static) nowait
+      for (int blk = 0; blk < nblk; ++blk)
+        advance(blk * GB, std::min(N - blk * GB, GB), xo_th[tid].data(), hp, mv);
+      hop_th[tid] = hp;
+      mv_th[tid] = mv;
+#pragma omp barrier
     }
 #pragma omp single
     {
@@ -748,14 +760,9 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
       }
     bool moved = false;  // a grain moved more than skin/2 since the last build
     int hop = 0;
-    if (it == 0) {
-      moved = dmax0 > half_skin2;
-      hop = hop0;
-    } else {
-      for (int th = 0; th < nt; ++th) {
-        moved = moved || mv_th[th];
-        hop |= hop_th[th];
-      }
+    for (int th = 0; th < nt; ++th) {
+      moved = moved || mv_th[th];
+      hop |= hop_th[th];
     }
     if (hop && hop_step < 0) hop_step = step;
     // 2. neighbour list (thesis §2.3.7.1)
@@ -963,7 +970,7 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
             T v_rel[3];
             for (int k = 0; k < 3; ++k) v_rel[k] = (vh[3 * i + k] + ci[k]) - wvel[3 * wI + k];
             const T* qq = s.wp + 4 * (size_t(s.species[i]) * W + wI);
-            T F_n, Ft[3];
+            T F_n = T(0), Ft[3] = {T(0), T(0), T(0)};
             wall_contact(s, D_n, n, v_rel, mi, Ri, qq, xw, F_n, Ft, dt);
             T f[3] = {F_n * n[0] + Ft[0], F_n * n[1] + Ft[1], F_n * n[2] + Ft[2]};
             for (int k = 0; k < 3; ++k) acc[FS * q + k] += f[k];
@@ -990,7 +997,6 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
           const T* __restrict ms = s.mass + b0;
           const T* __restrict in_ = s.inertia + b0;
           const int32_t* __restrict bl = s.blocked + b0;
-          const T* __restrict Rb = s.radius + b0;
           T* __restrict X = x + 3 * size_t(b0);
           T* __restrict V = v + 3 * size_t(b0);
           T* __restrict Wv = w + 3 * size_t(b0);
@@ -1004,32 +1010,7 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
           nf |= kick_block(nb, acc, ms, in_, bl, tq, g0_, g1_, g2_, kap, X, VH, WH, A, DW, V, Wv,
                            dtl);
           DJ_TOC(13, tp);
-          if (!last) {
-            drift_block(3 * nb, X, V, A, Wv, DW, VH, WH, XO, dtl);
-            for (int q = 0; q < nb; ++q)
-              hp |= (XO[3 * q] + XO[3 * q + 1]) + XO[3 * q + 2] > T(0.25) * Rb[q] * Rb[q];
-            if (any_per)
-              for (int q = 0; q < nb; ++q)
-                for (int k = 0; k < 3; ++k)
-                  if (s.per[k]) {
-                    T r = std::fmod(X[3 * q + k] - s.lo[k], s.L[k]);
-                    if (r != T(0) && ((r < T(0)) != (s.L[k] < T(0)))) r = r + s.L[k];
-                    X[3 * q + k] = s.lo[k] + r;
-                  }
-            pack(b0, b0 + nb);
-            const T* __restrict RF = ref + 3 * size_t(b0);
-            const T l0 = s.lo[0], l1 = s.lo[1], l2 = s.lo[2];
-            const T m0 = Lm[0], m1 = Lm[1], m2 = Lm[2], q0 = Ld[0], q1 = Ld[1], q2 = Ld[2];
-            for (int q = 0; q < nb; ++q) {
-              T d0 = (X[3 * q] - l0) - RF[3 * q];
-              T d1 = (X[3 * q + 1] - l1) - RF[3 * q + 1];
-              T d2 = (X[3 * q + 2] - l2) - RF[3 * q + 2];
-              d0 = d0 - m0 * std::nearbyint(d0 / q0);
-              d1 = d1 - m1 * std::nearbyint(d1 / q1);
-              d2 = d2 - m2 * std::nearbyint(d2 / q2);
-              mv |= ((d0 * d0 + d1 * d1) + d2 * d2) > half_skin2;
-            }
-          }
+          if (!last) advance(b0, nb, XO, hp, mv);
           DJ_TOC(14, tp);
         }
       }
