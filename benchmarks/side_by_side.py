@@ -36,16 +36,11 @@ def main(argv=None):
             got.setdefault(f"lammps {r['cores']} rank(s)", []).append(r["particle_steps_per_s"])
         for x64 in (False, True):
             for cores in (1, 2):
-                rows, status = bc.child("throughput", "dem_jax_rows",
-                                        dict(packs=str(packs), ns=[N], steps=steps, repeats=1,
-                                             label=f"taskset -c {bc.CORE_SETS[cores]}",
-                                             engine="native"), x64=x64, cores=cores,
-                                        timeout=1800)
-                for r in rows:
-                    got.setdefault(f"dem_jax {r['precision']} {cores} core(s)", []).append(
-                        r["particle_steps_per_s"])
-                if status != "ok":
-                    print(f"dem_jax x64={x64} cores={cores}: {status}", file=sys.stderr)
+                for r in tp.dem_jax_child(packs, [N], steps, x64, cores, engine="native",
+                                          log=lambda m: print(m, file=sys.stderr)):
+                    if "particle_steps_per_s" in r:
+                        got.setdefault(f"dem_jax {r['precision']} {cores} core(s)", []).append(
+                            r["particle_steps_per_s"])
         print(f"round {k + 1} done", file=sys.stderr, flush=True)
     med = {name: bc.median(v) for name, v in got.items()}
     l1, l2 = med.get("lammps 1 rank(s)"), med.get("lammps 2 rank(s)")

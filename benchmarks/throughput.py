@@ -86,6 +86,29 @@ def dem_jax_rows(packs, ns, steps, chunk=500, repeats=1, label="", engine="auto"
                    **({"bridges_end": pt.bridges(sim)} if wet else {}))
 
 
+def dem_jax_child(packs, ns, steps, x64, cores, repeats=1, engine="auto", wet=False,
+                  log=print):
+    """Parent side: :func:`dem_jax_rows` in a child pinned to ``cores`` (float64 if
+    ``x64``); its rows with ``cores`` and ``idle_before``, or one ``failed`` row."""
+    idle = bc.idle_fraction(1.0)
+    got, status = bc.child("throughput", "dem_jax_rows",
+                           dict(packs=str(Path(packs).resolve()), ns=list(ns), steps=steps,
+                                repeats=repeats, label=f"taskset -c {bc.CORE_SETS[cores]}",
+                                engine=engine, wet=wet),
+                           x64=x64, cores=cores, timeout=1800)
+    for r in got:
+        r.update(cores=cores, idle_before=idle)
+        log(f"  dem_jax{' wet' if wet else ''} {r['dem_jax_engine']} {r['precision']} "
+            f"N={r['N']} cores={cores}: {r['particle_steps_per_s'] / 1e6:.3f} M ps/s "
+            f"(cpu_util {r['cpu_util']})"
+            + (f", {r['bridges_start']} → {r['bridges_end']} bridges" if wet else ""))
+    if status != "ok":
+        log(f"  dem_jax{' wet' if wet else ''} {engine} x64={x64} cores={cores}: {status}")
+        got.append(dict(engine="dem_jax", precision="float64" if x64 else "float32",
+                        cores=cores, case="failed", note=status, dem_jax_engine=engine))
+    return got
+
+
 # -- peers (parent side) ------------------------------------------------------------------
 def lammps_rows(packs, ns, quick, repeats, log=print):
     """LAMMPS 1 and 2 ranks on the packs, as run_all.sh (median of ``repeats``)."""
@@ -218,21 +241,8 @@ def run(quick: bool, *, out="out/bench", peers=False, log=print, **_) -> list[di
     configs = [("native", x64, cores, repeats) for x64 in (False, True) for cores in (1, 2)]
     configs += [("jax", x64, 1, 1) for x64 in (False, True)]
     for engine, x64, cores, rep in configs:
-        idle = bc.idle_fraction(1.0)
-        got, status = bc.child("throughput", "dem_jax_rows",
-                               dict(packs=str(packs), ns=list(ns), steps=steps, repeats=rep,
-                                    label=f"taskset -c {bc.CORE_SETS[cores]}", engine=engine),
-                               x64=x64, cores=cores, timeout=1800)
-        for r in got:
-            r.update(cores=cores, idle_before=idle)
-            dj_rows.append(r)
-            log(f"  dem_jax {r['dem_jax_engine']} {r['precision']} N={r['N']} cores={cores}: "
-                f"{r['particle_steps_per_s'] / 1e6:.3f} M ps/s (cpu_util {r['cpu_util']})")
-        if status != "ok":
-            log(f"  dem_jax {engine} x64={x64} cores={cores}: {status}")
-            dj_rows.append(dict(engine="dem_jax", precision="float64" if x64 else "float32",
-                                cores=cores, case="failed", note=status,
-                                dem_jax_engine=engine))
+        dj_rows += dem_jax_child(packs, ns, steps, x64, cores, repeats=rep, engine=engine,
+                                 log=log)
     here = {(r["N"], r["cores"]): r["particle_steps_per_s"] for r in peer_rows
             if r["engine"] == "lammps"}
     stored = stored_lammps()
@@ -261,24 +271,8 @@ def wet_rows(packs, quick, peers, log=print):
     ns = WET_NS_QUICK if quick else WET_NS_FULL
     steps = {str(N): (500 if quick else YADE_STEPS[N]) for N in ns}
     yade = yade_rows(packs, ns, quick, scene="viscelcap_wet", log=log) if peers else []
-    rows = []
-    for x64 in (False, True):
-        for cores in (1, 2):
-            got, status = bc.child("throughput", "dem_jax_rows",
-                                   dict(packs=str(Path(packs).resolve()), ns=list(ns),
-                                        steps=steps, repeats=1,
-                                        label=f"taskset -c {bc.CORE_SETS[cores]}", wet=True),
-                                   x64=x64, cores=cores, timeout=1800)
-            for r in got:
-                r.update(cores=cores)
-                rows.append(r)
-                log(f"  dem_jax wet {r['dem_jax_engine']} {r['precision']} N={r['N']} "
-                    f"cores={cores}: {r['particle_steps_per_s'] / 1e6:.3f} M ps/s, "
-                    f"{r['bridges_start']} → {r['bridges_end']} bridges")
-            if status != "ok":
-                log(f"  dem_jax wet x64={x64} cores={cores}: {status}")
-                rows.append(dict(engine="dem_jax", precision="float64" if x64 else "float32",
-                                 cores=cores, note=status))
+    rows = [r for x64 in (False, True) for cores in (1, 2)
+            for r in dem_jax_child(packs, ns, steps, x64, cores, wet=True, log=log)]
     ref = {(r["N"], r["cores"]): r["particle_steps_per_s"] for r in yade}
     for r in rows + yade:
         r["case"] = "wet_scene"

@@ -175,32 +175,32 @@ _COHESION = {None: (0, ()), "uniform": (1, ("f0", "D_form", "D_rupt", None)),
              "capillary": (3, ("theta", "gamma", "D_form", "V_b"))}
 
 
+def _table(p, cols, shape, dtype):
+    """Columns ``cols`` of the mixed parameters ``p`` stacked last, shape + (len(cols),);
+    a column absent from ``p`` (or None) is zero."""
+    zero = jnp.zeros(shape, dtype)
+    return jnp.stack([jnp.broadcast_to(p[c], shape).astype(dtype) if c in p else zero
+                      for c in cols], -1)
+
+
 def _tables(model, params, dtype):
     """Per-(species, species) and per-(species, wall) parameter tables (S, S|W, 4) in the
-    kernel's column order [K_n | E*, α_n, μ, K_t], mixed exactly as the JAX engine does."""
+    kernel's column order [K_n | E*, α_n, μ, K_t], mixed exactly as the JAX engine does,
+    and the cohesion table (S, S, 4) (columns of :data:`_COHESION`)."""
     from ..params import pair_params, wall_params
     laws = model.laws
     S = int(next(iter(params.species.values())).shape[0])
     si, sj = np.meshgrid(np.arange(S), np.arange(S), indexing="ij")
-    names = laws.required_params()
-    p = pair_params(names, params.species, jnp.asarray(si), jnp.asarray(sj))
+    p = pair_params(laws.required_params(), params.species, jnp.asarray(si), jnp.asarray(sj))
     cols = ["E_star" if (c == "K_n" and laws.normal == "hertz") else c for c in _COLS]
-    zero = jnp.zeros((S, S), dtype)
-    pp = jnp.stack([jnp.broadcast_to(p[c], (S, S)).astype(dtype) if c in p else zero
-                    for c in cols], -1)
-    ccols = _COHESION[laws.cohesion][1]
-    cq = (jnp.stack([jnp.broadcast_to(p[c], (S, S)).astype(dtype) if c is not None else zero
-                     for c in ccols], -1) if ccols else jnp.zeros((S, S, 4), dtype))
+    pp = _table(p, cols, (S, S), dtype)
+    cq = _table(p, _COHESION[laws.cohesion][1] or (None,) * 4, (S, S), dtype)
     W = model.n_walls
     if not W:
         return pp, jnp.zeros((S, 0, 4), dtype), cq
-    wn = laws.required_params(walls=True)
-    q = wall_params(wn, params.species, params.walls, jnp.arange(S)[:, None],
-                    jnp.arange(W)[None, :])
-    zw = jnp.zeros((S, W), dtype)
-    wp = jnp.stack([jnp.broadcast_to(q[c], (S, W)).astype(dtype) if c in q else zw
-                    for c in cols], -1)
-    return pp, wp, cq
+    q = wall_params(laws.required_params(walls=True), params.species, params.walls,
+                    jnp.arange(S)[:, None], jnp.arange(W)[None, :])
+    return pp, _table(q, cols, (S, W), dtype), cq
 
 
 def steps(model, params, state, n_steps: int, threads: int | None = None):
