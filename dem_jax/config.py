@@ -1,0 +1,312 @@
+"""Scenes as data: TOML scene files, their validation, and resumable campaigns.
+
+A scene file names its scene and gives its parameters in SI units, grouped in tables::
+
+    scene = "deposit"
+    [sample]
+    n = 3000            # grains
+    d_min = 0.8e-3      # m
+
+Each scene module (``dem_jax.scenes.<name>``) declares ``SCHEMA``, a dict of tables of
+:class:`Key` (type, default, accepted range or choices, unit), and ``run_config(cfg, out,
+progress)``. :func:`load` reads a file, applies ``--set table.key=value`` overrides and
+validates every value at set-up, naming the key and the accepted range; unknown keys are
+refused (with the closest accepted name), missing ones take their defaults.
+
+A campaign (``[campaign]`` table: lists of values for some keys) runs the product of those
+lists, one run per sub-folder; a run that finished left its ``result.json`` and is skipped
+when the campaign is started again, so an interrupted campaign resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import importlib
+import itertools
+import json
+import math
+import os
+import tomllib
+from typing import Any
+
+REQUIRED = object()
+
+
+class ConfigError(ValueError):
+    """A scene file or override that does not validate; the message names the key."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Key:
+    """One parameter of a scene file.
+
+    type: float | int | str | bool | list (a list of floats); lo/hi: accepted range
+    (inclusive unless ``open_lo`` / ``open_hi``); choices: accepted values (str keys);
+    unit: SI unit shown in messages and docs.
+    """
+
+    type: type
+    default: Any = REQUIRED
+    doc: str = ""
+    unit: str = ""
+    lo: float | None = None
+    hi: float | None = None
+    open_lo: bool = False
+    open_hi: bool = False
+    choices: tuple | None = None
+
+    def describe(self) -> str:
+        if self.choices is not None:
+            return "one of " + ", ".join(repr(c) for c in self.choices)
+        kind = {float: "a number", int: "an integer", str: "a string", bool: "true or false",
+                list: "a list of numbers"}[self.type]
+        lo = "" if self.lo is None else f"{'>' if self.open_lo else '>='} {self.lo:g}"
+        hi = "" if self.hi is None else f"{'<' if self.open_hi else '<='} {self.hi:g}"
+        rng = " and ".join(r for r in (lo, hi) if r)
+        unit = f" [{self.unit}]" if self.unit else ""
+        return kind + (f" {rng}" if rng else "") + unit
+
+    def check(self, name: str, value):
+        """The validated value (ints accepted for floats); ConfigError otherwise."""
+        bad = ConfigError(f"{name}: expected {self.describe()}, got {value!r}")
+        if self.type is float:
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise bad
+            value = float(value)
+            if math.isnan(value):
+                raise bad
+            self._range(value, bad)
+        elif self.type is int:
+            if isinstance(value, bool) or not isinstance(value, int):
+                if isinstance(value, float) and value.is_integer():
+                    value = int(value)
+                else:
+                    raise bad
+            self._range(value, bad)
+        elif self.type is bool:
+            if not isinstance(value, bool):
+                raise bad
+        elif self.type is str:
+            if not isinstance(value, str):
+                raise bad
+        elif self.type is list:
+            if not isinstance(value, list) or not value:
+                raise bad
+            out = []
+            for v in value:
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or math.isnan(v):
+                    raise bad
+                self._range(float(v), bad)
+                out.append(float(v))
+            value = out
+        if self.choices is not None and value not in self.choices:
+            raise bad
+        return value
+
+    def _range(self, v, bad):
+        if self.lo is not None and (v < self.lo or (self.open_lo and v == self.lo)):
+            raise bad
+        if self.hi is not None and (v > self.hi or (self.open_hi and v == self.hi)):
+            raise bad
+
+
+def _unknown(name, accepted):
+    close = difflib.get_close_matches(name.rsplit(".", 1)[-1], accepted, n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    return ConfigError(f"unknown key {name!r}{hint}; accepted: {', '.join(sorted(accepted))}")
+
+
+def validate(raw: dict, schema: dict, scene: str) -> dict:
+    """Tables of validated values with defaults filled in (plus ``scene`` and, when given,
+    ``campaign``: key -> list of values, each value checked against its key)."""
+    raw = dict(raw)
+    raw.pop("scene", None)
+    campaign = raw.pop("campaign", None)
+    out = {"scene": scene}
+    for table in raw:
+        if table not in schema:
+            raise _unknown(table, list(schema) + ["campaign"])
+        if not isinstance(raw[table], dict):
+            raise ConfigError(f"{table}: expected a table [{table}], got {raw[table]!r}")
+    for table, keys in schema.items():
+        given = dict(raw.get(table, {}))
+        vals = {}
+        for k in given:
+            if k not in keys:
+                raise _unknown(f"{table}.{k}", keys)
+        for k, key in keys.items():
+            name = f"{table}.{k}"
+            if k in given:
+                vals[k] = key.check(name, given[k])
+            elif key.default is REQUIRED:
+                raise ConfigError(f"{name}: missing; expected {key.describe()}")
+            else:
+                vals[k] = key.default
+        out[table] = vals
+    if campaign is not None:
+        if not isinstance(campaign, dict) or not campaign:
+            raise ConfigError("campaign: expected a table of 'table.key = [values, ...]'")
+        camp = {}
+        for name, values in _flatten(campaign).items():
+            table, _, k = name.partition(".")
+            if table not in schema or k not in schema[table]:
+                raise _unknown(name, [f"{t}.{q}" for t in schema for q in schema[t]])
+            if not isinstance(values, list) or not values:
+                raise ConfigError(f"campaign.{name}: expected a non-empty list of values, "
+                                  f"got {values!r}")
+            camp[name] = [schema[table][k].check(f"campaign.{name}", v) for v in values]
+        out["campaign"] = camp
+    return out
+
+
+def _flatten(d, prefix=""):
+    """{'a': {'b': 1}} -> {'a.b': 1} (campaign keys may be written either way)."""
+    out = {}
+    for k, v in d.items():
+        name = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(_flatten(v, name + "."))
+        else:
+            out[name] = v
+    return out
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """``'table.key=value'`` -> ('table.key', value); the value is read as TOML (numbers,
+    booleans, lists, quoted strings) or taken as a bare string."""
+    name, sep, value = text.partition("=")
+    name = name.strip()
+    if not sep or "." not in name:
+        raise ConfigError(f"--set expects table.key=value, got {text!r}")
+    try:
+        v = tomllib.loads(f"v = {value.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        v = value.strip()
+    return name, v
+
+
+def apply_overrides(raw: dict, overrides) -> dict:
+    raw = json.loads(json.dumps(raw))  # a deep copy of plain TOML data
+    for item in overrides:
+        name, v = parse_override(item) if isinstance(item, str) else item
+        *tables, k = name.split(".")
+        d = raw
+        for t in tables:
+            d = d.setdefault(t, {})
+            if not isinstance(d, dict):
+                raise ConfigError(f"--set {name}: {t!r} is not a table")
+        d[k] = v
+    return raw
+
+
+def scene_module(name: str):
+    """The module of a scene (it must define SCHEMA and run_config)."""
+    from .scenes import CONFIG_SCENES
+    if name not in CONFIG_SCENES:
+        raise ConfigError(f"scene: unknown scene {name!r}; accepted: {', '.join(CONFIG_SCENES)}")
+    return importlib.import_module(f"dem_jax.scenes.{name}")
+
+
+def read(path) -> dict:
+    """Raw TOML of a scene file; ``path`` may name a shipped config (see :func:`shipped`)."""
+    if not os.path.exists(path) and os.path.exists(os.path.join(configs_dir(), str(path))):
+        path = os.path.join(configs_dir(), str(path))
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise ConfigError(f"scene file {str(path)!r} not found; shipped configs: "
+                          f"{', '.join(shipped())}") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{path}: not valid TOML: {e}") from None
+
+
+def load(path, overrides=()) -> dict:
+    """Read, override and validate a scene file; returns the validated config."""
+    raw = apply_overrides(read(path), overrides)
+    scene = raw.get("scene")
+    if not isinstance(scene, str):
+        raise ConfigError(f"{path}: the file must name its scene (scene = \"...\")")
+    return validate(raw, scene_module(scene).SCHEMA, scene)
+
+
+def configs_dir() -> str:
+    return os.path.join(os.path.dirname(__file__), "scenes", "configs")
+
+
+def shipped() -> list[str]:
+    """File names of the scene files shipped with the package."""
+    d = configs_dir()
+    return sorted(f for f in os.listdir(d) if f.endswith(".toml")) if os.path.isdir(d) else []
+
+
+def runs(cfg: dict) -> list[tuple[str, dict]]:
+    """(folder name, config) of each run of a campaign (one run without a campaign)."""
+    camp = cfg.get("campaign")
+    base = {k: v for k, v in cfg.items() if k != "campaign"}
+    if not camp:
+        return [("", base)]
+    names = list(camp)
+    out = []
+    for combo in itertools.product(*(camp[n] for n in names)):
+        c = json.loads(json.dumps(base))
+        for n, v in zip(names, combo):
+            t, k = n.split(".")
+            c[t][k] = v
+        label = "_".join(f"{n.split('.')[1]}={v:g}" if isinstance(v, (int, float))
+                         else f"{n.split('.')[1]}={v}" for n, v in zip(names, combo))
+        out.append((label, c))
+    return out
+
+
+def run(path, out=None, overrides=(), progress=True) -> list[dict]:
+    """Run a scene file (or each run of its campaign) into ``out`` (default
+    ``out/<file stem>``); returns the results. Finished runs are skipped (resume)."""
+    cfg = load(path, overrides)
+    mod = scene_module(cfg["scene"])
+    out = out or os.path.join("out", os.path.splitext(os.path.basename(str(path)))[0])
+    os.makedirs(out, exist_ok=True)
+    with open(os.path.join(out, "config.json"), "w") as f:
+        json.dump(cfg, f, indent=1)
+    results = []
+    todo = runs(cfg)
+    for k, (label, c) in enumerate(todo):
+        d = os.path.join(out, label) if label else out
+        done = os.path.join(d, "result.json")
+        if os.path.exists(done):
+            with open(done) as f:
+                results.append(json.load(f))
+            if progress:
+                print(f"[{k + 1}/{len(todo)}] {label or cfg['scene']}: done earlier, skipped")
+            continue
+        os.makedirs(d, exist_ok=True)
+        if progress and label:
+            print(f"[{k + 1}/{len(todo)}] {label}")
+        res = mod.run_config(c, d, progress=progress)
+        res = dict(_plain(res), run=label)
+        tmp = done + ".tmp"
+        with open(tmp, "w") as f:
+            json.dump(res, f, indent=1)
+        os.replace(tmp, done)  # a result file exists only for a finished run
+        results.append(res)
+    return results
+
+
+def _plain(d):
+    """JSON-ready copy: numpy scalars to floats, arrays to lists, other objects dropped."""
+    import numpy as np
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, (bool, int, float, str)) or v is None:
+            out[k] = v
+        elif isinstance(v, np.generic):
+            out[k] = v.item()
+        elif isinstance(v, (np.ndarray, list, tuple)):
+            try:
+                out[k] = np.asarray(v, float).tolist()
+            except (TypeError, ValueError):
+                continue
+        elif isinstance(v, dict):
+            out[k] = _plain(v)
+    return out

@@ -1,0 +1,122 @@
+"""Scene files (dem_jax.config): validation errors name the key, overrides, campaign resume.
+
+Engine: none (configuration layer only)."""
+
+import json
+import os
+
+import pytest
+
+from dem_jax import config
+from dem_jax.config import ConfigError, Key
+
+SCHEMA = {
+    "sample": {"n": Key(int, 100, "grains", lo=1),
+               "d_min": Key(float, 1e-3, "smallest diameter", "m", lo=0, open_lo=True)},
+    "run": {"law": Key(str, "linear", choices=("linear", "hertz")),
+            "w": Key(float, 0.0, "water content", "-", lo=0, hi=0.3),
+            "sigma": Key(list, [300.0], "normal stresses", "Pa", lo=0, open_lo=True),
+            "vtu": Key(bool, True)},
+}
+
+
+def test_defaults_and_values():
+    c = config.validate({"scene": "x", "sample": {"n": 5}}, SCHEMA, "x")
+    assert c["sample"] == {"n": 5, "d_min": 1e-3}
+    assert c["run"]["law"] == "linear" and c["run"]["sigma"] == [300.0]
+    c = config.validate({"sample": {"d_min": 2}}, SCHEMA, "x")  # an int is a valid float
+    assert c["sample"]["d_min"] == 2.0 and isinstance(c["sample"]["d_min"], float)
+
+
+@pytest.mark.parametrize("raw, match", [
+    ({"sample": {"n": 0.5}}, r"sample\.n: expected an integer >= 1, got 0.5"),
+    ({"sample": {"n": 0}}, r"sample\.n: expected an integer >= 1"),
+    ({"sample": {"d_min": -1e-3}}, r"sample\.d_min: expected a number > 0 \[m\]"),
+    ({"sample": {"d_min": "1mm"}}, r"sample\.d_min: expected a number"),
+    ({"run": {"w": 1.5}}, r"run\.w: expected a number >= 0 and <= 0.3"),
+    ({"run": {"w": float("nan")}}, r"run\.w"),
+    ({"run": {"law": "herz"}}, r"run\.law: expected one of 'linear', 'hertz'"),
+    ({"run": {"vtu": 1}}, r"run\.vtu: expected true or false"),
+    ({"run": {"sigma": [300, -1]}}, r"run\.sigma: expected a list of numbers > 0"),
+    ({"sample": {"dmin": 1e-3}}, r"unknown key 'sample\.dmin' \(did you mean 'd_min'\?\)"),
+    ({"sampel": {}}, r"unknown key 'sampel' \(did you mean 'sample'\?\)"),
+    ({"sample": 3}, r"sample: expected a table"),
+    ({"campaign": {"run.w": [0.0, 2.0]}}, r"campaign\.run\.w: expected a number"),
+    ({"campaign": {"run.x": [1]}}, r"unknown key 'run\.x'"),
+    ({"campaign": {"run.w": 0.01}}, r"campaign\.run\.w: expected a non-empty list"),
+])
+def test_errors_name_the_key(raw, match):
+    with pytest.raises(ConfigError, match=match):
+        config.validate(raw, SCHEMA, "x")
+
+
+def test_required_key():
+    schema = {"t": {"k": Key(float, doc="needed")}}
+    with pytest.raises(ConfigError, match=r"t\.k: missing; expected a number"):
+        config.validate({}, schema, "x")
+
+
+def test_overrides():
+    assert config.parse_override("run.w=0.01") == ("run.w", 0.01)
+    assert config.parse_override("run.law=hertz") == ("run.law", "hertz")
+    assert config.parse_override("run.sigma=[200, 400]") == ("run.sigma", [200, 400])
+    assert config.parse_override("run.vtu=false") == ("run.vtu", False)
+    with pytest.raises(ConfigError, match="table.key=value"):
+        config.parse_override("w=0.01")
+    raw = {"run": {"w": 0.0}}
+    new = config.apply_overrides(raw, ["run.w=0.02", "sample.n=7"])
+    assert new == {"run": {"w": 0.02}, "sample": {"n": 7}} and raw == {"run": {"w": 0.0}}
+
+
+def test_campaign_runs():
+    c = config.validate({"campaign": {"run": {"w": [0.0, 0.01]}, "sample.n": [10, 20, 30]}},
+                        SCHEMA, "x")
+    rs = config.runs(c)
+    assert len(rs) == 6 and len({label for label, _ in rs}) == 6
+    assert {(r["run"]["w"], r["sample"]["n"]) for _, r in rs} == {
+        (w, n) for w in (0.0, 0.01) for n in (10, 20, 30)}
+    assert all("campaign" not in r for _, r in rs)
+
+
+class _Scene:
+    """A scene module stand-in that counts its runs and can be made to fail once."""
+    SCHEMA = SCHEMA
+
+    def __init__(self):
+        self.calls, self.fail_at = [], None
+
+    def run_config(self, cfg, out, progress=True):
+        if self.fail_at is not None and len(self.calls) == self.fail_at:
+            self.fail_at = None
+            raise KeyboardInterrupt  # an interruption mid-campaign
+        self.calls.append((cfg["sample"]["n"], out))
+        return {"n": cfg["sample"]["n"], "twice": 2.0 * cfg["sample"]["n"]}
+
+
+def test_campaign_resumes(tmp_path, monkeypatch):
+    scene = _Scene()
+    monkeypatch.setattr(config, "scene_module", lambda name: scene)
+    path = tmp_path / "c.toml"
+    path.write_text('scene = "x"\n[campaign]\n"sample.n" = [1, 2, 3]\n')
+    out = tmp_path / "out"
+    scene.fail_at = 2
+    with pytest.raises(KeyboardInterrupt):
+        config.run(path, out=str(out), progress=False)
+    assert [n for n, _ in scene.calls] == [1, 2]
+    res = config.run(path, out=str(out), progress=False)  # resumes: only the third runs
+    assert [n for n, _ in scene.calls] == [1, 2, 3]
+    assert [r["twice"] for r in res] == [2.0, 4.0, 6.0]
+    assert sorted(os.listdir(out)) == ["config.json", "n=1", "n=2", "n=3"]
+    assert json.load(open(out / "n=3" / "result.json"))["run"] == "n=3"
+
+
+def test_missing_file_and_bad_toml(tmp_path):
+    with pytest.raises(ConfigError, match="not found"):
+        config.read(tmp_path / "none.toml")
+    p = tmp_path / "bad.toml"
+    p.write_text("scene = \n")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        config.read(p)
+    p.write_text("[sample]\nn = 3\n")
+    with pytest.raises(ConfigError, match="must name its scene"):
+        config.load(p)
