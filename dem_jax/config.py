@@ -290,6 +290,8 @@ def run(path, out=None, overrides=(), progress=True) -> list[dict]:
             json.dump(res, f, indent=1)
         os.replace(tmp, done)  # a result file exists only for a finished run
         results.append(res)
+    if len(todo) > 1 and hasattr(mod, "summarize"):  # e.g. the yield loci of a campaign
+        mod.summarize(cfg, results, out)
     return results
 
 

@@ -1,0 +1,406 @@
+"""Direct shear tests (thesis §3.2 and §3.3, App B §III): a cylindrical sample in a box split
+in two halves at the shear plane, one half driven horizontally at constant velocity, a lid
+loaded by a constant normal force; the steady shear stress at several normal stresses gives
+the Mohr–Coulomb yield locus τ = c + σ tan φ of a dry or wet sample.
+
+Set-up (``../shared/scenes.md`` B; every choice the thesis leaves open is a key of the scene
+file, with the default stated here):
+
+1. *Texture* (§3.3.2.1): grains of the size distribution (table 3.3 by default) on a lattice
+   in the cylinder of diameter ``cell.diameter`` fall under gravity with friction, then a lid
+   loaded by ``sample.consolidation`` [Pa] compacts them while the grain–grain μ is lowered
+   to 0 until φ = ``sample.phi`` (eq. 3.7), after which μ is restored
+   (:func:`dem_jax.prepare.prepare_sample`). The texture is dry and is the same for every
+   water content and normal stress of a campaign (cached next to the runs).
+2. *Box*: the container becomes two :func:`~dem_jax.walls.shear_box_half` walls meeting at
+   the shear plane (height ``cell.shear_plane`` × the sample height above the floor; default
+   mid-height), a floor and the lid. The lid is force-driven along Y so that the normal stress
+   at the lid is σ = (F + m_lid g)/S [Pa]; it moves with the driven half along X.
+3. *Liquid* (§3.1.1, RAY by default): the water content w (eq. 3.10) is distributed on the
+   dry texture among the pairs within the rupture distance (eqs. 2.11, 3.2–3.3), with a
+   fraction ``liquid.bridge_density`` of them bonded.
+4. *Shear*: the driven half moves at ``shear.velocity`` [m/s] over ``shear.distance`` × ⟨D⟩.
+   Recorded per frame: δℓ [m], τ = T/S (T the X force of the grains on the driven half, sign
+   such that τ > 0 resists the motion), σ, Δh (lid displacement), φ, Z_L, η, z^{c+},
+   z^{c−}, z^− (App B fig. 11) and the inertial number I = γ̇ ⟨D⟩ √(ρ_s/σ) with
+   γ̇ = v / h (h the sample height). The steady τ is the mean over δℓ ≥ ``shear.window`` ⟨D⟩
+   (the thesis reaches the steady state from δℓ ≈ ⟨D⟩, no peak).
+
+Stresses are those of the walls (τ = T/S, σ = N/S with S the constant section, as the thesis
+reports; no area correction). Weight of the grains above the shear plane: reported as
+``sigma_weight`` [Pa] beside σ, not added (``../shared/scenes.md`` B.2 [?]).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import time
+
+import numpy as np
+
+from ..config import Key
+
+RHO_WATER = 1000.0
+
+SCHEMA = {
+    "sample": {
+        "n": Key(int, 7307, "number of grains (table 3.3 sample: 7307)", lo=10),
+        "psd": Key(str, "table_3_3", "size distribution preset", choices=("table_3_3", "table_4_1")),
+        "density": Key(float, 2500.0, "grain density ρ_s", "kg/m^3", lo=0, open_lo=True),
+        "phi": Key(float, 0.60, "target compacity of the texture (eq. 3.7)", lo=0.3, hi=0.74),
+        "consolidation": Key(float, 300.0, "lid pressure of the consolidation", "Pa", lo=0,
+                             open_lo=True),
+        "seed": Key(int, 0, "seed of sizes, placement and bridge selection", lo=0),
+    },
+    "cell": {
+        "diameter": Key(float, 46e-3, "inner diameter of the cell", "m", lo=0, open_lo=True),
+        "shear_plane": Key(float, 0.5, "shear plane height / sample height", lo=0.1, hi=0.9),
+    },
+    "contact": {
+        "K_n": Key(float, 1e3, "normal stiffness (table 3.4)", "N/m", lo=0, open_lo=True),
+        "alpha_n": Key(float, 0.8, "damping ratio (eq. 2.57)", lo=0, hi=1, open_hi=True),
+        "mu": Key(float, 0.4, "grain-grain friction", lo=0),
+        "mu_wall": Key(float, 0.0, "grain-wall friction", lo=0),
+        "K_t": Key(float, 1.0, "regularized Coulomb viscosity (eq. 2.16)", "N.s/m", lo=0,
+                   open_lo=True),
+        "dt": Key(float, 0.0, "time step (0: dt_fraction x critical)", "s", lo=0),
+        "dt_fraction": Key(float, 0.05, "dt / critical time step", lo=0, hi=0.2, open_lo=True),
+        "mass_factor": Key(float, 1.0, "inertia factor kappa_m (weight unscaled)", lo=1),
+    },
+    "liquid": {
+        "w": Key(float, 0.0, "water content (eq. 3.10)", "-", lo=0, hi=0.2),
+        "model": Key(str, "RAY", "liquid distribution model (§3.1)",
+                     choices=("RAY", "RES+", "RES0")),
+        "gamma": Key(float, 0.073, "surface tension", "N/m", lo=0, open_lo=True),
+        "theta": Key(float, 0.0, "contact angle", "rad", lo=0, hi=1.5707963267948966),
+        "bridge_density": Key(float, 1.0, "fraction of eligible pairs bonded", lo=0, hi=1),
+    },
+    "shear": {
+        "sigma": Key(float, 300.0, "normal stress at the lid", "Pa", lo=0, open_lo=True),
+        "velocity": Key(float, 0.01, "velocity of the driven half", "m/s", lo=0, open_lo=True),
+        "distance": Key(float, 3.0, "shear distance in mean diameters", lo=0, open_lo=True),
+        "window": Key(float, 1.0, "steady state from this many mean diameters", lo=0),
+        "driven": Key(str, "upper", "which half moves", choices=("upper", "lower")),
+        "settle": Key(float, 0.02, "rest under the normal load before shear", "s", lo=0),
+        "frames": Key(int, 100, "recorded frames over the shear", lo=2),
+    },
+    "output": {
+        "engine": Key(str, "auto", "engine", choices=("auto", "jax", "native")),
+        "vtu": Key(bool, True, "final state as VTU"),
+        "plots": Key(bool, True, "PNG plots of the run"),
+        "progress": Key(bool, True, "progress bars"),
+    },
+}
+
+
+def _texture_key(cfg) -> str:
+    keys = {t: cfg[t] for t in ("sample", "cell", "contact")}
+    return hashlib.sha256(json.dumps(keys, sort_keys=True).encode()).hexdigest()[:12]
+
+
+def laws(wet: bool):
+    """Linear contact, viscous damping, regularized Coulomb friction (table 3.4) and, wet,
+    Soulié bridges with volumes managed by a liquid model."""
+    from ..laws.model import Damping, InteractionModel
+    return InteractionModel("linear", Damping(), tangential="coulomb",
+                            cohesion="capillary_liquid" if wet else None)
+
+
+def prepare_texture(cfg, cache_dir=None, progress=True) -> dict:
+    """The dry texture of step 1: dict(x, R, floor, lid, radius [m], phi, time_s), cached in
+    ``cache_dir`` (an .npz keyed by the sample, cell and contact tables)."""
+    from .. import prepare
+    path = None
+    if cache_dir is not None:
+        path = os.path.join(cache_dir, f"texture_{_texture_key(cfg)}.npz")
+        if os.path.exists(path):
+            d = np.load(path)
+            return {k: (d[k] if d[k].ndim else float(d[k])) for k in d.files}
+    s, c, k = cfg["sample"], cfg["cell"], cfg["contact"]
+    Rc = 0.5 * c["diameter"]
+    t0 = time.perf_counter()
+    smp = prepare.prepare_sample(
+        s["n"], s["psd"], prepare.Cylinder(radius=Rc), s["phi"],
+        load=s["consolidation"] * np.pi * Rc**2, density=s["density"], laws=laws(False),
+        species=dict(K_n=k["K_n"], alpha_n=k["alpha_n"], mu=k["mu"], K_t=k["K_t"]),
+        wall_params=dict(mu=k["mu_wall"]), dt=k["dt"] or None, dt_fraction=k["dt_fraction"],
+        mass_factor=k["mass_factor"], seed=s["seed"], compaction=dict(mu_min=0.0),
+        progress=progress)
+    st = smp.sim.state
+    lid = smp.compaction.lid
+    tex = dict(x=np.asarray(st.particles.x, float), R=np.asarray(st.particles.radius, float),
+               floor=float(smp.region.floor), lid=float(np.asarray(st.walls.point)[lid, 1]),
+               radius=Rc, phi=float(smp.phi_held), time_s=time.perf_counter() - t0)
+    if path is not None:
+        os.makedirs(cache_dir, exist_ok=True)
+        tmp = path + ".tmp.npz"
+        np.savez(tmp, **tex)
+        os.replace(tmp, path)
+    return tex
+
+
+def build(cfg, tex):
+    """The shear Simulation on texture ``tex`` and its geometry: (sim, info) with info the
+    wall indices (lower, upper, floor, lid), section S [m²], shear-plane height, ⟨D⟩."""
+    import dataclasses as dc
+
+    import jax.numpy as jnp
+
+    from .. import drivers, liquid as dliq
+    from ..simulation import Simulation
+    from ..state import make_particles, plane_walls
+    from ..walls import shear_box_half
+
+    s, c, k, lq, sh = cfg["sample"], cfg["cell"], cfg["contact"], cfg["liquid"], cfg["shear"]
+    x, R = tex["x"], tex["R"]
+    Rc, floor, top = tex["radius"], tex["floor"], tex["lid"]
+    y_s = floor + c["shear_plane"] * (top - floor)
+    centre = (0.0, y_s, 0.0)
+    lower = shear_box_half(centre, Rc, up=False)
+    upper = shear_box_half(centre, Rc, up=True)
+    walls = lower + upper + plane_walls([[0.0, floor, 0.0], [0.0, top, 0.0]],
+                                        [[0.0, 1.0, 0.0], [0.0, -1.0, 0.0]])
+    LOWER, UPPER, FLOOR, LID = 0, 1, 2, 3
+    v = sh["velocity"]
+    moving = [UPPER, LID] if sh["driven"] == "upper" else [LOWER, FLOOR]
+    for w in range(4):
+        walls = drivers.drive(walls, w, x=drivers.velocity(v) if w in moving else "fixed",
+                              y="fixed", z="fixed")
+    walls = drivers.drive(walls, LID, y=drivers.force(0.0))
+    P = make_particles(x, R, density=s["density"])
+    walls = drivers.default_masses(walls, P)
+    S = float(np.pi * Rc**2)
+    m_lid = float(np.asarray(walls.mass)[LID])
+    F = sh["sigma"] * S - m_lid * 9.81
+    if not F > 0:
+        raise ValueError(f"shear.sigma = {sh['sigma']} Pa is below the lid's own weight "
+                         f"({m_lid * 9.81 / S:.3g} Pa)")
+    walls = dc.replace(walls, drive=walls.drive.at[LID, 1, 0].set(-F))
+    wet = lq["w"] > 0
+    kw = {}
+    if wet:
+        kw = dict(liquid=dliq.Liquid(lq["model"]), water_content=lq["w"],
+                  bridge_density=lq["bridge_density"], seed=s["seed"])
+    species = dict(K_n=k["K_n"], alpha_n=k["alpha_n"], mu=k["mu"], K_t=k["K_t"])
+    if wet:
+        species.update(theta=lq["theta"], gamma=lq["gamma"], D_form=0.0)
+    sim = Simulation.create(P, laws=laws(wet), species=species, walls=walls,
+                            wall_params=dict(mu=k["mu_wall"]), dt=k["dt"] or None,
+                            dt_fraction=k["dt_fraction"], mass_factor=k["mass_factor"],
+                            engine=cfg["output"]["engine"], **kw)
+    d_mean = 2.0 * float(np.mean(R))
+    info = dict(lower=LOWER, upper=UPPER, floor=FLOOR, lid=LID, section=S, y_shear=y_s,
+                d_mean=d_mean, m_lid=m_lid, solid_mass=float(np.sum(np.asarray(P.mass))),
+                V_s=float(np.sum(4.0 / 3.0 * np.pi * R**3)), driven=moving[0])
+    del jnp
+    return sim, info
+
+
+@dataclasses.dataclass
+class ShearResult:
+    """Time series of one shear run (arrays over frames) and its summary."""
+
+    dl: np.ndarray          # shear displacement δℓ [m]
+    tau: np.ndarray         # T/S [Pa]
+    sigma: np.ndarray       # N/S at the lid, from the grains' force on it [Pa]
+    dh: np.ndarray          # lid displacement since the start of shear [m]
+    phi: np.ndarray         # compacity S h (eq. 3.7)
+    Z_L: np.ndarray         # bridges per grain
+    eta: np.ndarray         # cohesion index (eq. 3.9)
+    z_c_plus: np.ndarray
+    z_c_minus: np.ndarray
+    z_minus: np.ndarray
+    summary: dict
+
+
+def shear(sim, info, cfg, progress=True) -> ShearResult:
+    """Settle under the normal load, then shear; returns the :class:`ShearResult`."""
+    from .. import analysis
+
+    sh = cfg["shear"]
+    dt = float(sim.params.dt)
+    if sh["settle"] > 0:  # rest under the load with the driven half held
+        import dataclasses as dc
+        W = sim.state.walls
+        v0 = W.velocity
+        sim.state = dc.replace(sim.state, walls=dc.replace(W, velocity=v0.at[:, 0].set(0.0)))
+        n = max(1, int(round(sh["settle"] / dt)))
+        sim.run(n, every=n, fields=("t",), progress=False)
+        W = sim.state.walls
+        sim.state = dc.replace(sim.state, walls=dc.replace(W, velocity=v0.at[:, 1].set(
+            W.velocity[:, 1])))
+    d_mean, S = info["d_mean"], info["section"]
+    distance = sh["distance"] * d_mean
+    n_steps = int(np.ceil(distance / sh["velocity"] / dt))
+    every = max(1, n_steps // sh["frames"])
+    n_frames = n_steps // every
+    x0 = float(np.asarray(sim.state.walls.point)[info["driven"], 0])
+    y0 = float(np.asarray(sim.state.walls.point)[info["lid"], 1])
+    floor = float(np.asarray(sim.state.walls.point)[info["floor"], 1])
+    upper_driven = info["driven"] == info["upper"]
+    rows = []
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+        bar = tqdm(total=n_frames * every, unit="step",
+                   desc=f"shear sigma={sh['sigma']:g} Pa w={cfg['liquid']['w']:g}")
+    try:
+        for _ in range(n_frames):
+            sim.run(every, every=every, fields=("t",), progress=False)
+            st = sim.state
+            wp = np.asarray(st.walls.point)
+            wf = np.asarray(st.wall_force)
+            cls = analysis.interaction_classes(st, sim.model)
+            h = wp[info["lid"], 1] - floor
+            # τ > 0: the grains drag the fixed upper half along +X (lower driven) or hold
+            # the driven upper half back (−X force on it)
+            T = wf[info["upper"], 0]
+            rows.append((wp[info["driven"], 0] - x0, -T / S if upper_driven else T / S,
+                         wf[info["lid"], 1] / S, wp[info["lid"], 1] - y0,
+                         info["V_s"] / (S * h), analysis.liquid_coordination(st),
+                         analysis.cohesion_index(st), cls.z_c_plus, cls.z_c_minus, cls.z_minus))
+            if bar is not None:
+                bar.update(every)
+                bar.set_postfix(dl_D=f"{rows[-1][0] / d_mean:.2f}", tau=f"{rows[-1][1]:.1f}")
+    finally:
+        if bar is not None:
+            bar.close()
+    a = np.array(rows, float)
+    dl, tau = a[:, 0], a[:, 1]
+    steady = dl >= sh["window"] * d_mean
+    if steady.sum() < 2:
+        raise ValueError(f"shear.window = {sh['window']} mean diameters leaves fewer than 2 "
+                         f"frames in the steady window (distance {sh['distance']})")
+    h = float(np.asarray(sim.state.walls.point)[info["lid"], 1] - floor)
+    I = sh["velocity"] / h * d_mean * np.sqrt(cfg["sample"]["density"] / sh["sigma"])
+    above = info["solid_mass"] * 9.81 / S * (h - (info["y_shear"] - floor)) / h
+    summary = dict(
+        sigma=sh["sigma"], w=cfg["liquid"]["w"], tau_steady=float(tau[steady].mean()),
+        tau_std=float(tau[steady].std()), tau_sem=float(tau[steady].std()
+                                                        / np.sqrt(steady.sum())),
+        sigma_measured=float(a[steady, 2].mean()), dh_final=float(a[-1, 3]),
+        Z_L=float(a[steady, 5].mean()), Z_L_initial=float(a[0, 5]),
+        eta=float(a[steady, 6].mean()), z_minus=float(a[steady, 9].mean()),
+        inertial_number=float(I), sigma_weight=float(above), d_mean=d_mean,
+        steps=int(n_frames * every), dt=dt, engine=sim.engine_used(),
+        tau_peak=float(tau.max()))
+    return ShearResult(*(a[:, k] for k in range(10)), summary=summary)
+
+
+def run_config(cfg, out, progress=True) -> dict:
+    """One shear run of a validated scene config into ``out``; returns its summary."""
+    from .. import io as dio
+    progress = progress and cfg["output"]["progress"]
+    t0 = time.perf_counter()
+    tex = prepare_texture(cfg, cache_dir=os.path.dirname(os.path.abspath(out)), progress=progress)
+    sim, info = build(cfg, tex)
+    res = shear(sim, info, cfg, progress=progress)
+    wall = time.perf_counter() - t0
+    res.summary.update(wall_s=wall, n=int(sim.state.particles.n),
+                       particle_steps_per_s=sim.state.particles.n * res.summary["steps"]
+                       / max(wall, 1e-9), texture_phi=tex["phi"])
+    os.makedirs(out, exist_ok=True)
+    import h5py
+    with h5py.File(os.path.join(out, "shear.h5"), "w") as f:
+        for name in ("dl", "tau", "sigma", "dh", "phi", "Z_L", "eta", "z_c_plus", "z_c_minus",
+                     "z_minus"):
+            f.create_dataset(name, data=getattr(res, name))
+        units = dict(dl="m", tau="Pa", sigma="Pa", dh="m", phi="-", Z_L="-", eta="-",
+                     z_c_plus="-", z_c_minus="-", z_minus="-")
+        for name, u in units.items():
+            f[name].attrs["unit"] = u
+        for k, v in res.summary.items():
+            f.attrs[k] = v
+        f.attrs["config"] = json.dumps(cfg)
+    if cfg["output"]["vtu"]:
+        P = sim.state.particles
+        dio.write_vtu(os.path.join(out, "final"), np.asarray(P.x), np.asarray(P.radius),
+                      point_data={"v": np.asarray(P.v)})
+    if cfg["output"]["plots"]:
+        plot_run(res, os.path.join(out, "shear.png"))
+    return res.summary
+
+
+def plot_run(res: ShearResult, path):
+    """τ and Δh against δℓ/⟨D⟩ (fig. 3.35)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    d = res.summary["d_mean"]
+    fig, ax = plt.subplots(1, 2, figsize=(9, 3.5))
+    ax[0].plot(res.dl / d, res.tau)
+    ax[0].axhline(res.summary["tau_steady"], ls="--", c="k", lw=0.8)
+    ax[0].set(xlabel="δℓ / ⟨D⟩", ylabel="τ [Pa]",
+              title=f"σ = {res.summary['sigma']:g} Pa, w = {res.summary['w']:g}")
+    ax[1].plot(res.dl / d, res.dh * 1e3)
+    ax[1].set(xlabel="δℓ / ⟨D⟩", ylabel="Δh [mm]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def summarize(cfg, results, out) -> dict:
+    """Yield loci of a campaign: per water content the Mohr–Coulomb fit of the steady τ
+    against σ (:func:`dem_jax.analysis.mohr_coulomb_fit`), c(w), tan φ(w), and the theoretical
+    cohesion c_th (eq. 3.27) from each w's measured Z_L (the mean over its runs), the texture's
+    compacity, its fitted tan φ and the sample's ⟨D⟩ and s (eq. 3.26). Writes
+    ``yield_loci.json``, ``yield_loci.csv`` and, with ``output.plots``, ``yield_loci.png``."""
+    from .. import analysis, prepare
+    ws = sorted({r["w"] for r in results})
+    psd = prepare.PRESETS[cfg["sample"]["psd"]]
+    s = float(analysis.size_factor(psd))
+    rows = []
+    for w in ws:
+        rs = [r for r in results if r["w"] == w]
+        sig = np.array([r["sigma"] for r in rs])
+        tau = np.array([r["tau_steady"] for r in rs])
+        row = dict(w=w, n=len(rs), sigma=sig.tolist(), tau=tau.tolist(),
+                   Z_L=float(np.mean([r["Z_L"] for r in rs])),
+                   eta=float(np.mean([r["eta"] for r in rs])),
+                   inertial_number=float(np.max([r["inertial_number"] for r in rs])))
+        if len(set(sig.tolist())) >= 2:
+            fit = analysis.mohr_coulomb_fit(sig, tau)
+            row.update(c=fit.c, c_se=fit.c_se, tan_phi=fit.tan_phi, tan_phi_se=fit.tan_phi_se,
+                       phi_deg=fit.phi_deg)
+            d_mean = float(np.mean([r["d_mean"] for r in rs]))
+            phi_s = float(np.mean([r.get("texture_phi", cfg["sample"]["phi"]) for r in rs]))
+            row["c_th"] = float(analysis.theoretical_cohesion(
+                analysis.KAPPA_WATER, phi_s, row["Z_L"], max(fit.tan_phi, 0.0), d_mean, s))
+        rows.append(row)
+    summary = dict(s=s, loci=rows)
+    with open(os.path.join(out, "yield_loci.json"), "w") as f:
+        json.dump(summary, f, indent=1)
+    with open(os.path.join(out, "yield_loci.csv"), "w") as f:
+        f.write("w,c_Pa,c_se_Pa,tan_phi,tan_phi_se,Z_L,c_th_Pa,eta\n")
+        for r in rows:
+            f.write(",".join(f"{r.get(k, float('nan')):.6g}" for k in
+                             ("w", "c", "c_se", "tan_phi", "tan_phi_se", "Z_L", "c_th", "eta"))
+                    + "\n")
+    if cfg["output"]["plots"]:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        fig, ax = plt.subplots(1, 2, figsize=(9, 3.6))
+        for r in rows:
+            ax[0].plot(r["sigma"], r["tau"], "o", label=f"w = {r['w']:g}")
+            if "c" in r:
+                sg = np.linspace(0, max(r["sigma"]) * 1.1, 10)
+                ax[0].plot(sg, r["c"] + r["tan_phi"] * sg, "-", lw=0.8,
+                           c=ax[0].lines[-1].get_color())
+        ax[0].set(xlabel="σ [Pa]", ylabel="steady τ [Pa]", title="yield loci")
+        ax[0].legend(fontsize=7)
+        fitted = [r for r in rows if "c" in r]
+        if fitted:
+            ax[1].errorbar([100 * r["w"] for r in fitted], [r["c"] for r in fitted],
+                           [r["c_se"] for r in fitted], fmt="o-", label="c (fit)")
+            ax[1].plot([100 * r["w"] for r in fitted], [r["c_th"] for r in fitted], "s--",
+                       label="c_th (eq. 3.27)")
+        ax[1].set(xlabel="w [%]", ylabel="c [Pa]", title="cohesion")
+        ax[1].legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(os.path.join(out, "yield_loci.png"), dpi=110)
+        plt.close(fig)
+    return summary
