@@ -231,3 +231,175 @@ def force_pdf(state, bins=50, normalize="mean"):
         density = counts / (n_in * np.diff(edges)) if n_in else np.zeros(len(counts))
         out[name] = ForcePDF(0.5 * (edges[1:] + edges[:-1]), density, edges, m, int(f.size))
     return out
+
+
+# --- theoretical cohesion (thesis §3.3.3, eqs. 3.22–3.27, table 3.5; App B eqs. 11–13) --
+
+#: κ of water on glass (γ_L = 0.073 N/m, θ = 0): F_coh^seuil = κ √(R1 R2) (eq. 3.23) [N/m]
+KAPPA_WATER = 0.4
+
+
+def _moments_uniform(a, b, powers):
+    if b == a:
+        return [a**p for p in powers]
+    return [(b ** (p + 1) - a ** (p + 1)) / ((p + 1) * (b - a)) for p in powers]
+
+
+def _moments(dist, fractions, by, powers):
+    """Number-weighted moments ⟨D^p⟩ of a distribution (see :func:`size_factor`)."""
+    if by not in ("number", "volume"):
+        raise ValueError(f"by must be 'number' or 'volume', got {by!r}")
+    kind = getattr(dist, "kind", None)
+    if kind is not None:  # a dem_jax.prepare.SizeDistribution
+        if kind == "uniform":
+            return _moments_uniform(float(dist.d_min), float(dist.d_max), powers)
+        if kind == "normal":
+            if dist.std == 0:
+                return [dist.mean**p for p in powers]
+            # truncated normal law of SizeDistribution.sample (redraws outside the range)
+            d = np.linspace(dist.d_min, dist.d_max, 20001)
+            w = np.exp(-0.5 * ((d - dist.mean) / dist.std) ** 2)
+            return [np.trapezoid(w * d**p, d) / np.trapezoid(w, d) for p in powers]
+        d, f = np.asarray(dist.diameters, float), np.asarray(dist.fractions, float)
+    else:
+        d = np.asarray(dist, float).ravel()
+        f = np.ones_like(d) if fractions is None else np.asarray(fractions, float).ravel()
+        if d.size == 0 or f.shape != d.shape:
+            raise ValueError(f"diameters and fractions must be non-empty and of the same "
+                             f"length, got {d.size} and {f.size}")
+        if not np.all(np.isfinite(d) & (d > 0)):
+            raise ValueError("diameters must be finite and > 0 (m)")
+        if not np.all(np.isfinite(f) & (f >= 0)) or f.sum() <= 0:
+            raise ValueError("fractions must be finite, >= 0 and not all 0")
+    if by == "volume":  # fractions by volume (or mass, one density) -> by number
+        f = f / d**3
+    f = f / f.sum()
+    return [float(np.dot(f, d**p)) for p in powers]
+
+
+def size_factor(dist, fractions=None, by="number"):
+    """Polydispersity factor s = ⟨D^{1/2}⟩⟨D⟩⟨D^{3/2}⟩ / ⟨D³⟩ (eq. 3.26, App B eq. 12) [–].
+
+    Averages ⟨·⟩ are over grains (by number), assuming uncorrelated radii at the bonds (no
+    segregation). s = 1 for a monodisperse sample; for diameters uniform in [a, b] it falls
+    from 1 to 8/15 as a/b goes from 1 to 0 (BV45, 0.4–0.5 mm: 0.9888; BV48, 0.4–0.8 mm:
+    0.9082; table 3.5 prints 0.99 and 0.91).
+
+    ``dist``: a :class:`dem_jax.prepare.SizeDistribution` ('uniform' and 'classes' exact,
+    'normal' the truncated law by quadrature), or diameters [m] with ``fractions`` (None:
+    each diameter once, e.g. the grains of a sample). ``by``: what the fractions count,
+    'number' (default, as table 3.3) or 'volume' (= mass at one density). Note: table 3.3
+    by number gives s = 0.874, not the 0.79 of table 3.5 (see scenes.md §I.2).
+    """
+    m_half, m1, m32, m3 = _moments(dist, fractions, by, (0.5, 1.0, 1.5, 3.0))
+    return m_half * m1 * m32 / m3
+
+
+def mean_diameter(dist, fractions=None, by="number"):
+    """Number-mean diameter ⟨D⟩ [m] of a distribution given as for :func:`size_factor`."""
+    return _moments(dist, fractions, by, (1.0,))[0]
+
+
+def _positive(name, v, allow_zero=False):
+    v = np.asarray(v, float)
+    ok = np.all(np.isfinite(v) & ((v >= 0) if allow_zero else (v > 0)))
+    if not ok:
+        raise ValueError(f"{name} must be finite and {'>= 0' if allow_zero else '> 0'}, got {v}")
+    return v
+
+
+def theoretical_tensile_strength(kappa, phi_solid, Z_L, d_mean, s=1.0):
+    """σ^th = s (3/4π) κ φ Z_L / ⟨D⟩ [Pa] (eq. 3.25, App B eq. 11): all bonds at the capillary
+    threshold κ√(R1R2) (eq. 3.23), bond density Z_L / (2 V_Voronoi), V_Voronoi = π⟨D³⟩/(6φ)
+    (eqs. 3.21–3.22). κ [N/m], φ the solid fraction [–], Z_L bonds per grain, ⟨D⟩ [m], s
+    (eq. 3.26). Arrays broadcast."""
+    kappa, phi_solid = _positive("kappa (N/m)", kappa), _positive("phi_solid", phi_solid)
+    Z_L = _positive("Z_L (bonds per grain)", Z_L, allow_zero=True)
+    d_mean, s = _positive("d_mean (m)", d_mean), _positive("s", s)
+    if np.any(phi_solid > 1):
+        raise ValueError(f"phi_solid must be in (0, 1], got {phi_solid}")
+    return s * 3.0 / (4.0 * np.pi) * kappa * phi_solid * Z_L / d_mean
+
+
+def theoretical_cohesion(kappa, phi_solid, Z_L, tan_phi, d_mean, s=1.0):
+    """Theoretical cohesion c^th = tan φ σ^th = s (3/4π) κ φ Z_L tan φ / ⟨D⟩ [Pa] (eq. 3.27,
+    App B eq. 13).
+
+    κ [N/m] (0.4 for water on glass, :data:`KAPPA_WATER`); ``phi_solid`` the packing
+    fraction φ [–]; Z_L the mean number of liquid bonds per grain; ``tan_phi`` the
+    MACROSCOPIC friction coefficient tan φ (from the Mohr–Coulomb fit, not the contact μ);
+    ``d_mean`` ⟨D⟩ [m]; s the polydispersity factor (:func:`size_factor`). The water content
+    enters only through Z_L. Table 3.5: e.g. the simulation (s 0.79, Z_L 9, φ 0.6, tan φ
+    0.48, ⟨D⟩ 1.65 mm) gives 118.5 Pa (printed 118). Arrays broadcast.
+    """
+    tan_phi = _positive("tan_phi", tan_phi, allow_zero=True)
+    return tan_phi * theoretical_tensile_strength(kappa, phi_solid, Z_L, d_mean, s)
+
+
+# --- Mohr–Coulomb fit (eq. 3.1 / App B eq. 1: τ = c + σ tan φ) ----------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class MohrCoulombFit:
+    """Least-squares line τ = c + σ tan φ through yield points.
+
+    c [Pa], tan_phi [–], phi (rad), phi_deg; c_se, tan_phi_se, phi_se (rad) their standard
+    errors (NaN with fewer than 3 points: no degree of freedom left); cov the 2×2 covariance
+    of (c, tan φ); residuals τ_i − (c + σ_i tan φ) [Pa]; n the number of points.
+    """
+
+    c: float
+    tan_phi: float
+    phi: float
+    phi_deg: float
+    c_se: float
+    tan_phi_se: float
+    phi_se: float
+    cov: np.ndarray
+    residuals: np.ndarray
+    n: int
+
+    def predict(self, sigma):
+        """τ [Pa] on the fitted line at normal stress σ [Pa]."""
+        return self.c + self.tan_phi * np.asarray(sigma, float)
+
+
+def mohr_coulomb_fit(sigma, tau, weights=None) -> MohrCoulombFit:
+    """Fit the Mohr–Coulomb criterion τ = c + σ tan φ (thesis eq. 3.1) to yield points
+    (σ_i, τ_i) [Pa] by ordinary least squares (weighted when ``weights`` w_i is given: the
+    residuals are multiplied by w_i, as numpy.polyfit does, so w_i = 1/std_i).
+
+    Standard errors come from the covariance s² (XᵀWX)⁻¹ with the residual variance
+    s² = Σ w_i² r_i² / (n − 2) (numpy.polyfit(..., cov=True)); they need n ≥ 3 (NaN for
+    n = 2, where the line is exact). φ = atan(tan φ), its error by the delta method.
+    At least 2 points with distinct σ are required.
+    """
+    s = np.asarray(sigma, float).ravel()
+    t = np.asarray(tau, float).ravel()
+    if s.shape != t.shape:
+        raise ValueError(f"sigma and tau must have the same length, got {s.size} and {t.size}")
+    if s.size < 2:
+        raise ValueError(f"mohr_coulomb_fit needs at least 2 points (3 for standard errors), "
+                         f"got {s.size}")
+    if not (np.all(np.isfinite(s)) and np.all(np.isfinite(t))):
+        raise ValueError("sigma and tau must be finite (Pa)")
+    w = np.ones_like(s) if weights is None else np.asarray(weights, float).ravel()
+    if w.shape != s.shape or not np.all(np.isfinite(w) & (w > 0)):
+        raise ValueError("weights must be finite, > 0 and one per point")
+    if np.ptp(s) == 0:
+        raise ValueError("sigma must take at least 2 distinct values to fit a line")
+    X = np.stack([np.ones_like(s), s], axis=1) * w[:, None]
+    y = t * w
+    beta, *_ = np.linalg.lstsq(X, y, rcond=None)
+    c, tan_phi = float(beta[0]), float(beta[1])
+    res = t - (c + tan_phi * s)
+    n = s.size
+    if n > 2:
+        cov = np.linalg.inv(X.T @ X) * (np.sum((w * res) ** 2) / (n - 2))
+    else:
+        cov = np.full((2, 2), np.nan)
+    c_se, tan_se = float(np.sqrt(cov[0, 0])), float(np.sqrt(cov[1, 1]))
+    phi = float(np.arctan(tan_phi))
+    phi_se = tan_se / (1.0 + tan_phi**2)
+    return MohrCoulombFit(c, tan_phi, phi, float(np.degrees(phi)), c_se, tan_se, phi_se,
+                          cov, res, n)
