@@ -97,14 +97,26 @@ def _listed_pairs(state, model=None):
     idx = np.asarray(state.nbrs.idx)
     col = np.nonzero(idx[0] < N)[0]
     i, j = idx[0][col], idx[1][col]
-    x = np.asarray(P.x)
+    d = _branch(np.asarray(P.x), i, j, _space(model))
     R = np.asarray(P.radius)
-    d = x[i] - x[j]
-    if model is not None and model.space.any_periodic:
-        d = np.asarray(model.space.displacement(d, np.zeros_like(d)))
     D_n = np.linalg.norm(d, axis=1) - R[i] - R[j]
     F_n = np.asarray(state.pair_out["F_n"])[col]
     return i, j, D_n, F_n, col
+
+
+def _space(model):
+    """The :class:`~dem_jax.space.Space` of ``model`` (a Model or a Space), or None."""
+    if model is None:
+        return None
+    return getattr(model, "space", model)
+
+
+def _branch(x, i, j, space):
+    """Branch vectors ℓ = x_i − x_j (K, dim) [m], minimum image on periodic axes."""
+    d = x[i] - x[j]
+    if space is not None and space.any_periodic:
+        d = np.asarray(space.displacement(d, np.zeros_like(d)))
+    return d
 
 
 def _per_grain(i, j, mask, N):
@@ -403,3 +415,169 @@ def mohr_coulomb_fit(sigma, tau, weights=None) -> MohrCoulombFit:
     phi_se = tan_se / (1.0 + tan_phi**2)
     return MohrCoulombFit(c, tan_phi, phi, float(np.degrees(phi)), c_se, tan_se, phi_se,
                           cov, res, n)
+
+
+# --- stress and fabric tensors (eqs. 3.15 and 3.8), wall stresses ---------------------
+
+
+def _bridges(state, col, D_n, F_n):
+    """Listed pairs holding a bond across a gap (D_n ≥ 0): cohesion status
+    ``pair["bonded"]`` active (and V > 0 when the pair state has a bridge volume); without a
+    status, the pairs with a tensile force F_n < 0 at a gap."""
+    gap = D_n >= 0
+    if "bonded" not in state.pair:
+        return gap & (F_n < 0)
+    b = np.asarray(state.pair["bonded"])[col] > 0
+    if "V" in state.pair:
+        b &= np.asarray(state.pair["V"])[col] > 0
+    return gap & b
+
+
+def _volume(state, model, volume, disk_length):
+    if volume is not None:
+        v = float(volume)
+        if not (np.isfinite(v) and v > 0):
+            raise ValueError(f"volume must be finite and > 0 (m^3), got {volume}")
+        return v
+    P = state.particles
+    space = _space(model)
+    if space is not None and all(space.periodic):
+        ext = space.length
+    else:  # bounding box of the grains
+        x, R = np.asarray(P.x), np.asarray(P.radius)[:, None]
+        ext = (x + R).max(0) - (x - R).min(0)
+    return float(np.prod(ext)) * (disk_length if P.dim == 2 else 1.0)
+
+
+def stress_tensor(state, volume=None, model=None, bridges=True, wall_forces=None,
+                  disk_length=1.0):
+    """Mean stress tensor σ_αβ = (1/V) Σ_k F_α^k ℓ_β^k [Pa] (eq. 3.15, App B eq. 7).
+
+    Sum over the grain–grain contacts (D_n < 0) and, with ``bridges`` (default), every other
+    listed pair that carries a force (capillary bridges and other bonds across a gap, the
+    "list of contact points extended to the bridges" of §3.3.3). F^k = ``pair_out["force"]``
+    is the total (normal + tangential) force on grain i [N] and ℓ^k = x_i − x_j the branch
+    vector from j to i [m] (minimum image through ``model``'s periodic space; a Model or
+    a Space).
+
+    Sign: COMPRESSION POSITIVE, as in the thesis (a repulsive contact force on i points
+    from j to i, along ℓ): two grains pressed together along X with force F at centre
+    distance ℓ give σ_XX = F ℓ / V > 0; a stretched bridge gives σ_XX < 0. (The mechanics,
+    tension-positive, tensor is −σ.) σ is symmetric when no torque is transmitted.
+
+    ``wall_forces``: optional (N, W, dim) forces of the walls on the grains [N] (the state
+    keeps only their sums per wall); each acts at the contact point x_i − R_i n (n the wall
+    normal towards the grain, :func:`dem_jax.walls.distances`) and adds F ⊗ (x_i − x_c) =
+    R_i F ⊗ n, the branch vector from the contact point to the centre (the same convention
+    as ℓ, the wall playing j). With the wall contacts of a sample in equilibrium σ V equals
+    the boundary term.
+    ``volume`` V [m³]; default the box of a fully periodic ``model`` or else the bounding box
+    of the grains; in 2D V = area × ``disk_length`` [m] (unit-length disks, §2).
+    Returns a (dim, dim) array.
+    """
+    P = state.particles
+    i, j, D_n, F_n, col = _listed_pairs(state, model)
+    keep = (D_n < 0) | (_bridges(state, col, D_n, F_n) if bridges else False)
+    F = np.asarray(state.pair_out["force"])[col][keep]
+    ell = _branch(np.asarray(P.x), i[keep], j[keep], _space(model))
+    S = F.T @ ell
+    if wall_forces is not None:
+        from .walls import distances
+        fw = np.asarray(wall_forces, float)
+        if fw.shape != (P.n, state.walls.n, P.dim):
+            raise ValueError(f"wall_forces must have shape (N, W, dim) = "
+                             f"{(P.n, state.walls.n, P.dim)}, got {fw.shape}")
+        _, n = distances(state.walls, P.x, P.radius, _space(model))
+        arm = np.asarray(P.radius)[:, None, None] * np.asarray(n)  # x_i − x_c
+        S = S + np.einsum("nwa,nwb->ab", fw, arm)
+    return S / _volume(state, model, volume, disk_length)
+
+
+def _unit_or_axis(v, dim, name):
+    if np.ndim(v) == 0:
+        a = int(v)
+        if not 0 <= a < dim:
+            raise ValueError(f"{name} axis must be in [0, {dim - 1}], got {v}")
+        return np.eye(dim)[a]
+    u = np.asarray(v, float).ravel()
+    if u.shape != (dim,) or not np.all(np.isfinite(u)) or not np.any(u):
+        raise ValueError(f"{name} must be an axis index or a non-zero {dim}-vector, got {v}")
+    return u / np.linalg.norm(u)
+
+
+def wall_stresses(source, walls, section, normal=1, shear=0):
+    """Wall stresses σ = N/S and τ = T/S [Pa] (eqs. 3.12–3.13; the stresses the thesis
+    reports for the shear tests, App B §III).
+
+    ``source``: a SimState (its ``wall_force``) or an array (..., W, dim) of forces of the
+    grains on the walls [N], e.g. the "wall_force" field of a trajectory (frames, W, dim):
+    the result then has the leading shape (a time series). ``walls``: one wall index or a
+    sequence of them (their forces are summed, e.g. the pieces of a box half). ``section``
+    S [m²]. N = F·n̂ and T = F·t̂ with ``normal`` n̂ and ``shear`` t̂ an axis index (unit
+    vector +e) or a vector: for a top plate pushed up by the sample, normal=+Y (1) gives
+    σ > 0 in compression; T is positive along t̂. Returns (sigma, tau).
+    """
+    F = np.asarray(source.wall_force if hasattr(source, "wall_force") else source, float)
+    if F.ndim < 2:
+        raise ValueError(f"wall forces must have shape (..., W, dim), got {F.shape}")
+    W, dim = F.shape[-2:]
+    w = np.atleast_1d(np.asarray(walls, int))
+    if w.size == 0 or w.min() < -W or w.max() >= W:
+        raise ValueError(f"walls must be indices in [0, {W}), got {np.asarray(walls).tolist()}")
+    S = float(section)
+    if not (np.isfinite(S) and S > 0):
+        raise ValueError(f"section must be finite and > 0 (m^2), got {section}")
+    Ft = F[..., w, :].sum(-2)
+    n, t = _unit_or_axis(normal, dim, "normal"), _unit_or_axis(shear, dim, "shear")
+    return Ft @ n / S, Ft @ t / S
+
+
+FORCE_CLASSES = (None, "compressive", "tensile", "strong", "weak")
+
+
+def fabric_tensor(state, model=None, bridges=False, force_class=None):
+    """Fabric tensor F_αβ = (1/N_c) Σ n_α n_β [–] (eq. 3.8; Satake 1982), trace 1.
+
+    Over the active grain–grain contacts (D_n < 0) and, with ``bridges``, the bonds across
+    a gap (cohesion status ``bonded``, V > 0, as :func:`liquid_coordination`); n the unit
+    branch vector (minimum image through ``model``'s periodic space). ``force_class``
+    restricts to F_n > 0 ('compressive'), F_n < 0 ('tensile'), F_n > ⟨F_n⟩ ('strong') or
+    0 < F_n ≤ ⟨F_n⟩ ('weak'), ⟨F_n⟩ the mean compressive force (App B fig. 13b). Returns a
+    (dim, dim) array; zeros when no pair is selected.
+    """
+    if force_class not in FORCE_CLASSES:
+        raise ValueError(f"force_class must be one of {FORCE_CLASSES}, got {force_class!r}")
+    P = state.particles
+    i, j, D_n, F_n, col = _listed_pairs(state, model)
+    keep = (D_n < 0) | (_bridges(state, col, D_n, F_n) if bridges else False)
+    if force_class is not None:
+        pos = F_n[keep & (F_n > 0)]
+        mean = pos.mean() if pos.size else 0.0
+        cls = {"compressive": F_n > 0, "tensile": F_n < 0, "strong": F_n > mean,
+               "weak": (F_n > 0) & (F_n <= mean)}[force_class]
+        keep &= cls
+    ell = _branch(np.asarray(P.x), i[keep], j[keep], _space(model))
+    if ell.shape[0] == 0:
+        return np.zeros((P.dim, P.dim))
+    n = ell / np.linalg.norm(ell, axis=1, keepdims=True)
+    return n.T @ n / n.shape[0]
+
+
+def principal_direction(F, plane=(0, 1), degrees=True):
+    """Angle α of the major principal direction of a symmetric tensor (fabric or stress)
+    within a plane, measured from the plane's first axis towards its second.
+
+    ``plane`` = (a, b): axis indices, default (X, Y) — the vertical plane containing the
+    shear direction X in the thesis, α_DPM from the horizontal (§3.2.4, fig. 3.17: about
+    80° after the vertical consolidation, then about 40° in shear). Uses the (a, b) block:
+    α = ½ atan2(2 F_ab, F_aa − F_bb), in [0°, 180°) (degrees, default) or [0, π) rad.
+    """
+    F = np.asarray(F, float)
+    if F.ndim != 2 or F.shape[0] != F.shape[1] or F.shape[0] not in (2, 3):
+        raise ValueError(f"F must be a (2, 2) or (3, 3) tensor, got shape {F.shape}")
+    a, b = (int(p) for p in plane)
+    if a == b or not (0 <= a < F.shape[0] and 0 <= b < F.shape[0]):
+        raise ValueError(f"plane must be two distinct axes in [0, {F.shape[0] - 1}], got {plane}")
+    Fab = 0.5 * (F[a, b] + F[b, a])
+    alpha = np.mod(0.5 * np.arctan2(2.0 * Fab, F[a, a] - F[b, b]), np.pi)
+    return float(np.degrees(alpha)) if degrees else float(alpha)

@@ -135,3 +135,203 @@ def test_mohr_coulomb_matches_polyfit_covariance(weighted):
     assert fit.phi_se == pytest.approx(fit.tan_phi_se / (1 + b * b))
     np.testing.assert_allclose(fit.residuals, tau - fit.predict(sigma))
     assert abs(fit.c - 150.0) < 4 * fit.c_se  # the truth within the stated error
+
+
+# --- hand-built states ---------------------------------------------------------------------
+
+R = 1e-3
+K = 1e4
+DELTA = 1e-5
+DRY = dict(K_n=K, alpha_n=0.0)
+WET = dict(K_n=K, alpha_n=0.0, theta=0.0, gamma=0.072, D_form=0.0, V_b=1e-12)
+
+
+def create(x, dtype=None, space=None, walls=None, wet=False, **kw):
+    P = dj.make_particles(np.asarray(x, float), radius=R, density=2500.0, dtype=dtype)
+    laws = dj.InteractionModel("linear", dj.Damping(), cohesion="capillary" if wet else None)
+    dim = P.dim
+    return dj.Simulation.create(P, laws=laws, species=WET if wet else DRY, dt=1e-6,
+                                gravity=(0.0,) * dim, space=space, walls=walls, **kw)
+
+
+def set_pairs(sim, table):
+    """Hand-set the force on i, F_n, bonded and V of listed pairs {(i, j): (F, F_n, b, V)};
+    other listed pairs get zero force; padding columns garbage (must be ignored)."""
+    st = sim.state
+    idx = np.asarray(st.nbrs.idx)
+    N, C = st.particles.n, idx.shape[1]
+    d = st.particles.dim
+    F, Fn, b, V = np.full((C, d), 99.0), np.full(C, 99.0), np.ones(C), np.ones(C)
+    for c in range(C):
+        i, j = idx[:, c]
+        if i >= N:
+            continue
+        f, fn, bb, vv = table.get((int(i), int(j)), (np.zeros(d), 0.0, 0.0, 0.0))
+        F[c], Fn[c], b[c], V[c] = f, fn, bb, vv
+    dt = st.particles.x.dtype
+    pair = dict(st.pair)
+    if "bonded" in pair:
+        pair.update(bonded=jnp.asarray(b, dt), V=jnp.asarray(V, dt))
+    return dataclasses.replace(st, pair_out=dict(F_n=jnp.asarray(Fn, dt), force=jnp.asarray(F, dt)),
+                               pair=pair)
+
+
+@pytest.mark.parametrize("dtype", [jnp.float64, jnp.float32])
+def test_stress_of_a_compressed_pair_is_analytic(dtype):
+    """Two grains pressed together along X by the linear law: F = K δ, ℓ = 2R − δ, so
+    σ_XX = K δ (2R − δ)/V > 0 (compression positive), all other components 0."""
+    sim = create([[0, 0, 0], [2 * R - DELTA, 0, 0]], dtype=dtype)
+    st = sim.state
+    assert float(np.asarray(st.pair_out["F_n"]).max()) == pytest.approx(K * DELTA, rel=1e-5)
+    V = 1e-8
+    s = an.stress_tensor(st, volume=V)
+    expect = np.zeros((3, 3))
+    expect[0, 0] = K * DELTA * (2 * R - DELTA) / V
+    np.testing.assert_allclose(s, expect, rtol=1e-5, atol=1e-6 * expect[0, 0])
+    # default volume: the grains' bounding box (4R − δ) × 2R × 2R
+    box = (4 * R - DELTA) * (2 * R) ** 2
+    assert an.stress_tensor(st)[0, 0] == pytest.approx(expect[0, 0] * V / box, rel=1e-5)
+    with pytest.raises(ValueError, match="volume"):
+        an.stress_tensor(st, volume=-1.0)
+
+
+def test_stress_of_a_periodic_chain_uses_the_minimum_image():
+    """N grains at spacing a = 2R − δ around a periodic X box of length N a: N contacts
+    (one through the boundary), σ_XX = N K δ a / V with V the box volume (the default)."""
+    n, a = 4, 2 * R - DELTA
+    L = n * a
+    space = dj.periodic((0.0, 0.0, 0.0), (L, 6 * R, 6 * R))
+    x = [[(k + 0.5) * a, 3 * R, 3 * R] for k in range(n)]
+    sim = create(x, space=space)
+    V = L * 36 * R * R
+    s = an.stress_tensor(sim.state, model=sim.model)
+    assert s[0, 0] == pytest.approx(n * K * DELTA * a / V, rel=1e-9)
+    np.testing.assert_allclose(np.delete(s.ravel(), 0), 0.0, atol=1e-9 * s[0, 0])
+    # without the periodic image the boundary pair's branch vector is wrong (3a, not −a)
+    assert an.stress_tensor(sim.state, volume=V)[0, 0] != pytest.approx(s[0, 0], rel=1e-3)
+
+
+def test_stress_includes_bridges_with_their_sign():
+    """A compressive contact and a tensile capillary bridge across a gap, hand-set: the
+    bridge (F = −f on i along ℓ) adds −f ℓ to σ_XX; bridges=False drops it."""
+    g = 2e-5
+    x = [[0, 0, 0], [2 * R - DELTA, 0, 0], [4 * R - DELTA + g, 0, 0]]
+    sim = create(x, wet=True)
+    f1, f2 = 3.0, 0.2
+    st = set_pairs(sim, {(0, 1): ([-f1, 0, 0], f1, 1.0, 1e-12),    # on 0, pushed towards −X
+                         (1, 2): ([f2, 0, 0], -f2, 1.0, 1e-12)})   # on 1, pulled towards 2
+    V = 1e-8
+    s = an.stress_tensor(st, volume=V)
+    assert s[0, 0] == pytest.approx((f1 * (2 * R - DELTA) - f2 * (2 * R + g)) / V, rel=1e-12)
+    assert an.stress_tensor(st, volume=V, bridges=False)[0, 0] == pytest.approx(
+        f1 * (2 * R - DELTA) / V, rel=1e-12)
+    # a tangential component on a contact: F = (F_x, F_y) on i, ℓ = −a e_x: σ_YX = F_y ℓ_x/V
+    st2 = set_pairs(sim, {(0, 1): ([-f1, 0.5, 0], f1, 1.0, 1e-12)})
+    s2 = an.stress_tensor(st2, volume=V)
+    assert s2[1, 0] == pytest.approx(-0.5 * (2 * R - DELTA) / V) and s2[0, 1] == 0.0
+
+
+def test_stress_with_wall_contacts_balances_the_boundary():
+    """A column of two grains between a floor and a top plate, every overlap δ: the grain–
+    grain term K δ (2R − δ) plus the two wall terms R K δ each, and σ V equals the
+    boundary term Σ_walls (force of the grains on the wall) ⊗ (contact point)."""
+    y0 = R - DELTA
+    y1 = y0 + 2 * R - DELTA
+    top = y1 + R - DELTA
+    walls = dj.plane_walls([[0, 0, 0], [0, top, 0]], [[0, 1, 0], [0, -1, 0]])
+    sim = create([[0, y0, 0], [0, y1, 0]], walls=walls)
+    st = sim.state
+    f = K * DELTA
+    fw = np.zeros((2, 2, 3))
+    fw[0, 0, 1], fw[1, 1, 1] = f, -f  # floor pushes grain 0 up, the plate pushes grain 1 down
+    np.testing.assert_allclose(-fw.sum(0), np.asarray(st.wall_force), rtol=1e-9, atol=1e-12)
+    V = 1e-8
+    s = an.stress_tensor(st, volume=V, wall_forces=fw)
+    assert s[1, 1] == pytest.approx(f * (2 * R - DELTA + 2 * R) / V, rel=1e-9)
+    boundary = -f * (y0 - R) + f * (y1 + R)  # contact points x_i − R n on the two walls
+    assert s[1, 1] * V == pytest.approx(boundary, rel=1e-9)
+    assert an.stress_tensor(st, volume=V)[1, 1] == pytest.approx(f * (2 * R - DELTA) / V, rel=1e-9)
+    with pytest.raises(ValueError, match="wall_forces"):
+        an.stress_tensor(st, volume=V, wall_forces=np.zeros((2, 3)))
+
+    # wall stresses on the top plate: N = K δ pushing up, σ = N/S
+    S = 1.662e-3
+    sig, tau = an.wall_stresses(st, 1, S, normal=1, shear=0)
+    assert sig == pytest.approx(f / S, rel=1e-9) and tau == pytest.approx(0.0, abs=1e-12)
+    sig_f, _ = an.wall_stresses(st, 0, S, normal=[0, -1, 0])  # the floor, pushed down
+    assert sig_f == pytest.approx(f / S, rel=1e-9)
+
+
+def test_wall_stresses_of_a_trajectory_and_a_wall_set():
+    # frames × walls × dim: the upper half made of walls 1 and 2, shear along X
+    Fw = np.zeros((3, 3, 3))
+    Fw[:, 1] = [[1.0, 2.0, 0.0], [2.0, 2.0, 0.0], [3.0, 2.0, 0.0]]
+    Fw[:, 2] = [[0.5, 0.0, 0.0], [0.5, 0.0, 0.0], [0.5, 0.0, 0.0]]
+    Fw[:, 0] = 100.0  # another wall, not summed
+    sig, tau = an.wall_stresses(Fw, [1, 2], 2.0, normal=1, shear=0)
+    np.testing.assert_allclose(sig, [1.0, 1.0, 1.0])
+    np.testing.assert_allclose(tau, [0.75, 1.25, 1.75])
+    _, tau_v = an.wall_stresses(Fw, [1, 2], 2.0, shear=[1, 1, 0])
+    np.testing.assert_allclose(tau_v, (np.array([1.5, 2.5, 3.5]) + 2.0) / np.sqrt(2) / 2.0)
+    with pytest.raises(ValueError, match="walls"):
+        an.wall_stresses(Fw, [3], 2.0)
+    with pytest.raises(ValueError, match="section"):
+        an.wall_stresses(Fw, 1, 0.0)
+    with pytest.raises(ValueError, match="normal"):
+        an.wall_stresses(Fw, 1, 1.0, normal=5)
+
+
+def _star(dtype=None):
+    """2D: grain 0 at the origin with contacts at 40°, 130°, 220° and a bridge across a gap
+    at 300°; hand-set forces: strong 5 N, weak 1 N, tensile contact −0.5 N, bridge −0.2 N."""
+    angles = {1: 40.0, 2: 130.0, 3: 220.0, 4: 300.0}
+    x = [[0.0, 0.0]]
+    for k, a in angles.items():
+        dist = 2 * R - DELTA if k < 4 else 2 * R + 2e-5
+        x.append([dist * np.cos(np.radians(a)), dist * np.sin(np.radians(a))])
+    sim = create(x, dtype=dtype, wet=True)
+    Fn = {1: 5.0, 2: 1.0, 3: -0.5, 4: -0.2}
+    table = {(0, k): (np.zeros(2), Fn[k], 1.0, 1e-12) for k in angles}
+    return sim, set_pairs(sim, table), angles
+
+
+def nn(a):
+    n = np.array([np.cos(np.radians(a)), np.sin(np.radians(a))])
+    return np.outer(n, n)
+
+
+@pytest.mark.parametrize("dtype", [jnp.float64, jnp.float32])
+def test_fabric_tensor_of_a_hand_built_contact_set(dtype):
+    sim, st, ang = _star(dtype)
+    tol = 1e-5 if dtype == jnp.float32 else 1e-9
+    F = an.fabric_tensor(st)
+    np.testing.assert_allclose(F, (nn(40) + nn(130) + nn(220)) / 3, atol=tol)
+    assert np.trace(F) == pytest.approx(1.0)
+    # n and −n are the same direction: contacts at 40° and 220° make 40° the major one
+    assert an.principal_direction(F) == pytest.approx(40.0, abs=1e-3)
+    assert an.principal_direction(F, degrees=False) == pytest.approx(np.radians(40.0), abs=1e-5)
+    Fb = an.fabric_tensor(st, bridges=True)
+    np.testing.assert_allclose(Fb, (nn(40) + nn(130) + nn(220) + nn(300)) / 4, atol=tol)
+    # classes: ⟨F_n⟩ over compressive contacts = 3 N -> strong {40°}, weak {130°}
+    np.testing.assert_allclose(an.fabric_tensor(st, force_class="strong"), nn(40), atol=tol)
+    np.testing.assert_allclose(an.fabric_tensor(st, force_class="weak"), nn(130), atol=tol)
+    np.testing.assert_allclose(an.fabric_tensor(st, bridges=True, force_class="tensile"),
+                               (nn(220) + nn(300)) / 2, atol=tol)
+    with pytest.raises(ValueError, match="force_class"):
+        an.fabric_tensor(st, force_class="big")
+
+
+def test_principal_direction_of_rotated_tensors():
+    for alpha in (0.0, 40.0, 80.0, 90.0, 135.0, 179.0):
+        c, s = np.cos(np.radians(alpha)), np.sin(np.radians(alpha))
+        Rm = np.array([[c, -s], [s, c]])
+        F2 = Rm @ np.diag([0.7, 0.3]) @ Rm.T
+        assert an.principal_direction(F2) == pytest.approx(alpha % 180.0, abs=1e-9)
+        F3 = np.zeros((3, 3))  # the same in the vertical XY plane of a 3D tensor
+        F3[:2, :2] = 0.8 * F2
+        F3[2, 2] = 0.2
+        assert an.principal_direction(F3, plane=(0, 1)) == pytest.approx(alpha % 180.0, abs=1e-9)
+    # plane (Y, X): measured from Y towards X
+    assert an.principal_direction(np.diag([0.2, 0.8, 0.0]), plane=(1, 0)) == pytest.approx(0.0)
+    with pytest.raises(ValueError, match="plane"):
+        an.principal_direction(np.eye(3), plane=(1, 1))
