@@ -581,3 +581,96 @@ def principal_direction(F, plane=(0, 1), degrees=True):
     Fab = 0.5 * (F[a, b] + F[b, a])
     alpha = np.mod(0.5 * np.arctan2(2.0 * Fab, F[a, a] - F[b, b]), np.pi)
     return float(np.degrees(alpha)) if degrees else float(alpha)
+
+
+# --- partial coordinations over a run (App B fig. 11) ----------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class PartialCoordinations:
+    """Partial coordination numbers per frame (arrays (n_frames,)), App B figs. 6 and 11.
+
+    z_c_plus: compressive contacts (D_n < 0, F_n > 0) per grain, z^{c+}; z_c_minus: tensile
+    contacts (D_n < 0, F_n < 0), z^{c−}; z_minus: tensile interactions across a gap
+    (D_n ≥ 0, F_n < 0: the bridges without contact), z^−; each 2 × (pairs of the class)/N,
+    as :func:`interaction_classes`. Z_L: liquid bridges per grain 2 N_b / N (pairs with an
+    active ``bonded`` status and, when recorded, V > 0; as :func:`liquid_coordination`);
+    gap_fraction: the share of those bridges at a gap (App B: always < 15 %; NaN in frames
+    without bridges). Z_L and gap_fraction are None when the run did not record
+    "pair_bonded".
+    """
+
+    z_c_plus: np.ndarray
+    z_c_minus: np.ndarray
+    z_minus: np.ndarray
+    Z_L: np.ndarray | None
+    gap_fraction: np.ndarray | None
+
+    @property
+    def z(self) -> np.ndarray:
+        """Wet coordination z = z^− + z^{c−} + z^{c+} (App B §IV; = Z_L when every contact
+        carries a bridge)."""
+        return self.z_c_plus + self.z_c_minus + self.z_minus
+
+
+def _frame_classes(x, R, idx, F_n, bonded, V, space):
+    N = R.shape[0]
+    col = np.nonzero(idx[0] < N)[0]
+    i, j = idx[0][col], idx[1][col]
+    D_n = np.linalg.norm(_branch(x, i, j, space), axis=1) - R[i] - R[j]
+    F_n = F_n[col]
+    touch = D_n < 0
+    z = [2.0 * np.count_nonzero(m) / N for m in
+         (touch & (F_n > 0), touch & (F_n < 0), ~touch & (F_n < 0))]
+    if bonded is None:
+        return z + [np.nan, np.nan]
+    b = bonded[col] > 0
+    if V is not None:
+        b &= V[col] > 0
+    nb = np.count_nonzero(b)
+    gap = np.count_nonzero(b & ~touch) / nb if nb else np.nan
+    return z + [2.0 * nb / N, gap]
+
+
+def partial_coordinations(traj, radius, model=None) -> PartialCoordinations:
+    """Partial coordinations z^{c+}, z^{c−}, z^− and the liquid coordination Z_L in every
+    frame of a run (App B fig. 11: against the shear distance).
+
+    ``traj``: the dict returned by :meth:`dem_jax.Simulation.run` (or read back from its
+    HDF5 output) with the fields "x" (frames, N, dim) [m], "pair_idx" (frames, 2, C),
+    "pair_F_n" (frames, C) [N] and optionally "pair_bonded" and "pair_V" (frames, C) — i.e.
+    ``fields=("t", "x", "pair_idx", "pair_F_n", "pair_bonded", "pair_V")`` — or a sequence
+    of SimStates. ``radius``: the grains' radii (N,) [m], or a Simulation (its radii and,
+    unless ``model`` is given, its model). ``model``: a Model or Space for the periodic
+    minimum image. Frames may have different list capacities C. Grain–grain pairs only.
+    """
+    if hasattr(radius, "state") and hasattr(radius, "model"):
+        model = radius.model if model is None else model
+        radius = radius.state.particles.radius
+    R = np.asarray(radius, float).ravel()
+    if isinstance(traj, dict):
+        missing = [k for k in ("x", "pair_idx", "pair_F_n") if traj.get(k) is None]
+        if missing:
+            raise ValueError(f"partial_coordinations needs the recorded fields {missing}; "
+                             "run with fields=('x', 'pair_idx', 'pair_F_n', 'pair_bonded', "
+                             "'pair_V')")
+        frames = [{k: (None if traj.get(k) is None else traj[k][f]) for k in
+                   ("x", "pair_idx", "pair_F_n", "pair_bonded", "pair_V")}
+                  for f in range(len(traj["x"]))]
+    else:
+        frames = [{"x": s.particles.x, "pair_idx": s.nbrs.idx, "pair_F_n": s.pair_out["F_n"],
+                   "pair_bonded": s.pair.get("bonded"), "pair_V": s.pair.get("V")}
+                  for s in traj]
+    space = _space(model)
+    rows = []
+    for fr in frames:
+        x = np.asarray(fr["x"], float)
+        if x.shape[0] != R.size:
+            raise ValueError(f"radius has {R.size} entries for {x.shape[0]} grains")
+        opt = [None if fr[k] is None else np.asarray(fr[k]) for k in ("pair_bonded", "pair_V")]
+        rows.append(_frame_classes(x, R, np.asarray(fr["pair_idx"]),
+                                   np.asarray(fr["pair_F_n"], float), *opt, space))
+    a = np.asarray(rows, float).reshape(-1, 5)
+    known = frames and frames[0]["pair_bonded"] is not None
+    return PartialCoordinations(a[:, 0], a[:, 1], a[:, 2], a[:, 3] if known else None,
+                                a[:, 4] if known else None)

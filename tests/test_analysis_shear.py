@@ -335,3 +335,58 @@ def test_principal_direction_of_rotated_tensors():
     assert an.principal_direction(np.diag([0.2, 0.8, 0.0]), plane=(1, 0)) == pytest.approx(0.0)
     with pytest.raises(ValueError, match="plane"):
         an.principal_direction(np.eye(3), plane=(1, 1))
+
+
+# --- partial coordinations over a run ------------------------------------------------------
+
+# a chain along X: (gap D_n [m], F_n [N], bonded, V [m³]) of each consecutive pair
+CHAIN_A = [(-DELTA, 3.0, 1.0, 1e-12),   # c+ wet contact
+           (-DELTA, -1.0, 1.0, 1e-12),  # c− tensile contact
+           (2e-5, -0.5, 1.0, 1e-12),    # −  bridge across a gap
+           (4e-5, 0.0, 0.0, 0.0),       # listed, nothing
+           (-DELTA, 1.0, 1.0, 0.0)]     # c+ dry contact (bonded, no liquid: not a bridge)
+# the next frame: the tensile contact turned compressive, the gap bridge broke
+CHAIN_B = [(-DELTA, 3.0, 1.0, 1e-12), (-DELTA, 2.0, 1.0, 1e-12), (2e-5, 0.0, 0.0, 0.0),
+           (4e-5, 0.0, 0.0, 0.0), (-DELTA, 1.0, 1.0, 0.0)]
+FIELDS = ("t", "x", "pair_idx", "pair_F_n", "pair_bonded", "pair_V")
+
+
+def chain_frames():
+    x = np.zeros((len(CHAIN_A) + 1, 3))
+    for k, (D, *_) in enumerate(CHAIN_A):
+        x[k + 1, 0] = x[k, 0] + 2 * R + D
+    sim = create(x, wet=True)
+    states = []
+    for chain in (CHAIN_A, CHAIN_B):
+        table = {(k, k + 1): (np.zeros(3), fn, b, v) for k, (_, fn, b, v) in enumerate(chain)}
+        states.append(set_pairs(sim, table))
+    obs = dj.observer(FIELDS)  # what Simulation.run records, frame by frame
+    traj = {f: np.stack([np.asarray(obs(s)[f]) for s in states]) for f in FIELDS}
+    return sim, states, traj
+
+
+def test_partial_coordinations_over_frames_are_exact():
+    sim, states, traj = chain_frames()
+    N = 6
+    pc = an.partial_coordinations(traj, sim)
+    np.testing.assert_array_equal(pc.z_c_plus, [2 * 2 / N, 2 * 3 / N])
+    np.testing.assert_array_equal(pc.z_c_minus, [2 * 1 / N, 0.0])
+    np.testing.assert_array_equal(pc.z_minus, [2 * 1 / N, 0.0])
+    np.testing.assert_array_equal(pc.Z_L, [2 * 3 / N, 2 * 2 / N])
+    np.testing.assert_allclose(pc.gap_fraction, [1 / 3, 0.0])
+    np.testing.assert_allclose(pc.z, [8 / N, 6 / N])
+    # the same from the states, and frame by frame = interaction_classes / liquid_coordination
+    ps = an.partial_coordinations(states, sim.state.particles.radius)
+    for k, st in enumerate(states):
+        c = an.interaction_classes(st)
+        assert (ps.z_c_plus[k], ps.z_c_minus[k], ps.z_minus[k]) == (c.z_c_plus, c.z_c_minus, c.z_minus)
+        assert ps.Z_L[k] == an.liquid_coordination(st)
+    # a dry record: no Z_L
+    dry = {k: v for k, v in traj.items() if k not in ("pair_bonded", "pair_V")}
+    pd = an.partial_coordinations(dry, sim)
+    assert pd.Z_L is None and pd.gap_fraction is None
+    np.testing.assert_array_equal(pd.z_c_plus, pc.z_c_plus)
+    with pytest.raises(ValueError, match="pair_F_n"):
+        an.partial_coordinations({"x": traj["x"], "pair_idx": traj["pair_idx"]}, sim)
+    with pytest.raises(ValueError, match="radius"):
+        an.partial_coordinations(traj, np.ones(3))
