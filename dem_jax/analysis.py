@@ -420,16 +420,58 @@ def mohr_coulomb_fit(sigma, tau, weights=None) -> MohrCoulombFit:
 # --- stress and fabric tensors (eqs. 3.15 and 3.8), wall stresses ---------------------
 
 
-def _bridges(state, col, D_n, F_n):
-    """Listed pairs holding a bond across a gap (D_n ≥ 0): cohesion status
-    ``pair["bonded"]`` active (and V > 0 when the pair state has a bridge volume); without a
-    status, the pairs with a tensile force F_n < 0 at a gap."""
+def _frame(state):
+    """The arrays of a SimState that the pair analyses read (numpy)."""
+    opt = lambda k: None if state.pair.get(k) is None else np.asarray(state.pair[k])
+    return {"x": np.asarray(state.particles.x), "radius": np.asarray(state.particles.radius),
+            "pair_idx": np.asarray(state.nbrs.idx),
+            "pair_F_n": np.asarray(state.pair_out["F_n"]),
+            "pair_force": np.asarray(state.pair_out["force"]),
+            "pair_bonded": opt("bonded"), "pair_V": opt("V")}
+
+
+def _frames(traj, radius, need):
+    """Per-frame dicts (as :func:`_frame`) of a Simulation.run record or of SimStates;
+    ``need``: the fields that must have been recorded."""
+    if not isinstance(traj, dict):
+        return [_frame(s) for s in traj]
+    missing = [k for k in need if traj.get(k) is None]
+    if missing:
+        raise ValueError(f"this analysis needs the recorded fields {missing}; run with "
+                         f"fields=(..., {', '.join(repr(m) for m in missing)})")
+    R = np.asarray(radius, float).ravel()
+    keys = ("x", "pair_idx", "pair_F_n", "pair_force", "pair_bonded", "pair_V")
+    out = []
+    for f in range(len(traj["x"])):
+        fr = {k: (None if traj.get(k) is None else np.asarray(traj[k][f])) for k in keys}
+        if fr["x"].shape[0] != R.size:
+            raise ValueError(f"radius has {R.size} entries for {fr['x'].shape[0]} grains")
+        out.append(dict(fr, radius=R))
+    return out
+
+
+def _pairs(fr, space):
+    """Valid listed pairs of a frame: (i, j, ℓ = x_i − x_j, D_n, F_n, column)."""
+    N = fr["radius"].shape[0]
+    idx = fr["pair_idx"]
+    col = np.nonzero(idx[0] < N)[0]
+    i, j = idx[0][col], idx[1][col]
+    ell = _branch(np.asarray(fr["x"], float), i, j, space)
+    R = fr["radius"]
+    D_n = np.linalg.norm(ell, axis=1) - R[i] - R[j]
+    return i, j, ell, D_n, np.asarray(fr["pair_F_n"], float)[col], col
+
+
+def _bridges(fr, col, D_n, F_n):
+    """Listed pairs holding a bond across a gap (D_n ≥ 0): cohesion status ``bonded``
+    active (and V > 0 when the pair state has a bridge volume); without a status, the
+    pairs with a tensile force F_n < 0 at a gap."""
     gap = D_n >= 0
-    if "bonded" not in state.pair:
+    if fr["pair_bonded"] is None:
         return gap & (F_n < 0)
-    b = np.asarray(state.pair["bonded"])[col] > 0
-    if "V" in state.pair:
-        b &= np.asarray(state.pair["V"])[col] > 0
+    b = fr["pair_bonded"][col] > 0
+    if fr["pair_V"] is not None:
+        b &= fr["pair_V"][col] > 0
     return gap & b
 
 
@@ -476,11 +518,7 @@ def stress_tensor(state, volume=None, model=None, bridges=True, wall_forces=None
     Returns a (dim, dim) array.
     """
     P = state.particles
-    i, j, D_n, F_n, col = _listed_pairs(state, model)
-    keep = (D_n < 0) | (_bridges(state, col, D_n, F_n) if bridges else False)
-    F = np.asarray(state.pair_out["force"])[col][keep]
-    ell = _branch(np.asarray(P.x), i[keep], j[keep], _space(model))
-    S = F.T @ ell
+    S = _stress_sum(_frame(state), _space(model), bridges)
     if wall_forces is not None:
         from .walls import distances
         fw = np.asarray(wall_forces, float)
@@ -545,22 +583,67 @@ def fabric_tensor(state, model=None, bridges=False, force_class=None):
     0 < F_n ≤ ⟨F_n⟩ ('weak'), ⟨F_n⟩ the mean compressive force (App B fig. 13b). Returns a
     (dim, dim) array; zeros when no pair is selected.
     """
+    _check_class(force_class)
+    return _fabric(_frame(state), _space(model), bridges, force_class)
+
+
+def _check_class(force_class):
     if force_class not in FORCE_CLASSES:
         raise ValueError(f"force_class must be one of {FORCE_CLASSES}, got {force_class!r}")
-    P = state.particles
-    i, j, D_n, F_n, col = _listed_pairs(state, model)
-    keep = (D_n < 0) | (_bridges(state, col, D_n, F_n) if bridges else False)
+
+
+def _fabric(fr, space, bridges, force_class):
+    i, j, ell, D_n, F_n, col = _pairs(fr, space)
+    keep = (D_n < 0) | (_bridges(fr, col, D_n, F_n) if bridges else False)
     if force_class is not None:
         pos = F_n[keep & (F_n > 0)]
         mean = pos.mean() if pos.size else 0.0
         cls = {"compressive": F_n > 0, "tensile": F_n < 0, "strong": F_n > mean,
                "weak": (F_n > 0) & (F_n <= mean)}[force_class]
         keep &= cls
-    ell = _branch(np.asarray(P.x), i[keep], j[keep], _space(model))
+    ell = ell[keep]
+    dim = ell.shape[1]
     if ell.shape[0] == 0:
-        return np.zeros((P.dim, P.dim))
+        return np.zeros((dim, dim))
     n = ell / np.linalg.norm(ell, axis=1, keepdims=True)
     return n.T @ n / n.shape[0]
+
+
+def _stress_sum(fr, space, bridges):
+    """Σ F ⊗ ℓ over the contacts (and bridges) of a frame [N·m]."""
+    i, j, ell, D_n, F_n, col = _pairs(fr, space)
+    keep = (D_n < 0) | (_bridges(fr, col, D_n, F_n) if bridges else False)
+    return np.asarray(fr["pair_force"], float)[col][keep].T @ ell[keep]
+
+
+def fabric_series(traj, radius, model=None, bridges=False, force_class=None):
+    """:func:`fabric_tensor` in every frame of a run: (frames, dim, dim). ``traj``: a
+    :meth:`~dem_jax.Simulation.run` record with "x", "pair_idx", "pair_F_n" (and
+    "pair_bonded", "pair_V" for bridges), or a sequence of SimStates; ``radius`` (N,) [m]
+    or a Simulation (its radii and model). With :func:`principal_direction` per frame:
+    α_DPM over the shear (fig. 3.17)."""
+    _check_class(force_class)
+    radius, model = _sim_args(radius, model)
+    frames = _frames(traj, radius, ("x", "pair_idx", "pair_F_n"))
+    return np.stack([_fabric(fr, _space(model), bridges, force_class) for fr in frames])
+
+
+def stress_series(traj, radius, volume, model=None, bridges=True):
+    """:func:`stress_tensor` (grain–grain and bridge terms, compression positive) in every
+    frame of a run: (frames, dim, dim) [Pa]. ``traj`` as :func:`fabric_series` with
+    "pair_force" recorded too; ``volume`` V [m³] (scalar, or one per frame)."""
+    radius, model = _sim_args(radius, model)
+    frames = _frames(traj, radius, ("x", "pair_idx", "pair_F_n", "pair_force"))
+    V = np.broadcast_to(np.asarray(volume, float), (len(frames),))
+    if not np.all(np.isfinite(V) & (V > 0)):
+        raise ValueError(f"volume must be finite and > 0 (m^3), got {volume}")
+    return np.stack([_stress_sum(fr, _space(model), bridges) / v for fr, v in zip(frames, V)])
+
+
+def _sim_args(radius, model):
+    if hasattr(radius, "state") and hasattr(radius, "model"):  # a Simulation
+        return radius.state.particles.radius, (radius.model if model is None else model)
+    return radius, model
 
 
 def principal_direction(F, plane=(0, 1), degrees=True):
@@ -613,20 +696,17 @@ class PartialCoordinations:
         return self.z_c_plus + self.z_c_minus + self.z_minus
 
 
-def _frame_classes(x, R, idx, F_n, bonded, V, space):
-    N = R.shape[0]
-    col = np.nonzero(idx[0] < N)[0]
-    i, j = idx[0][col], idx[1][col]
-    D_n = np.linalg.norm(_branch(x, i, j, space), axis=1) - R[i] - R[j]
-    F_n = F_n[col]
+def _frame_classes(fr, space):
+    N = fr["radius"].shape[0]
+    i, j, ell, D_n, F_n, col = _pairs(fr, space)
     touch = D_n < 0
     z = [2.0 * np.count_nonzero(m) / N for m in
          (touch & (F_n > 0), touch & (F_n < 0), ~touch & (F_n < 0))]
-    if bonded is None:
+    if fr["pair_bonded"] is None:
         return z + [np.nan, np.nan]
-    b = bonded[col] > 0
-    if V is not None:
-        b &= V[col] > 0
+    b = fr["pair_bonded"][col] > 0
+    if fr["pair_V"] is not None:
+        b &= fr["pair_V"][col] > 0
     nb = np.count_nonzero(b)
     gap = np.count_nonzero(b & ~touch) / nb if nb else np.nan
     return z + [2.0 * nb / N, gap]
@@ -644,32 +724,10 @@ def partial_coordinations(traj, radius, model=None) -> PartialCoordinations:
     unless ``model`` is given, its model). ``model``: a Model or Space for the periodic
     minimum image. Frames may have different list capacities C. Grain–grain pairs only.
     """
-    if hasattr(radius, "state") and hasattr(radius, "model"):
-        model = radius.model if model is None else model
-        radius = radius.state.particles.radius
-    R = np.asarray(radius, float).ravel()
-    if isinstance(traj, dict):
-        missing = [k for k in ("x", "pair_idx", "pair_F_n") if traj.get(k) is None]
-        if missing:
-            raise ValueError(f"partial_coordinations needs the recorded fields {missing}; "
-                             "run with fields=('x', 'pair_idx', 'pair_F_n', 'pair_bonded', "
-                             "'pair_V')")
-        frames = [{k: (None if traj.get(k) is None else traj[k][f]) for k in
-                   ("x", "pair_idx", "pair_F_n", "pair_bonded", "pair_V")}
-                  for f in range(len(traj["x"]))]
-    else:
-        frames = [{"x": s.particles.x, "pair_idx": s.nbrs.idx, "pair_F_n": s.pair_out["F_n"],
-                   "pair_bonded": s.pair.get("bonded"), "pair_V": s.pair.get("V")}
-                  for s in traj]
+    radius, model = _sim_args(radius, model)
+    frames = _frames(traj, radius, ("x", "pair_idx", "pair_F_n"))
     space = _space(model)
-    rows = []
-    for fr in frames:
-        x = np.asarray(fr["x"], float)
-        if x.shape[0] != R.size:
-            raise ValueError(f"radius has {R.size} entries for {x.shape[0]} grains")
-        opt = [None if fr[k] is None else np.asarray(fr[k]) for k in ("pair_bonded", "pair_V")]
-        rows.append(_frame_classes(x, R, np.asarray(fr["pair_idx"]),
-                                   np.asarray(fr["pair_F_n"], float), *opt, space))
+    rows = [_frame_classes(fr, space) for fr in frames]
     a = np.asarray(rows, float).reshape(-1, 5)
     known = frames and frames[0]["pair_bonded"] is not None
     return PartialCoordinations(a[:, 0], a[:, 1], a[:, 2], a[:, 3] if known else None,

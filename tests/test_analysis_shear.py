@@ -390,3 +390,30 @@ def test_partial_coordinations_over_frames_are_exact():
         an.partial_coordinations({"x": traj["x"], "pair_idx": traj["pair_idx"]}, sim)
     with pytest.raises(ValueError, match="radius"):
         an.partial_coordinations(traj, np.ones(3))
+
+
+def test_fabric_and_stress_series_match_the_state_functions():
+    sim, states, _ = chain_frames()
+    # give the contacts of frame 1 a force vector so that the stress differs between frames
+    st1 = states[1]
+    idx = np.asarray(st1.nbrs.idx)
+    force = np.where((idx[0] < 6)[:, None], [[-2.0, 0.3, 0.0]], 0.0)
+    states[1] = dataclasses.replace(st1, pair_out=dict(st1.pair_out, force=jnp.asarray(force)))
+    fields = FIELDS + ("pair_force",)
+    obs = dj.observer(fields)
+    traj = {f: np.stack([np.asarray(obs(s)[f]) for s in states]) for f in fields}
+    V = 1e-8
+    ss = an.stress_series(traj, sim, V)
+    fs = an.fabric_series(traj, sim, bridges=True)
+    assert ss.shape == (2, 3, 3) and fs.shape == (2, 3, 3)
+    for k, st in enumerate(states):
+        np.testing.assert_allclose(ss[k], an.stress_tensor(st, volume=V), rtol=1e-12)
+        np.testing.assert_allclose(fs[k], an.fabric_tensor(st, bridges=True), rtol=1e-12)
+    assert np.any(ss[0] != ss[1])
+    np.testing.assert_allclose(an.stress_series(states, sim, [V, 2 * V])[1], ss[1] / 2)
+    # all along X: α = 0
+    assert [an.principal_direction(f) for f in fs] == [0.0, 0.0]
+    with pytest.raises(ValueError, match="pair_force"):
+        an.stress_series({k: v for k, v in traj.items() if k != "pair_force"}, sim, V)
+    with pytest.raises(ValueError, match="volume"):
+        an.stress_series(traj, sim, 0.0)
