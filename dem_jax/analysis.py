@@ -507,12 +507,13 @@ def stress_tensor(state, volume=None, model=None, bridges=True, wall_forces=None
     distance ℓ give σ_XX = F ℓ / V > 0; a stretched bridge gives σ_XX < 0. (The mechanics,
     tension-positive, tensor is −σ.) σ is symmetric when no torque is transmitted.
 
-    ``wall_forces``: optional (N, W, dim) forces of the walls on the grains [N] (the state
-    keeps only their sums per wall); each acts at the contact point x_i − R_i n (n the wall
-    normal towards the grain, :func:`dem_jax.walls.distances`) and adds F ⊗ (x_i − x_c) =
-    R_i F ⊗ n, the branch vector from the contact point to the centre (the same convention
-    as ℓ, the wall playing j). With the wall contacts of a sample in equilibrium σ V equals
-    the boundary term.
+    ``wall_forces``: optional (N, W, dim) forces of the walls on the grains [N]
+    (:func:`wall_contact_forces`; the state keeps only their sums per wall); each acts at
+    the contact point x_c = x_i − R_i n (n the wall normal towards the grain,
+    :func:`dem_jax.walls.distances`) and adds F ⊗ (x_i − x_c) = R_i F ⊗ n: the branch
+    vector runs from the contact point to the centre (as ℓ, the wall playing j). For a
+    sample in equilibrium, σ V then equals the boundary term Σ (force of the grains on the
+    walls) ⊗ x_c.
     ``volume`` V [m³]; default the box of a fully periodic ``model`` or else the bounding box
     of the grains; in 2D V = area × ``disk_length`` [m] (unit-length disks, §2).
     Returns a (dim, dim) array.
@@ -529,6 +530,54 @@ def stress_tensor(state, volume=None, model=None, bridges=True, wall_forces=None
         arm = np.asarray(P.radius)[:, None, None] * np.asarray(n)  # x_i − x_c
         S = S + np.einsum("nwa,nwb->ab", fw, arm)
     return S / _volume(state, model, volume, disk_length)
+
+
+def wall_contact_forces(sim, params=None, model=None):
+    """Forces of the walls on each grain at the last step, (N, W, dim) [N], for the wall
+    term of :func:`stress_tensor` (the state keeps only their sums per wall).
+
+    Exact for any law: the wall force on grain i is its total contact force minus its pair
+    forces, κ_m m_i a_i − m_i g − Σ_pairs F (from the stored accelerations and
+    ``pair_out["force"]``), assigned to the one wall it touches (D_n < 0). ``sim``: a
+    Simulation, or a SimState with ``params`` and ``model``. Raises ValueError when a grain
+    touches several walls (its share per wall is not recorded) or a blocked grain touches
+    one (its acceleration is not computed).
+    """
+    if hasattr(sim, "state") and hasattr(sim, "params"):
+        state, params, model = sim.state, sim.params, sim.model
+    else:
+        state = sim
+        if params is None or model is None:
+            raise ValueError("wall_contact_forces needs a Simulation, or a state with params "
+                             "and model")
+    from .walls import distances
+    P = state.particles
+    N, dim, W = P.n, P.dim, state.walls.n
+    out = np.zeros((N, W, dim))
+    if W == 0:
+        return out
+    D_n, _ = distances(state.walls, P.x, P.radius, _space(model))
+    touch = np.asarray(D_n) < 0
+    k = touch.sum(1)
+    if np.any(k > 1):
+        bad = np.nonzero(k > 1)[0]
+        raise ValueError(f"grains {bad[:10].tolist()} touch several walls: their force per "
+                         "wall is not recorded")
+    blocked = np.asarray(P.blocked) & (k > 0)
+    if np.any(blocked):
+        raise ValueError(f"blocked grains {np.nonzero(blocked)[0][:10].tolist()} touch walls: "
+                         "their wall forces are not recorded")
+    m = np.asarray(P.mass, float)
+    F = (float(params.mass_factor) * m[:, None] * np.asarray(P.a, float)
+         - m[:, None] * np.asarray(params.gravity, float))
+    idx = np.asarray(state.nbrs.idx)
+    col = np.nonzero(idx[0] < N)[0]
+    f = np.asarray(state.pair_out["force"], float)[col]
+    np.add.at(F, idx[0][col], -f)
+    np.add.at(F, idx[1][col], f)
+    g, w = np.nonzero(touch)
+    out[g, w] = F[g]
+    return out
 
 
 def _unit_or_axis(v, dim, name):

@@ -245,6 +245,7 @@ def test_stress_with_wall_contacts_balances_the_boundary():
     fw = np.zeros((2, 2, 3))
     fw[0, 0, 1], fw[1, 1, 1] = f, -f  # floor pushes grain 0 up, the plate pushes grain 1 down
     np.testing.assert_allclose(-fw.sum(0), np.asarray(st.wall_force), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(an.wall_contact_forces(sim), fw, rtol=1e-9, atol=1e-9 * f)
     V = 1e-8
     s = an.stress_tensor(st, volume=V, wall_forces=fw)
     assert s[1, 1] == pytest.approx(f * (2 * R - DELTA + 2 * R) / V, rel=1e-9)
@@ -417,3 +418,23 @@ def test_fabric_and_stress_series_match_the_state_functions():
         an.stress_series({k: v for k, v in traj.items() if k != "pair_force"}, sim, V)
     with pytest.raises(ValueError, match="volume"):
         an.stress_series(traj, sim, 0.0)
+
+
+def test_wall_contact_forces_under_gravity_and_refusals():
+    """The recovered per-wall forces do not depend on gravity or κ_m (the weight and the
+    inertia are removed exactly); a grain in two walls' contact is refused."""
+    walls = dj.plane_walls([[0, 0, 0], [-R + DELTA, 0, 0]], [[0, 1, 0], [1, 0, 0]])
+    P = dj.make_particles([[0, R - DELTA, 0], [4 * R, R - 2 * DELTA, 0]], radius=R, density=2500.0)
+    sim = dj.Simulation.create(P, laws=dj.InteractionModel("linear", dj.Damping()), species=DRY,
+                               dt=1e-6, walls=walls, mass_factor=3.0)
+    with pytest.raises(ValueError, match=r"grains \[0\] touch several walls"):
+        an.wall_contact_forces(sim)
+    P2 = dj.make_particles([[4 * R, R - 2 * DELTA, 0]], radius=R, density=2500.0)
+    sim2 = dj.Simulation.create(P2, laws=dj.InteractionModel("linear", dj.Damping()), species=DRY,
+                                dt=1e-6, walls=walls, mass_factor=3.0)
+    fw = an.wall_contact_forces(sim2)
+    np.testing.assert_allclose(fw[0, 0], [0, 2 * K * DELTA, 0], rtol=1e-9)
+    np.testing.assert_allclose(fw[0, 1], 0.0)
+    with pytest.raises(ValueError, match="params and model"):
+        an.wall_contact_forces(sim2.state)
+    np.testing.assert_allclose(an.wall_contact_forces(sim2.state, sim2.params, sim2.model), fw)
