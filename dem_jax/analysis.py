@@ -1,5 +1,8 @@
 """Post-processing of states: contacts, coordination, compacity, kinetic energy, classes of
-interactions (z^{c+}, z^{c−}, z^−), liquid coordination Z_L, cohesion index η, force PDFs.
+interactions (z^{c+}, z^{c−}, z^−), liquid coordination Z_L, cohesion index η, force PDFs;
+for the direct shear tests (§3.2–3.3): stress tensor (eq. 3.15), wall stresses, fabric
+tensor (eq. 3.8) and α_DPM, Mohr–Coulomb fit, theoretical cohesion (eqs. 3.25–3.27) and
+the partial coordinations over a run (App B fig. 11).
 
 Host-side numpy functions on a :class:`~dem_jax.state.SimState` (or arrays), SI units.
 """
@@ -496,8 +499,8 @@ def stress_tensor(state, volume=None, model=None, bridges=True, wall_forces=None
     """Mean stress tensor σ_αβ = (1/V) Σ_k F_α^k ℓ_β^k [Pa] (eq. 3.15, App B eq. 7).
 
     Sum over the grain–grain contacts (D_n < 0) and, with ``bridges`` (default), every other
-    listed pair that carries a force (capillary bridges and other bonds across a gap, the
-    "list of contact points extended to the bridges" of §3.3.3). F^k = ``pair_out["force"]``
+    listed pair, i.e. those that carry a force across a gap (capillary bridges, stretched
+    bonds: "the list of contact points extended to the bridges", §3.3.3). F^k = ``pair_out["force"]``
     is the total (normal + tangential) force on grain i [N] and ℓ^k = x_i − x_j the branch
     vector from j to i [m] (minimum image through ``model``'s periodic space; a Model or
     a Space).
@@ -661,7 +664,7 @@ def _fabric(fr, space, bridges, force_class):
 def _stress_sum(fr, space, bridges):
     """Σ F ⊗ ℓ over the contacts (and bridges) of a frame [N·m]."""
     i, j, ell, D_n, F_n, col = _pairs(fr, space)
-    keep = (D_n < 0) | (_bridges(fr, col, D_n, F_n) if bridges else False)
+    keep = (D_n < 0) | bridges  # with bridges: every listed pair (no force, no term)
     return np.asarray(fr["pair_force"], float)[col][keep].T @ ell[keep]
 
 
