@@ -39,6 +39,7 @@ def test_table_3_5_glass_beads_with_s_from_the_psd(row):
     name, D, s_printed, Z, phi, tan, c_m, c_th, psd = row
     s = an.size_factor(psd)
     assert round(s, 2) == s_printed
+    assert an.size_factor(np.float32(psd.d_min), None) == pytest.approx(1.0)  # float32, one size
     assert an.mean_diameter(psd) == pytest.approx(D)
     c = an.theoretical_cohesion(an.KAPPA_WATER, phi, Z, tan, D, s)
     assert round(float(c)) == c_th, (name, s, c)
@@ -111,6 +112,8 @@ def test_mohr_coulomb_exact_line():
     assert fit.phi_deg == pytest.approx(np.degrees(np.arctan(0.48)))
     assert fit.c_se == pytest.approx(0.0, abs=1e-9) and fit.n == 4
     np.testing.assert_allclose(fit.residuals, 0.0, atol=1e-9)
+    f32 = an.mohr_coulomb_fit(sigma.astype(np.float32), tau.astype(np.float32))  # user data
+    assert f32.c == pytest.approx(120.0, rel=1e-5) and f32.tan_phi == pytest.approx(0.48, rel=1e-6)
     two = an.mohr_coulomb_fit(sigma[:2], tau[:2])  # exact, no standard errors
     assert two.c == pytest.approx(120.0) and np.isnan(two.c_se) and np.isnan(two.tan_phi_se)
     with pytest.raises(ValueError, match="at least 2 points"):
@@ -438,3 +441,21 @@ def test_wall_contact_forces_under_gravity_and_refusals():
     with pytest.raises(ValueError, match="params and model"):
         an.wall_contact_forces(sim2.state)
     np.testing.assert_allclose(an.wall_contact_forces(sim2.state, sim2.params, sim2.model), fw)
+
+
+def test_series_read_a_real_run_record():
+    """The fields Simulation.run records feed the series; the last frame agrees with the
+    state functions on the final state (whichever engine ran)."""
+    x = [[0, R, 0], [2 * R - DELTA, R, 0], [4 * R + DELTA, R, 0]]
+    walls = dj.plane_walls([[0, 0, 0]], [[0, 1, 0]])
+    sim = create(x, wet=True, walls=walls)
+    tr = sim.run(20, every=10, fields=FIELDS + ("pair_force", "wall_force"), progress=False)
+    st = sim.state
+    pc = an.partial_coordinations(tr, sim)
+    c = an.interaction_classes(st)
+    assert (pc.z_c_plus[-1], pc.z_c_minus[-1], pc.z_minus[-1]) == (c.z_c_plus, c.z_c_minus, c.z_minus)
+    assert pc.Z_L[-1] == an.liquid_coordination(st)
+    np.testing.assert_allclose(an.stress_series(tr, sim, 1e-8)[-1], an.stress_tensor(st, volume=1e-8))
+    np.testing.assert_allclose(an.fabric_series(tr, sim)[-1], an.fabric_tensor(st))
+    sig, _ = an.wall_stresses(tr["wall_force"], 0, 1e-4, normal=[0, -1, 0])
+    assert sig.shape == (2,) and sig[-1] == pytest.approx(-float(st.wall_force[0, 1]) / 1e-4)
