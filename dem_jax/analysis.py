@@ -645,7 +645,7 @@ def _check_class(force_class):
 
 
 def _fabric(fr, space, bridges, force_class):
-    i, j, ell, D_n, F_n, col = _pairs(fr, space)
+    _, _, ell, D_n, F_n, col = _pairs(fr, space)
     keep = (D_n < 0) | (_bridges(fr, col, D_n, F_n) if bridges else False)
     if force_class is not None:
         pos = F_n[keep & (F_n > 0)]
@@ -663,7 +663,7 @@ def _fabric(fr, space, bridges, force_class):
 
 def _stress_sum(fr, space, bridges):
     """Σ F ⊗ ℓ over the contacts (and bridges) of a frame [N·m]."""
-    i, j, ell, D_n, F_n, col = _pairs(fr, space)
+    _, _, ell, D_n, _, col = _pairs(fr, space)
     keep = (D_n < 0) | bridges  # with bridges: every listed pair (no force, no term)
     return np.asarray(fr["pair_force"], float)[col][keep].T @ ell[keep]
 
@@ -750,7 +750,7 @@ class PartialCoordinations:
 
 def _frame_classes(fr, space):
     N = fr["radius"].shape[0]
-    i, j, ell, D_n, F_n, col = _pairs(fr, space)
+    _, _, _, D_n, F_n, col = _pairs(fr, space)
     touch = D_n < 0
     z = [2.0 * np.count_nonzero(m) / N for m in
          (touch & (F_n > 0), touch & (F_n < 0), ~touch & (F_n < 0))]
