@@ -145,11 +145,8 @@ def prepare_texture(cfg, cache_dir=None, progress=True) -> dict:
 def build(cfg, tex):
     """The shear Simulation on texture ``tex`` and its geometry: (sim, info) with info the
     wall indices (lower, upper, floor, lid), section S [m²], shear-plane height, ⟨D⟩."""
-    import dataclasses as dc
-
-    import jax.numpy as jnp
-
     from .. import drivers, liquid as dliq
+    from ..integrate import refresh_accelerations
     from ..simulation import Simulation
     from ..state import make_particles, plane_walls
     from ..walls import shear_box_half
@@ -174,11 +171,6 @@ def build(cfg, tex):
     walls = drivers.default_masses(walls, P)
     S = float(np.pi * Rc**2)
     m_lid = float(np.asarray(walls.mass)[LID])
-    F = sh["sigma"] * S - m_lid * 9.81
-    if not F > 0:
-        raise ValueError(f"shear.sigma = {sh['sigma']} Pa is below the lid's own weight "
-                         f"({m_lid * 9.81 / S:.3g} Pa)")
-    walls = dc.replace(walls, drive=walls.drive.at[LID, 1, 0].set(-F))
     wet = lq["w"] > 0
     kw = {}
     if wet:
@@ -195,7 +187,8 @@ def build(cfg, tex):
     info = dict(lower=LOWER, upper=UPPER, floor=FLOOR, lid=LID, section=S, y_shear=y_s,
                 d_mean=d_mean, m_lid=m_lid, solid_mass=float(np.sum(np.asarray(P.mass))),
                 V_s=float(np.sum(4.0 / 3.0 * np.pi * R**3)), driven=moving[0])
-    del jnp
+    sim.state = refresh_accelerations(sim.model, sim.params,
+                                      set_load(sim.state, info, sh["sigma"]))
     return sim, info
 
 
@@ -216,27 +209,53 @@ class ShearResult:
     summary: dict
 
 
+def schedule(cfg, info, dt):
+    """(settle steps, steps per frame, frames) of a run at time step dt [s]."""
+    sh = cfg["shear"]
+    n_settle = int(round(sh["settle"] / dt)) if sh["settle"] > 0 else 0
+    n_steps = int(np.ceil(sh["distance"] * info["d_mean"] / sh["velocity"] / dt))
+    every = max(1, n_steps // sh["frames"])
+    return n_settle, every, n_steps // every
+
+
+def hold(state):
+    """The state with every wall's X velocity zero (the driven half held); returns
+    (state, X velocities to give back with :func:`release`)."""
+    import dataclasses as dc
+    W = state.walls
+    return dc.replace(state, walls=dc.replace(W, velocity=W.velocity.at[..., 0].set(0.0))), \
+        W.velocity[..., 0]
+
+
+def release(state, vx):
+    import dataclasses as dc
+    W = state.walls
+    return dc.replace(state, walls=dc.replace(W, velocity=W.velocity.at[..., 0].set(vx)))
+
+
+def set_load(state, info, sigma):
+    """The state with the lid's applied force giving σ [Pa] at the lid: F = σ S − m_lid g."""
+    import dataclasses as dc
+    F = sigma * info["section"] - info["m_lid"] * 9.81
+    if not F > 0:
+        raise ValueError(f"shear.sigma = {sigma} Pa is below the lid's own weight "
+                         f"({info['m_lid'] * 9.81 / info['section']:.3g} Pa)")
+    W = state.walls
+    return dc.replace(state, walls=dc.replace(W, drive=W.drive.at[..., info["lid"], 1, 0].set(-F)))
+
+
 def shear(sim, info, cfg, progress=True) -> ShearResult:
     """Settle under the normal load, then shear; returns the :class:`ShearResult`."""
     from .. import analysis
 
     sh = cfg["shear"]
     dt = float(sim.params.dt)
-    if sh["settle"] > 0:  # rest under the load with the driven half held
-        import dataclasses as dc
-        W = sim.state.walls
-        v0 = W.velocity
-        sim.state = dc.replace(sim.state, walls=dc.replace(W, velocity=v0.at[:, 0].set(0.0)))
-        n = max(1, int(round(sh["settle"] / dt)))
-        sim.run(n, every=n, fields=("t",), progress=False)
-        W = sim.state.walls
-        sim.state = dc.replace(sim.state, walls=dc.replace(W, velocity=v0.at[:, 1].set(
-            W.velocity[:, 1])))
+    n_settle, every, n_frames = schedule(cfg, info, dt)
     d_mean, S = info["d_mean"], info["section"]
-    distance = sh["distance"] * d_mean
-    n_steps = int(np.ceil(distance / sh["velocity"] / dt))
-    every = max(1, n_steps // sh["frames"])
-    n_frames = n_steps // every
+    if n_settle:  # rest under the load with the driven half held
+        sim.state, vx = hold(sim.state)
+        sim.run(n_settle, every=n_settle, fields=("t",), progress=False)
+        sim.state = release(sim.state, vx)
     x0 = float(np.asarray(sim.state.walls.point)[info["driven"], 0])
     y0 = float(np.asarray(sim.state.walls.point)[info["lid"], 1])
     floor = float(np.asarray(sim.state.walls.point)[info["floor"], 1])

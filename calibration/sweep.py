@@ -1,0 +1,201 @@
+"""Batched direct-shear runs: every (water content, normal stress) of a yield-locus campaign in
+ONE jitted, ``vmap``ped call of the JAX engine, optionally sharded over ``jax.devices()``.
+
+The runs share one dry texture (the thesis's protocol, §3.3.2.1), one Model and one parameter
+set; what differs lives in the state, so the states are stacked along a leading batch axis:
+
+* the liquid: V_ℓ(w) = w m_s / ρ_ℓ (eq. 3.10) distributed on the texture by RAY (eqs. 3.2–3.3,
+  :func:`dem_jax.liquid.distribute`); w = 0 is the dry run (no bridge; the Model carries the
+  capillary law, which then adds nothing);
+* the lid force F = σ S − m_lid g.
+
+Each run follows :func:`dem_jax.scenes.direct_shear.shear`'s schedule (rest under the load with
+the driven half held, then shear), so a batched run equals the single run of the scene
+(:func:`dem_jax.scenes.direct_shear.run_config` with the JAX engine) to round-off. What the
+batch does not do: the in-run integrity alarms and neighbour-list re-allocation of
+:meth:`dem_jax.Simulation.run` — an overflowed list is detected after the call, the capacity
+raised and the whole batch redone.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from dem_jax import analysis, liquid as dliq, neighbor
+from dem_jax.integrate import refresh_accelerations, rollout
+from dem_jax.scenes import direct_shear as ds
+
+
+def stack_states(states):
+    """Stack states of identical structure and shapes along a new leading axis."""
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *states)
+
+
+def _unstack(tree, k):
+    return jax.tree_util.tree_map(lambda a: a[k], tree)
+
+
+@dataclasses.dataclass
+class ShearSweep:
+    """Results of :func:`shear_sweep`, one row per run (water content w, normal stress σ).
+
+    w, sigma (R,); dl, tau, Z_L, dh (R, frames) [m, Pa, –, m]; tau_steady (R,) [Pa] the mean
+    over δℓ ≥ window ⟨D⟩; loci: per water content the Mohr–Coulomb fit
+    (:class:`dem_jax.analysis.MohrCoulombFit`) of its runs; c, tan_phi, Z_L_mean (W,) over
+    ``water_contents``; n_devices used; capacity of the pair list."""
+
+    w: np.ndarray
+    sigma: np.ndarray
+    dl: np.ndarray
+    tau: np.ndarray
+    Z_L: np.ndarray
+    dh: np.ndarray
+    tau_steady: np.ndarray
+    water_contents: np.ndarray
+    loci: list
+    c: np.ndarray
+    tan_phi: np.ndarray
+    Z_L_mean: np.ndarray
+    n_devices: int
+    capacity: int
+
+
+def _observe(info, N):
+    lid, drv, up = info["lid"], info["driven"], info["upper"]
+
+    def observe(s):
+        idx = s.nbrs.idx
+        b = (idx[0] < N) & (s.pair["bonded"] > 0) & (s.pair["V"] > 0)
+        return dict(x_drive=s.walls.point[drv, 0], T=s.wall_force[up, 0],
+                    y_lid=s.walls.point[lid, 1], Z_L=2.0 * jnp.sum(b) / N)
+
+    return observe
+
+
+def _shard(tree, n_dev):
+    """Place the leading axis across the first ``n_dev`` devices."""
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+    mesh = Mesh(np.array(jax.devices()[:n_dev]), ("batch",))
+    sh = NamedSharding(mesh, PartitionSpec("batch"))
+    return jax.device_put(tree, sh)
+
+
+class Runner:
+    """One run of the batch as a pure function of its initial state, :meth:`one`
+    (rest under the load with the driven half held, then shear, as
+    :func:`dem_jax.scenes.direct_shear.shear`), and the initial ``state(w, sigma)`` of each run
+    on the texture ``tex``. The Model is wet (its list range covers ``w_max``) for every run."""
+
+    def __init__(self, cfg, tex, w_max):
+        c = copy.deepcopy(cfg)
+        c["liquid"]["w"] = float(w_max)
+        c["output"]["engine"] = "jax"
+        sim, self.info = ds.build(c, tex)
+        self.cfg, self.model, self.params, self.base = cfg, sim.model, sim.params, sim.state
+        self.m_s = float(np.sum(np.asarray(self.base.particles.mass)))
+        self.n_settle, self.every, self.n_frames = ds.schedule(cfg, self.info,
+                                                                float(self.params.dt))
+        self.observe = _observe(self.info, self.base.particles.n)
+
+    def state(self, w, sigma):
+        lq = self.cfg["liquid"]
+        st = dliq.distribute(self.model, self.base,
+                             float(dliq.volume_from_water_content(w, self.m_s)),
+                             bridge_density=lq["bridge_density"],
+                             seed=self.cfg["sample"]["seed"], theta=lq["theta"])
+        return refresh_accelerations(self.model, self.params,
+                                     ds.set_load(st, self.info, float(sigma)))
+
+    def one(self, s):
+        """(final state, observations per frame, lid height at the start of shear [m])."""
+        model, params = self.model, self.params
+        if self.n_settle:
+            s, vx = ds.hold(s)
+            s = rollout(model, params, s, 1, self.n_settle, lambda q: q.t)[0]
+            s = ds.release(s, vx)
+        final, obs = rollout(model, params, s, self.n_frames, self.every, self.observe)
+        return final, obs, s.walls.point[self.info["lid"], 1]
+
+    def grow(self, capacity_multiplier):
+        """A longer pair list (after an overflow), pair state carried by key."""
+        b = self.base
+        nb, ps = neighbor.reallocate(self.model, b.nbrs, b.particles.x, b.pair,
+                                     capacity_multiplier,
+                                     min_capacity=int(1.5 * neighbor.capacity(b.nbrs)) + 1)
+        self.base = dataclasses.replace(b, nbrs=nb, pair=ps, pair_out={
+            k: jnp.zeros((nb.idx.shape[1],) + v.shape[1:], v.dtype)
+            for k, v in b.pair_out.items()})
+
+
+def shear_sweep(cfg, water_contents, sigmas, texture=None, devices=None, progress=False,
+                capacity_multiplier=1.5) -> ShearSweep:
+    """Run the direct shear test of scene config ``cfg`` (validated, see
+    :data:`dem_jax.scenes.direct_shear.SCHEMA`) at every w in ``water_contents`` × σ [Pa] in
+    ``sigmas``, in one batched call; returns a :class:`ShearSweep`.
+
+    texture: a texture dict from :func:`~dem_jax.scenes.direct_shear.prepare_texture` (made
+    from ``cfg`` when None). devices: number of devices to shard the batch over (default all
+    of ``jax.devices()``; the batch is padded with copies of its last run to a multiple).
+    """
+    ws = np.asarray(water_contents, float).ravel()
+    ss = np.asarray(sigmas, float).ravel()
+    if ws.size < 1 or ss.size < 1:
+        raise ValueError("water_contents and sigmas must each hold at least one value")
+    if np.any(ws < 0) or np.any(ws > 0.2) or not np.all(np.isfinite(ws)):
+        raise ValueError(f"water_contents must be in [0, 0.2] (pendular range), got {ws}")
+    if not np.all(ss > 0):
+        raise ValueError(f"sigmas must be > 0 (Pa), got {ss}")
+    tex = texture if texture is not None else ds.prepare_texture(cfg, progress=progress)
+    n_dev = len(jax.devices()) if devices is None else int(devices)
+    if not 1 <= n_dev <= len(jax.devices()):
+        raise ValueError(f"devices must be in [1, {len(jax.devices())}], got {devices}")
+    grid = [(w, s) for w in ws for s in ss]
+    runner = Runner(cfg, tex, max(ws.max(), 1e-6))
+    info = runner.info
+
+    while True:
+        states = [runner.state(w, s) for w, s in grid]
+        R = len(states)
+        pad = (-R) % n_dev
+        batch = stack_states(states + [states[-1]] * pad)
+        if n_dev > 1:
+            batch = _shard(batch, n_dev)
+        final, obs, y0 = jax.jit(jax.vmap(runner.one))(batch)
+        if not bool(np.any(np.asarray(final.nbrs.did_buffer_overflow)[:R])):
+            break
+        capacity_multiplier *= 1.5  # the list overflowed in some run: more room, redo
+        runner.grow(capacity_multiplier)
+    base = runner.base
+    obs = jax.tree_util.tree_map(lambda a: np.asarray(a)[:R], obs)
+    y0 = np.asarray(y0)[:R, None]
+    S, d_mean = info["section"], info["d_mean"]
+    x0 = float(np.asarray(base.walls.point)[info["driven"], 0])
+    dl = obs["x_drive"] - x0
+    upper_driven = info["driven"] == info["upper"]
+    tau = (-obs["T"] if upper_driven else obs["T"]) / S
+    steady = dl >= cfg["shear"]["window"] * d_mean
+    tau_steady = np.array([tau[k][steady[k]].mean() for k in range(R)])
+    wcol = np.array([w for w, _ in grid])
+    scol = np.array([s for _, s in grid])
+    loci, cs, tans, zl = [], [], [], []
+    for w in ws:
+        m = wcol == w
+        zl.append(float(obs["Z_L"][m][:, steady[m][0]].mean()))
+        if ss.size >= 2:
+            fit = analysis.mohr_coulomb_fit(scol[m], tau_steady[m])
+            loci.append(fit)
+            cs.append(fit.c)
+            tans.append(fit.tan_phi)
+        else:
+            loci.append(None)
+            cs.append(np.nan)
+            tans.append(np.nan)
+    return ShearSweep(w=wcol, sigma=scol, dl=dl, tau=tau, Z_L=obs["Z_L"], dh=obs["y_lid"] - y0,
+                      tau_steady=tau_steady, water_contents=ws, loci=loci, c=np.array(cs),
+                      tan_phi=np.array(tans), Z_L_mean=np.array(zl), n_devices=n_dev,
+                      capacity=neighbor.capacity(base.nbrs))

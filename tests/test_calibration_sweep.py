@@ -1,0 +1,153 @@
+"""calibration.sweep and calibration.transforms. Engine: JAX (vmap needs it).
+
+The batched sweep must equal a loop of the same single runs; the single runs of the scene
+(Simulation.run) agree with it over a short horizon only: a dense granular run is chaotic and
+the two compiled paths differ by round-off, which the contacts amplify (measured: 2e-8
+relative after the first 100 steps, 1e-3 after 400)."""
+
+import copy
+import os
+import subprocess
+import sys
+import textwrap
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import calibration
+from calibration import transforms
+from calibration.sweep import Runner, shear_sweep, stack_states
+from dem_jax import config, prepare
+from dem_jax.scenes import direct_shear as ds
+
+
+def small_cfg(**shear):
+    raw = {"scene": "direct_shear", "sample": {"n": 40},
+           "cell": {"diameter": 8e-3},
+           "shear": dict(dict(velocity=0.05, distance=0.02, window=0.0, frames=3,
+                              settle=2e-4), **shear),
+           "output": {"engine": "jax", "vtu": False, "plots": False, "progress": False}}
+    return config.validate(raw, ds.SCHEMA, "direct_shear")
+
+
+def lattice_texture(cfg):
+    """A texture without dynamics: grains of table 3.3 on a hexagonal lattice in the cell,
+    the lid on the top grain (enough for equivalence tests, cheap)."""
+    Rc = 0.5 * cfg["cell"]["diameter"]
+    d = prepare.TABLE_3_3.sample(cfg["sample"]["n"], 0)
+    x, R = prepare.lattice(prepare.Cylinder(radius=Rc), d, seed=1, packing="hexagonal",
+                           jitter=0.2)
+    x[:, 1] -= (x[:, 1] - R).min()
+    return dict(x=x, R=R, floor=0.0, lid=float((x[:, 1] + R).max()), radius=Rc, phi=0.5)
+
+
+@pytest.fixture(scope="module")
+def case():
+    cfg = small_cfg()
+    return cfg, lattice_texture(cfg)
+
+
+def test_transforms_round_trip_and_grad():
+    u = calibration.Unconstrained.of("K_n", "mu", "bridge_density")
+    vals = dict(K_n=1e3, mu=0.4, bridge_density=0.3)
+    z = u.to_unconstrained(vals)
+    back = u.to_params(z)
+    for k, v in vals.items():
+        assert float(back[k]) == pytest.approx(v, rel=1e-12)
+    # d θ / d u of each bijection, by JAX, against its closed form
+    g = jax.jacfwd(lambda q: jnp.stack(list(u.to_params(q).values())))(z)
+    assert float(g[0, 0]) == pytest.approx(1e3, rel=1e-12)               # exp
+    assert float(g[1, 1]) == pytest.approx(1 - np.exp(-0.4), rel=1e-12)  # softplus'
+    assert float(g[2, 2]) == pytest.approx(0.3 * 0.7, rel=1e-12)         # sigmoid'
+    assert float(jnp.abs(g - jnp.diag(jnp.diag(g))).max()) == 0.0
+
+
+@pytest.mark.parametrize("t, bad", [(transforms.Transform("log"), 0.0),
+                                    (transforms.Transform("logit", 0, 1), 1.0),
+                                    (transforms.Transform("softplus", 0.1), 0.05)])
+def test_transforms_refuse_out_of_range(t, bad):
+    with pytest.raises(ValueError, match=t.kind):
+        t.inverse(bad)
+
+
+def test_transform_errors():
+    with pytest.raises(ValueError, match="kind must be one of"):
+        transforms.Transform("exp")
+    with pytest.raises(ValueError, match="no default transform"):
+        calibration.Unconstrained.of("gamma")
+
+
+def test_sweep_equals_loop_of_single_runs(case):
+    cfg, tex = case
+    ws, ss = [0.0, 0.01], [200.0, 400.0]
+    sw = shear_sweep(cfg, ws, ss, texture=tex, devices=1)
+    r = Runner(cfg, tex, max(ws))
+    one = jax.jit(r.one)
+    for k, (w, s) in enumerate(zip(sw.w, sw.sigma)):
+        _, obs, y0 = one(r.state(w, s))
+        T = np.asarray(obs["T"])
+        np.testing.assert_allclose(-T / r.info["section"], sw.tau[k], rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(np.asarray(obs["Z_L"]), sw.Z_L[k], rtol=0, atol=0)
+    assert sw.Z_L_mean[0] == 0.0 and sw.Z_L_mean[1] > 1.0  # dry has no bridge, wet has
+    assert sw.c.shape == (2,) and np.all(np.isfinite(sw.c))
+
+
+def test_sweep_first_frame_matches_the_scene_run(case):
+    """The batched run follows the scene's schedule: its first frame (100 steps) equals the
+    Simulation.run of direct_shear.shear to round-off amplified by the contacts."""
+    cfg, tex = case
+    sw = shear_sweep(cfg, [0.01], [300.0], texture=tex, devices=1)
+    c = copy.deepcopy(cfg)
+    c["liquid"]["w"], c["shear"]["sigma"] = 0.01, 300.0
+    sim, info = ds.build(c, tex)
+    res = ds.shear(sim, info, c, progress=False)
+    np.testing.assert_allclose(res.dl, sw.dl[0], rtol=1e-12)
+    np.testing.assert_allclose(res.tau[0], sw.tau[0, 0], rtol=1e-6)
+    np.testing.assert_allclose(res.Z_L[0], sw.Z_L[0, 0])
+
+
+def test_sweep_bad_input(case):
+    cfg, tex = case
+    with pytest.raises(ValueError, match="water_contents must be in"):
+        shear_sweep(cfg, [0.5], [300.0], texture=tex)
+    with pytest.raises(ValueError, match="sigmas must be > 0"):
+        shear_sweep(cfg, [0.0], [-1.0], texture=tex)
+    with pytest.raises(ValueError, match="devices must be in"):
+        shear_sweep(cfg, [0.0], [300.0], texture=tex, devices=99)
+
+
+def test_stack_states_shapes(case):
+    cfg, tex = case
+    r = Runner(cfg, tex, 0.01)
+    b = stack_states([r.state(0.0, 300.0), r.state(0.01, 300.0)])
+    assert b.particles.x.shape == (2,) + r.base.particles.x.shape
+
+
+@pytest.mark.slow
+def test_sweep_shards_over_two_devices(tmp_path):
+    """The batch split over 2 (forced host) devices gives the 1-device result."""
+    code = textwrap.dedent(f"""
+        import os, sys
+        sys.path.insert(0, {os.path.dirname(__file__)!r})
+        import jax
+        jax.config.update("jax_enable_x64", True)
+        import numpy as np
+        from test_calibration_sweep import small_cfg, lattice_texture
+        from calibration import shear_sweep
+        assert len(jax.devices()) == 2, jax.devices()
+        cfg = small_cfg(frames=2)
+        tex = lattice_texture(cfg)
+        a = shear_sweep(cfg, [0.0, 0.01], [300.0], texture=tex, devices=2)
+        b = shear_sweep(cfg, [0.0, 0.01], [300.0], texture=tex, devices=1)
+        assert a.n_devices == 2
+        np.testing.assert_allclose(a.tau, b.tau, rtol=1e-9, atol=1e-9)
+        print("OK")
+    """)
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
+    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                       timeout=900)
+    assert r.returncode == 0 and "OK" in r.stdout, r.stderr[-3000:]
