@@ -1,7 +1,7 @@
 """The static description of a run: :class:`Model` (hashable; it changes the trace).
 
 A Model bundles the domain (:class:`~dem_jax.space.Space`), the interaction laws
-(:class:`~dem_jax.laws.model.InteractionModel`), the number of plane walls, whether grain
+(:class:`~dem_jax.laws.interaction.InteractionModel`), the number of plane walls, whether grain
 orientations are integrated, and the neighbour-list settings (thesis §2.3.7.1).
 Traced data (parameters, state) live in :class:`~dem_jax.params.Params` and
 :class:`~dem_jax.state.SimState`; ``jit(step, static_argnames="model")`` compiles once per
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from .laws.model import InteractionModel
+from .laws.interaction import InteractionModel
 from .liquid import Liquid
 from .space import Space
 
@@ -59,15 +59,14 @@ class Model:
             raise ValueError(f"n_regen must be >= 1 or None, got {self.n_regen}")
         if self.capacity_multiplier < 1:
             raise ValueError(f"capacity_multiplier must be >= 1, got {self.capacity_multiplier}")
-        managed = self.laws.cohesion == "capillary_liquid"
         if self.liquid is not None and not isinstance(self.liquid, Liquid):
             raise ValueError(f"liquid must be a dem_jax.Liquid or None, got {self.liquid!r}")
-        if managed != (self.liquid is not None):
+        if self.laws.needs_liquid != (self.liquid is not None):
             raise ValueError("the 'capillary_liquid' cohesion law and a liquid model go together: "
                              f"got cohesion={self.laws.cohesion!r}, liquid={self.liquid!r}")
         if self.n_walls < 0:
             raise ValueError(f"n_walls must be >= 0, got {self.n_walls}")
-        if self.laws.joint is not None and not self.orientation:
+        if self.laws.needs_orientation and not self.orientation:
             raise ValueError(f"the solid-joint law joint={self.laws.joint!r} follows the grains' "
                              "orientations (L points, relative rotation): it needs "
                              "orientation=True")

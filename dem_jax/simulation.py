@@ -74,33 +74,14 @@ def observer(fields: tuple):
 
 
 def interaction_range(laws, species, bridge_volume=None, R_max=None) -> float:
-    """Largest gap D_n [m] at which a law of ``laws`` can act (0 for contact laws): the
-    rupture or formation distance of the cohesion law (eq. 2.11 for capillary bridges;
-    ``bridge_volume`` [m³] is the largest bridge expected with a liquid model); for
-    normal='jkr_simplified' the largest JKR rupture distance (eq. 2.6, R_eff = R_max/2 [m],
-    largest w_adh, smallest K_jkr), so a stretched bond stays listed; with a solid joint
-    the traction stretch at rupture, max Fn_rupt / min Psi_n_trac (eqs. 2.12–2.13)."""
-    mx = lambda k: float(np.max(np.asarray(species.get(k, 0.0), float)))
-    r_n = 0.0
-    if laws.normal == "jkr_simplified":
-        if R_max is None:
-            raise ValueError("interaction_range needs R_max (m) for normal='jkr_simplified'")
-        K_min = float(np.min(np.asarray(species.get("K_jkr", np.inf), float)))
-        if K_min > 0:  # (bad values are reported by make_params)
-            r_n = float((0.5 * R_max * (6 * np.pi * mx("w_adh")) ** 2 / (4 * K_min**2)) ** (1 / 3))
-    if laws.joint is not None:  # a solid joint stretched from D_0 = 0 breaks at Fn_rupt/Psi_n_trac
-        P_min = float(np.min(np.asarray(species.get("Psi_n_trac", np.inf), float)))
-        if P_min > 0:  # (bad values are reported by make_params)
-            r_n = max(r_n, mx("Fn_rupt") / P_min)
-    if laws.cohesion is None:
-        return r_n
-    if laws.cohesion == "capillary":
-        V = mx("V_b")
-        return max(r_n, mx("D_form"), (1.0 + 0.5 * mx("theta")) * V ** (1.0 / 3.0))
-    if laws.cohesion == "capillary_liquid":
-        V = float(bridge_volume or 0.0)
-        return max(r_n, mx("D_form"), (1.0 + 0.5 * mx("theta")) * V ** (1.0 / 3.0))
-    return max(r_n, mx("D_form"), mx("D_rupt"))
+    """Largest gap D_n [m] at which a law of ``laws`` can act between grains (0 for contact
+    laws): the largest ``Law.range`` of its laws (laws/registry.py), e.g. the rupture or
+    formation distance of a cohesion law (eq. 2.11 for capillary bridges; ``bridge_volume``
+    [m³] is the largest bridge expected with a liquid model); for normal='jkr_simplified'
+    the largest JKR rupture distance (eq. 2.6, R_eff = R_max/2 [m]), so a stretched bond
+    stays listed; with a solid joint the traction stretch at rupture (eqs. 2.12–2.13)."""
+    return max([0.0] + [law.range(species, bridge_volume, R_max) for law in laws.laws()
+                        if law.range is not None])
 
 
 ENGINES = ("auto", "jax", "native")

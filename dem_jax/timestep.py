@@ -40,67 +40,34 @@ def smallest_effective_mass(mass, with_walls=True):
     return float(m[0] * m[1] / (m[0] + m[1]))
 
 
+def system_effective_mass(params, particles) -> float:
+    """m_eff,min [kg] of the two lightest grains, masses scaled by the mass factor κ."""
+    return smallest_effective_mass(float(params.mass_factor) * np.asarray(particles.mass))
+
+
+def stiffness_rule(name):
+    """The time-step rule of a law whose stiffness [N/m] is the parameter ``name``:
+    Δt_c = π√(m_eff,min/K_max) (eq. 2.54), K_max the largest grain or wall value."""
+
+    def rule(params, particles, v_max=1.0):
+        K = float(np.max(np.asarray(params.species[name])))
+        if params.walls and name in params.walls:
+            K = max(K, float(np.max(np.asarray(params.walls[name]))))
+        return float(contact_duration(system_effective_mass(params, particles), K))
+
+    rule.__qualname__ = f"stiffness_rule({name!r})"
+    return rule
+
+
 def critical_time_step(laws, params, particles, v_max=1.0):
-    """Δt_c of the system: π√(m_eff,min/K_max) for linear/plastic laws; for Hertz the
-    impact duration at ``v_max`` [m/s] (the largest expected normal velocity); for the
-    simplified JKR law the smaller of its Hertz-like impact duration and the period
-    estimate about its force-free overlap (see the code comment); with solid joints, at
-    most their half-periods (:func:`_joint_duration`)."""
-    kappa = float(params.mass_factor)
-    m = kappa * np.asarray(particles.mass)
-    m_eff = smallest_effective_mass(m)
-    sp = params.species
-    if laws.normal == "hertz":
-        from .laws.contact import hertz_modulus
-        E, nu = np.asarray(sp["E"]), np.asarray(sp["nu"])
-        E, nu = (np.diag(E), np.diag(nu)) if E.ndim == 2 else (E, nu)
-        E_star = float(np.max(hertz_modulus(E, nu, E, nu)))
-        if params.walls:
-            Ew, nuw = np.asarray(params.walls["E"]), np.asarray(params.walls["nu"])
-            E_star = max(E_star, float(np.max(hertz_modulus(E.max(), nu.min(), Ew, nuw))))
-        R_min = float(np.min(np.asarray(particles.radius)))
-        return min(float(hertz_contact_duration(m_eff, R_min / 2.0, E_star, v_max)),
-                   _joint_duration(laws, params, particles))
-    if laws.normal == "jkr_simplified":
-        # eq. 2.6 = Hertz-like repulsion K_jkr √R δ^{3/2} (E* ≡ 3/4 K_jkr) minus adhesion:
-        # the smaller of the Hertz impact duration at v_max and π√(m_eff/K_eq), K_eq the
-        # tangent stiffness at the force-free overlap δ_0 = (6πw/K)^{2/3} R^{1/3}, i.e.
-        # K_eq = 3/4 K^{2/3} (6πw)^{1/3} R^{2/3}, at the largest pair R_eff = R_max/2.
-        K_max = float(np.max(np.asarray(sp["K_jkr"])))
-        if params.walls:  # walls are not adhesive: Hertz-like only
-            K_max = max(K_max, float(np.max(np.asarray(params.walls["K_jkr"]))))
-        R = np.asarray(particles.radius)
-        dt_c = float(hertz_contact_duration(m_eff, float(R.min()) / 2.0, 0.75 * K_max, v_max))
-        w_max = float(np.max(np.asarray(sp["w_adh"])))
-        if w_max > 0:
-            K_eq = 0.75 * (K_max * R.max() / 2) ** (2 / 3) * (6 * np.pi * w_max) ** (1 / 3)
-            dt_c = min(dt_c, float(contact_duration(m_eff, K_eq)))
-        return min(dt_c, _joint_duration(laws, params, particles))
-    K = float(np.max(np.asarray(sp["K_unload" if laws.normal == "plastic" else "K_n"])))
-    if params.walls:
-        K = max(K, float(np.max(np.asarray(params.walls["K_n"]))))
-    return min(float(contact_duration(m_eff, K)), _joint_duration(laws, params, particles))
-
-
-def _joint_duration(laws, params, particles):
-    """Half-periods of a solid joint (eq. 2.12): π√(m_eff,min/Ψ_max) for its normal and
-    shear springs, π√(I_eff,min/Ψ_rot,max) for bending and twisting, π√((I/R²)_eff,min/Ψ_t)
-    for the shear spring turning the grains (inf without joints)."""
-    if laws.joint is None:
-        return np.inf
-    kappa = float(params.mass_factor)
-    sp = params.species
-    mx = lambda k: float(np.max(np.asarray(sp[k])))
-    K = max(mx("Psi_n_comp"), mx("Psi_n_trac"), mx("Psi_t"))
-    out = float(contact_duration(smallest_effective_mass(kappa * np.asarray(particles.mass)), K))
-    I = kappa * np.asarray(particles.inertia)
-    K_rot = max(mx("Psi_bend"), mx("Psi_twist"))
-    if K_rot > 0:
-        out = min(out, float(np.pi * np.sqrt(smallest_effective_mass(I) / K_rot)))
-    if mx("Psi_t") > 0:  # the shear spring acting at the lever R on the grains' rotation
-        I_R2 = smallest_effective_mass(I / np.asarray(particles.radius) ** 2)
-        out = min(out, float(np.pi * np.sqrt(I_R2 / mx("Psi_t"))))
-    return out
+    """Δt_c of the system: the smallest of the bounds of the model's laws (each law's
+    ``Law.dt`` rule, laws/registry.py): π√(m_eff,min/K_max) for linear/plastic laws
+    (:func:`stiffness_rule`); for Hertz the impact duration at ``v_max`` [m/s] (the
+    largest expected normal velocity); for the simplified JKR law the smaller of its
+    Hertz-like impact duration and the period about its force-free overlap; with solid
+    joints, at most their half-periods (:func:`dem_jax.laws.joint.delenne_time_step`)."""
+    rules = [law.dt for law in laws.laws() if law.dt is not None]
+    return min(rule(params, particles, v_max) for rule in rules)
 
 
 def check_time_step(dt, dt_c, fraction=0.1):

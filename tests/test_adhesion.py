@@ -12,6 +12,7 @@ import pytest
 import dem_jax as dj
 from _gradcheck import assert_grad_matches_fd
 from dem_jax.laws import cohesion as coh
+from dem_jax.laws import contact
 from dem_jax.laws.geometry import pair_geometry
 from dem_jax.simulation import interaction_range
 
@@ -75,7 +76,7 @@ def test_jkr_simplified_pull_off_and_split():
     # split: F_rep = K√R δ^{3/2}, F_adh ≤ 0, K_tan = max(dF/dδ, 0)
     D = -0.5 * Dr
     g = geometry(D, R_i, R_j)
-    F_rep, K_tan, s, F_adh = coh.jkr_simplified_normal(g, p, {"bonded": jnp.float64(0.0)})
+    F_rep, K_tan, s, F_adh = contact.jkr_simplified_normal(g, p, {"bonded": jnp.float64(0.0)})
     assert float(s["bonded"]) == 1.0  # formed at contact
     assert float(F_rep) == pytest.approx(K_JKR * np.sqrt(R) * (Dr - D) ** 1.5, rel=1e-12)
     assert float(F_adh) < 0
@@ -83,7 +84,7 @@ def test_jkr_simplified_pull_off_and_split():
                                                  {"bonded": 1.0})[0])(jnp.float64(Dr - D))
     assert float(K_tan) == pytest.approx(max(float(dFdd), 0.0), rel=1e-10)
     # near rupture dF/dδ < 0 (→ −∞): the damping stiffness is 0 there, finite everywhere
-    _, K_tan, _, _ = coh.jkr_simplified_normal(geometry(Dr * (1 - 1e-6), R_i, R_j), p,
+    _, K_tan, _, _ = contact.jkr_simplified_normal(geometry(Dr * (1 - 1e-6), R_i, R_j), p,
                                                {"bonded": jnp.float64(1.0)})
     assert float(K_tan) == 0.0
     # with w_adh = 0 it is Hertz with K_jkr = 4/3 E*, gradients finite

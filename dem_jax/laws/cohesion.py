@@ -31,6 +31,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from .registry import Law, register, species_max
+
 # --- Soulié et al. (2006) capillary force, eqs. 2.9–2.11 --------------------------------
 
 _A0, _A1 = -1.1, -0.53                       # A = −1.1 V*^−0.53
@@ -155,6 +157,35 @@ def capillary_state(dim):
     return {"bonded": (), "V": ()}
 
 
+def capillary_constant_volume(g, p, s):
+    """Soulié capillary bridge (eqs. 2.9–2.11) whose volume is V_b when it forms.
+
+    Without a liquid-distribution model every bridge carries the volume V_b [m³] given
+    as a parameter; a broken bridge releases its volume (V = 0) and a re-formed one takes
+    V_b again. Parameters: theta [rad], gamma [N/m], D_form [m], V_b [m³].
+    Pair state: ``bonded``, ``V`` [m³].
+    """
+    V = jnp.where(s["V"] > 0, s["V"], p["V_b"])
+    F, s = capillary(g, p, dict(s, V=V))
+    return F, dict(s, V=jnp.where(s["bonded"] > 0, V, 0.0))
+
+
+def capillary_liquid(g, p, s):
+    """Soulié capillary bridge (eqs. 2.9–2.11) whose volume is managed by a liquid model
+    (:mod:`dem_jax.liquid`: RAY, RES+, RES0, GRAV1, GRAVn). The force is scaled by the
+    bridge ``weight`` (1 for a real bridge; a smooth value in (0, 1) only for the relaxed,
+    differentiable bridge-density selection of :func:`dem_jax.liquid.distribute`).
+    Parameters: theta [rad], gamma [N/m], D_form [m].
+    Pair state: ``bonded``, ``V`` [m³], ``weight``.
+    """
+    F, s = capillary(g, p, s)
+    return F * s["weight"], s
+
+
+def capillary_liquid_state(dim):
+    return {"bonded": (), "V": (), "weight": ()}
+
+
 # --- contact adhesion (§2.2.2.1) -------------------------------------------------------
 
 
@@ -227,19 +258,6 @@ def jkr_simplified(g, p, s):
     return F_rep + F_adh, s
 
 
-def jkr_simplified_normal(g, p, s):
-    """Normal-slot form of :func:`jkr_simplified` (model law ``'jkr_simplified'``).
-
-    Returns (F_rep, K_tan, s_new, F_adh) of :func:`jkr_simplified_parts`: the model damps
-    and clips F_rep like an elastic force (damping acts for D_n < 0 with K_eff = K_tan) and
-    adds F_adh as a cohesive term, so F_n = F_rep + F_dis + F_adh equals eq. 2.6 without
-    damping and the slip threshold is μ F_rep (eq. 2.16). Parameters: K_jkr [N/m²],
-    w_adh [J/m²]. Pair state: ``bonded``.
-    """
-    F_rep, F_adh, K_tan, s = jkr_simplified_parts(g, p, s)
-    return F_rep, K_tan, s, F_adh
-
-
 def dmt(g, p, s):
     """Hertz + DMT pull-off: F_coh = −2π R_eff w_adh while D_n ≤ 0, else 0 (eq. 2.5, f = 2).
 
@@ -263,3 +281,48 @@ def jkr(g, p, s):
 
 def jkr_simplified_state(dim):
     return {"bonded": ()}
+
+
+# --- interaction ranges and registry rows (laws/registry.py) ----------------------------
+
+
+def status_range(species, bridge_volume=None, R_max=None):
+    """Largest formation or rupture distance, max(D_form, D_rupt) [m] (eq. 2.4)."""
+    return max(species_max(species, "D_form"), species_max(species, "D_rupt"))
+
+
+def _bridge_range(species, V):
+    return max(species_max(species, "D_form"),
+               (1.0 + 0.5 * species_max(species, "theta")) * V ** (1.0 / 3.0))
+
+
+def capillary_range(species, bridge_volume=None, R_max=None):
+    """max(D_form, D_rupt(V_b)) [m], D_rupt = (1 + θ/2) V^{1/3} (eq. 2.11), largest θ, V_b."""
+    return _bridge_range(species, species_max(species, "V_b"))
+
+
+def capillary_liquid_range(species, bridge_volume=None, R_max=None):
+    """max(D_form, D_rupt(V)) [m] (eq. 2.11), V = ``bridge_volume`` [m³], the largest bridge
+    a liquid model may form."""
+    return _bridge_range(species, float(bridge_volume or 0.0))
+
+
+_STATUS_COLS = ("f0", "D_form", "D_rupt", None)
+register("cohesion", "uniform", Law(
+    uniform, ("f0", "D_form", "D_rupt"), uniform_state, "constant −f0 with hysteresis (eq. 2.4)",
+    range=status_range, native=1, native_cols=_STATUS_COLS, walls=False))
+register("cohesion", "affine", Law(
+    affine, ("f0", "D_form", "D_rupt"), affine_state, "affine capillary (eq. 2.7)",
+    range=status_range, native=2, native_cols=_STATUS_COLS, walls=False))
+register("cohesion", "capillary", Law(
+    capillary_constant_volume, ("theta", "gamma", "D_form", "V_b"), capillary_state,
+    "Soulié (eqs. 2.9–2.11)", range=capillary_range, native=3,
+    native_cols=("theta", "gamma", "D_form", "V_b"), walls=False))
+register("cohesion", "capillary_liquid", Law(
+    capillary_liquid, ("theta", "gamma", "D_form"), capillary_liquid_state,
+    "Soulié with volumes from a liquid model (§3.1)", range=capillary_liquid_range,
+    walls=False, liquid=True))
+register("cohesion", "dmt", Law(
+    dmt, ("w_adh",), doc="Hertz + DMT pull-off −2πRw (eq. 2.5)", walls=False, pull_off=True))
+register("cohesion", "jkr", Law(
+    jkr, ("w_adh",), doc="Hertz + JKR pull-off −1.5πRw (eq. 2.5)", walls=False, pull_off=True))

@@ -15,6 +15,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from .geometry import safe_norm, unit, vdot
+from .registry import Law, register
 
 
 def coulomb(g, p, s, F_rep, dt):
@@ -94,3 +95,17 @@ def rolling(g, p, s, F_rep):
         w = w - vdot(w, g["n"])[..., None] * g["n"]
     M = _capped(-p["K_roll"] * w, p["mu_roll"] * F_rep)
     return M * g["R_i"], -M * g["R_j"], s
+
+
+# --- registry rows (laws/registry.py) --------------------------------------------------
+
+register("tangential", "coulomb", Law(
+    coulomb, ("mu", "K_t"), doc="regularized Coulomb (eq. 2.16)", native=1,
+    native_cols=("mu", "K_t"), torque=True))
+register("tangential", "spring_slider", Law(
+    spring_slider, ("mu", "K_t"), spring_slider_state, "Coulomb with history", native=2,
+    native_cols=("mu", "K_t"), torque=True))
+register("tangential", "norton_hoff", Law(
+    norton_hoff, ("mu", "p_nh"), doc="eq. 2.17", torque=True))
+register("rolling", "rolling", Law(
+    rolling, ("mu_roll", "K_roll"), doc="eq. 2.18", torque=True))

@@ -66,8 +66,11 @@ quaternion. The geometry ``g`` must carry the grains' quaternions ``q_i``, ``q_j
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 
+from ..timestep import contact_duration, smallest_effective_mass, system_effective_mass
 from .geometry import cross_rf, vdot
+from .registry import Law, register, species_max, species_min
 
 _ID = (1.0, 0.0, 0.0, 0.0)
 
@@ -190,3 +193,39 @@ def delenne(g, p, s, dt):
         s_new[k] = jnp.where(intact.reshape(intact.shape + (1,) * (s[k].ndim - intact.ndim)),
                              s[k], 0.0)
     return out, s_new, intact
+
+
+def delenne_time_step(params, particles, v_max=1.0):
+    """Half-periods of a solid joint (eq. 2.12) [s]: π√(m_eff,min/Ψ_max) for its normal
+    and shear springs, π√(I_eff,min/Ψ_rot,max) for bending and twisting, π√((I/R²)_eff,min
+    /Ψ_t) for the shear spring turning the grains."""
+    kappa = float(params.mass_factor)
+    mx = lambda k: species_max(params.species, k)
+    K = max(mx("Psi_n_comp"), mx("Psi_n_trac"), mx("Psi_t"))
+    out = float(contact_duration(system_effective_mass(params, particles), K))
+    I = kappa * np.asarray(particles.inertia)
+    K_rot = max(mx("Psi_bend"), mx("Psi_twist"))
+    if K_rot > 0:
+        out = min(out, float(np.pi * np.sqrt(smallest_effective_mass(I) / K_rot)))
+    if mx("Psi_t") > 0:  # the shear spring acting at the lever R on the grains' rotation
+        I_R2 = smallest_effective_mass(I / np.asarray(particles.radius) ** 2)
+        out = min(out, float(np.pi * np.sqrt(I_R2 / mx("Psi_t"))))
+    return out
+
+
+def delenne_range(species, bridge_volume=None, R_max=None):
+    """Traction stretch at rupture of a joint created at D_0 = 0, max Fn_rupt / min
+    Psi_n_trac [m] (eqs. 2.12–2.13)."""
+    P_min = species_min(species, "Psi_n_trac")
+    if not P_min > 0:  # (bad values are reported by make_params)
+        return 0.0
+    return species_max(species, "Fn_rupt") / P_min
+
+
+# --- registry row (laws/registry.py) ---------------------------------------------------
+
+register("joint", "delenne", Law(
+    delenne, ("Psi_n_comp", "Psi_n_trac", "Psi_t", "Psi_bend", "Psi_twist", "Fn_rupt",
+              "Ft_rupt", "Mb_rupt", "Mtw_rupt"), delenne_state,
+    "elastic-brittle solid joint (eqs. 2.12–2.13)", range=delenne_range,
+    dt=delenne_time_step, walls=False, torque=True, orientation=True))

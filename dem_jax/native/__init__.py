@@ -46,6 +46,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..laws import COHESION_LAWS, NORMAL_LAWS, TANGENTIAL_LAWS
+
 _SRC = os.path.join(os.path.dirname(__file__), "engine.cc")
 _TARGET = "dem_jax_native_steps"
 _FLAGS = ["-O3", "-march=native", "-ffp-contract=off", "-fno-math-errno", "-fopenmp", "-fPIC", "-shared",
@@ -142,15 +144,9 @@ def unsupported(model, state) -> str | None:
         why.append(f"the default JAX backend is {jax.default_backend()!r} (the kernel is CPU-only)")
     if model.dim != 3:
         why.append("2D scenes")
-    if laws.normal not in ("linear", "hertz"):
-        why.append(f"normal={laws.normal!r}")
-    if laws.tangential not in (None, "coulomb", "spring_slider"):
-        why.append(f"tangential={laws.tangential!r}")
-    for slot in ("rolling", "joint"):
-        if getattr(laws, slot) is not None:
+    for slot, law in laws.slots().items():  # the registry rows say what the kernel covers
+        if law.native is None:
             why.append(f"{slot}={getattr(laws, slot)!r}")
-    if laws.cohesion not in _COHESION:
-        why.append(f"cohesion={laws.cohesion!r}")
     if model.liquid is not None:
         why.append("a liquid model")
     if model.orientation:
@@ -168,11 +164,18 @@ def unsupported(model, state) -> str | None:
     return ", ".join(why) if why else None
 
 
-_COLS = ("K_n", "alpha_n", "mu", "K_t")
-# cohesion law -> (kernel code, its parameter columns); None: a zero column
-_COHESION = {None: (0, ()), "uniform": (1, ("f0", "D_form", "D_rupt", None)),
-             "affine": (2, ("f0", "D_form", "D_rupt", None)),
-             "capillary": (3, ("theta", "gamma", "D_form", "V_b"))}
+def _COLS(laws):
+    """The kernel's pair-table columns [K_n | E*, α_n, μ, K_t] for ``laws``: the normal
+    row's ``native_cols``, α_n, the tangential row's (None: a zero column)."""
+    t = laws.tangential
+    return (NORMAL_LAWS[laws.normal].native_cols + ("alpha_n",)
+            + (TANGENTIAL_LAWS[t].native_cols if t else (None, None)))
+
+
+# cohesion law -> (kernel code, its parameter columns), from the registry rows; None: a zero
+# column
+_COHESION = {None: (0, ()), **{name: (law.native, law.native_cols)
+                               for name, law in COHESION_LAWS.items() if law.native is not None}}
 
 
 def _table(p, cols, shape, dtype):
@@ -192,7 +195,7 @@ def _tables(model, params, dtype):
     S = int(next(iter(params.species.values())).shape[0])
     si, sj = np.meshgrid(np.arange(S), np.arange(S), indexing="ij")
     p = pair_params(laws.required_params(), params.species, jnp.asarray(si), jnp.asarray(sj))
-    cols = ["E_star" if (c == "K_n" and laws.normal == "hertz") else c for c in _COLS]
+    cols = _COLS(laws)
     pp = _table(p, cols, (S, S), dtype)
     cq = _table(p, _COHESION[laws.cohesion][1] or (None,) * 4, (S, S), dtype)
     W = model.n_walls
