@@ -334,3 +334,19 @@ def test_float32_run_of_a_registered_law():
     sim.run(3, progress=False)
     assert sim.state.particles.x.dtype == jnp.float32
     assert float(sim.state.particles.v[0, 0]) > 0  # pulled towards the other grain
+
+
+def test_model_flags_read_the_rows():
+    """Default dt fraction, liquid and orientation needs: the rows' flags, equal to the
+    hand-written rules they replace."""
+    for laws in _all_models():
+        assert laws.dt_fraction == (0.02 if laws.normal in ("hertz", "jkr_simplified") else 0.05)
+        assert laws.needs_liquid == (laws.cohesion == "capillary_liquid")
+        assert laws.needs_orientation == (laws.joint is not None)
+        assert laws.has_torque == (laws.tangential is not None or laws.rolling is not None
+                                   or laws.joint is not None)
+    with pytest.raises(ValueError, match="orientation=True"):
+        dj.Model(dj.free((0, 0, 0), (1, 1, 1)), dj.InteractionModel(joint="delenne"), cutoff=1.0)
+    with pytest.raises(ValueError, match="liquid model go together"):
+        dj.Model(dj.free((0, 0, 0), (1, 1, 1)), dj.InteractionModel(cohesion="capillary_liquid"),
+                 cutoff=1.0)

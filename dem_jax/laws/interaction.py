@@ -119,7 +119,8 @@ class InteractionModel:
     def evaluate(self, g, p, s, dt, cohesive=True):
         """Forces and moments of one pair, in the fixed order. Returns (out, s_new).
 
-        ``cohesive=False`` (grain–wall pairs) skips the cohesion slot.
+        ``cohesive=False`` (grain–wall pairs) skips the grain–grain-only laws (``Law.walls``
+        False: cohesion, joints) and zeroes the normal law's ``wall_zero`` parameters.
         out: F_n [N] (total normal, > 0 repulsive), F_t [N] (on i), force (on i, global
         frame), and if some law makes moments, torque_i, torque_j [N·m].
         """
