@@ -21,8 +21,8 @@ from jax.test_util import check_grads
 import dem_jax as dj
 from dem_jax.laws import contact, damping, friction
 from dem_jax.laws.geometry import pair_geometry
-from dem_jax.laws.model import (NORMAL_LAWS, ROLLING_LAWS, TANGENTIAL_LAWS, Damping,
-                                InteractionModel)
+from dem_jax.laws import (NORMAL_LAWS, ROLLING_LAWS, TANGENTIAL_LAWS, Damping,
+                          InteractionModel)
 from dem_jax.params import make_params, pair_params, wall_params
 
 # Dimensionless O(1) values, so that the finite differences of check_grads (eps = 1e-4)

@@ -19,8 +19,7 @@ from dem_jax.laws.registry import (COHESION_LAWS, NORMAL_LAWS, SLOTS, TANGENTIAL
                                    register)
 from dem_jax.params import PARAMETERS, make_params, pair_params
 from dem_jax.simulation import interaction_range
-from dem_jax.timestep import (contact_duration, critical_time_step, hertz_contact_duration,
-                              stiffness_rule)
+from dem_jax.timestep import critical_time_step, hertz_contact_duration
 
 ROWS = [(slot, name, law) for slot, table in SLOTS.items() for name, law in table.items()]
 IDS = [f"{slot}-{name}" for slot, name, _ in ROWS]

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 from . import cohesion, contact, damping, friction, joint  # noqa: F401 (their rows)
 from .geometry import cross_rf
 from .registry import (COHESION_LAWS, JOINT_LAWS, NORMAL_LAWS, ROLLING_LAWS, SLOTS,
-                       TANGENTIAL_LAWS, Law)
+                       TANGENTIAL_LAWS)
 
 
 @dataclasses.dataclass(frozen=True)
