@@ -83,13 +83,15 @@ def plastic_state(dim):
 
 
 def jkr_simplified_normal(g, p, s):
-    """Normal-slot form of :func:`dem_jax.laws.cohesion.jkr_simplified` (model law ``'jkr_simplified'``).
+    """Normal-slot form of :func:`~dem_jax.laws.cohesion.jkr_simplified` (model law
+    ``'jkr_simplified'``).
 
-    Returns (F_rep, K_tan, s_new, F_adh) of :func:`~dem_jax.laws.cohesion.jkr_simplified_parts`: the model damps
-    and clips F_rep like an elastic force (damping acts for D_n < 0 with K_eff = K_tan) and
-    adds F_adh as a cohesive term, so F_n = F_rep + F_dis + F_adh equals eq. 2.6 without
-    damping and the slip threshold is μ F_rep (eq. 2.16). Parameters: K_jkr [N/m²],
-    w_adh [J/m²]. Pair state: ``bonded``.
+    Returns (F_rep, K_tan, s_new, F_adh) of
+    :func:`~dem_jax.laws.cohesion.jkr_simplified_parts`: the model damps and clips F_rep
+    like an elastic force (damping acts for D_n < 0 with K_eff = K_tan) and adds F_adh as a
+    cohesive term, so F_n = F_rep + F_dis + F_adh equals eq. 2.6 without damping and the
+    slip threshold is μ F_rep (eq. 2.16). Parameters: K_jkr [N/m²], w_adh [J/m²].
+    Pair state: ``bonded``.
     """
     F_rep, F_adh, K_tan, s = jkr_simplified_parts(g, p, s)
     return F_rep, K_tan, s, F_adh

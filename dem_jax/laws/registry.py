@@ -23,10 +23,11 @@ class Law:
     """Everything the code asks about one law.
 
     Attributes:
-      fn: the pure per-pair function, with its slot's signature: normal ``(g, p, s) -> (F_el, K_eff, s)`` (+ ``F_adh`` if ``adhesive``), cohesion
+      fn: the pure per-pair function, with its slot's signature: normal
+        ``(g, p, s) -> (F_el, K_eff, s)`` (+ ``F_adh`` if ``adhesive``), cohesion
         ``(g, p, s) -> (F_coh, s)``, tangential ``(g, p, s, F_rep, dt) -> (F_t, s)``,
-        rolling ``(g, p, s, F_rep) -> (M_i, M_j, s)``, joint ``(g, p, s, dt) ->
-        (out, s, intact)``).
+        rolling ``(g, p, s, F_rep) -> (M_i, M_j, s)``, joint
+        ``(g, p, s, dt) -> (out, s, intact)``.
       params: names of the per-species (or per-wall) parameters it reads, all in PARAMETERS.
       state: ``dim -> {name: shape}``, the per-pair state it carries (None: stateless).
       doc: one line with the thesis equation.
