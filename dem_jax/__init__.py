@@ -9,35 +9,51 @@ Quick start::
         species=dict(K_n=1e4, alpha_n=0.2, mu=0.5, K_t=2857.0),
         walls=dj.box_walls(lo, hi))
     traj = sim.run(10_000, every=1000)
+
+The public names below are imported on first access (PEP 562), so that ``import dem_jax``
+and the ``dem-jax`` command's ``--help`` do not pay for JAX; every submodule
+(``dj.drivers``, ``dj.io``, ...) is reachable as an attribute.
 """
 
-from . import analysis, io, joints, laws, liquid, timestep
-from .joints import create_joints
-from .integrate import init_state, refresh_accelerations, rollout, rollout_jit, step, step_jit
-from .laws import (Damping, InteractionModel, alpha_from_restitution,
-                   restitution_from_alpha)
-from .liquid import Liquid
-from .model import Model
-from .params import PARAMETERS, Params, make_params
-from .simulation import FIELDS, IntegrityError, Simulation, observer
-from .space import Space, free, mono_periodic, periodic
-from .state import (Clumps, Particles, PlaneWalls, SimState, Walls, box_walls, make_clumps,
-                    make_particles, no_walls, plane_walls)
-from .timestep import check_time_step, contact_duration, critical_time_step, hertz_contact_duration
-from . import walls
-from .walls import cylinder_wall, polyline, segments, shear_box_half
-from . import prepare
+import importlib
+import importlib.util
 
 __version__ = "0.1.0"
 
-__all__ = [
-    "analysis", "io", "laws", "liquid", "Liquid", "timestep", "init_state", "refresh_accelerations", "rollout", "rollout_jit",
-    "step", "step_jit", "Damping", "InteractionModel", "alpha_from_restitution",
-    "restitution_from_alpha", "Model", "PARAMETERS", "Params", "make_params", "FIELDS",
-    "Simulation", "IntegrityError", "observer", "Space", "free", "mono_periodic", "periodic", "Particles",
-    "PlaneWalls", "SimState", "box_walls", "make_particles", "no_walls", "plane_walls",
-    "check_time_step", "contact_duration", "critical_time_step", "hertz_contact_duration",
-    "joints", "create_joints",
-    "walls", "cylinder_wall", "shear_box_half", "segments", "polyline",
-    "prepare",
-]
+# public name -> submodule that defines it
+_EXPORTS = {
+    "create_joints": "joints",
+    **dict.fromkeys(("init_state", "refresh_accelerations", "rollout", "rollout_jit", "step",
+                     "step_jit"), "integrate"),
+    **dict.fromkeys(("Damping", "InteractionModel", "alpha_from_restitution",
+                     "restitution_from_alpha"), "laws"),
+    "Liquid": "liquid",
+    "Model": "model",
+    **dict.fromkeys(("PARAMETERS", "Params", "make_params"), "params"),
+    **dict.fromkeys(("FIELDS", "IntegrityError", "Simulation", "observer"), "simulation"),
+    **dict.fromkeys(("Space", "free", "mono_periodic", "periodic"), "space"),
+    **dict.fromkeys(("Clumps", "Particles", "PlaneWalls", "SimState", "Walls", "box_walls",
+                     "make_clumps", "make_particles", "no_walls", "plane_walls"), "state"),
+    **dict.fromkeys(("check_time_step", "contact_duration", "critical_time_step",
+                     "hertz_contact_duration"), "timestep"),
+    **dict.fromkeys(("cylinder_wall", "polyline", "segments", "shear_box_half"), "walls"),
+}
+
+_SUBMODULES = ("analysis", "io", "joints", "laws", "liquid", "timestep", "walls", "prepare")
+
+__all__ = [*_SUBMODULES, *_EXPORTS]
+
+
+def __getattr__(name):
+    mod = _EXPORTS.get(name)
+    if mod is not None:
+        value = getattr(importlib.import_module(f"{__name__}.{mod}"), name)
+        globals()[name] = value
+        return value
+    if not name.startswith("_") and importlib.util.find_spec(f"{__name__}.{name}") is not None:
+        return importlib.import_module(f"{__name__}.{name}")  # also binds the attribute
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

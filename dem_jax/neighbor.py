@@ -12,11 +12,45 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import importlib
+import importlib.util
+import sys
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax_md import partition
+
+
+def _import_partition():
+    """``jax_md.partition`` without running jax-md's package ``__init__``, which imports every
+    jax-md module (``rigid_body``, ``energy`` and its neural networks: about 11 s) although we
+    use only the neighbour lists (``partition`` needs ``space``, ``util``, ``dataclasses``).
+
+    If jax_md is not imported yet it is registered unexecuted, with a module ``__getattr__``
+    that imports a submodule on first access, so ``import jax_md; jax_md.energy`` and
+    ``from jax_md import energy`` still work in the same process (the package ``__init__``
+    only imports its submodules)."""
+    if "jax_md" not in sys.modules:
+        spec = importlib.util.find_spec("jax_md")
+        if spec is not None and spec.submodule_search_locations is not None:
+            pkg = importlib.util.module_from_spec(spec)
+
+            def __getattr__(name):
+                if name.startswith("__"):
+                    raise AttributeError(name)
+                try:
+                    return importlib.import_module(f"jax_md.{name}")
+                except ModuleNotFoundError as e:
+                    if e.name != f"jax_md.{name}":
+                        raise
+                    raise AttributeError(f"module 'jax_md' has no attribute {name!r}") from None
+
+            pkg.__getattr__ = __getattr__
+            sys.modules["jax_md"] = pkg
+    return importlib.import_module("jax_md.partition")
+
+
+partition = _import_partition()
 
 from . import history
 from .laws.geometry import vdot

@@ -1,13 +1,11 @@
 """Capillary force–distance curves of the Soulié law (thesis fig. 2.12; Appendix B fig. 7).
 
-``python -m dem_jax.scenes.capillary OUT.png`` plots F_coh(D_n) for a few bridge volumes
+``dem-jax capillary OUT.png`` (or ``python -m dem_jax.scenes.capillary OUT.png``) plots F_coh(D_n) for a few bridge volumes
 between two 1 mm grains (water, θ = 0), each curve ending at its Lian rupture distance
 (eq. 2.11).
 """
 
 from __future__ import annotations
-
-import sys
 
 import jax
 import numpy as np
@@ -44,6 +42,21 @@ def plot(path, **kw):
     return path
 
 
-if __name__ == "__main__":
+def run_cli(a):
+    """``dem-jax capillary [OUT.png]``: the curves in float64."""
+    import os
     jax.config.update("jax_enable_x64", True)
-    plot(sys.argv[1] if len(sys.argv) > 1 else "capillary_curves.png")
+    if os.path.dirname(a.out):
+        os.makedirs(os.path.dirname(a.out), exist_ok=True)
+    print(f"figure: {plot(a.out)}")
+    return 0
+
+
+def main(argv=None):
+    """``python -m dem_jax.scenes.capillary [OUT.png]`` = ``dem-jax capillary ...``."""
+    from ..cli import scene_main
+    return scene_main("capillary", argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

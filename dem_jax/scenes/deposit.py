@@ -11,7 +11,6 @@ Run: ``dem-jax deposit --out out/deposit`` or ``python -m dem_jax.scenes.deposit
 
 from __future__ import annotations
 
-import argparse
 import os
 import time
 
@@ -111,14 +110,8 @@ def deposit(n=3000, d_min=0.8e-3, d_max=1.2e-3, density=2500.0, K_n=1e3, restitu
                 hi=hi)
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser(prog="dem-jax deposit", description=__doc__.split("\n")[0])
-    ap.add_argument("--n", type=int, default=3000, help="number of grains")
-    ap.add_argument("--out", default="out/deposit", help="output directory")
-    ap.add_argument("--max-time", type=float, default=0.4, help="physical time limit [s]")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--no-vtu", action="store_true", help="skip ParaView output")
-    a = ap.parse_args(argv)
+def run_cli(a):
+    """``dem-jax deposit``: ``a`` holds the parsed options (see :mod:`dem_jax.cli`)."""
     res = deposit(n=a.n, out=a.out, max_time=a.max_time, seed=a.seed, vtu=not a.no_vtu)
     print(f"deposited N={res['n']} grains: {res['steps']} steps of {res['dt']:.3g} s "
           f"({res['time']:.3f} s simulated) in {res['wall_s']:.1f} s "
@@ -127,8 +120,14 @@ def main(argv=None):
     print(f"mean coordination z = {res['z']:.3f} (without rattlers {res['z_mechanical']:.3f})")
     print(f"floor force / weight = {res['floor_force_over_weight']:.4f}")
     print(f"trajectory: {res['h5']}  ParaView: {res['pvd']}")
-    return res
+    return 0
+
+
+def main(argv=None):
+    """``python -m dem_jax.scenes.deposit [options]`` = ``dem-jax deposit [options]``."""
+    from ..cli import scene_main
+    return scene_main("deposit", argv)
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

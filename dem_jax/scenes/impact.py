@@ -524,14 +524,10 @@ def plot_fig_2_29(path, data=None):
     return d
 
 
-def main(argv=None):
-    """``python -m dem_jax.scenes.impact OUTDIR``: write figs. 2.26–2.29 into OUTDIR."""
-    argv = sys.argv[1:] if argv is None else list(argv)
-    if len(argv) != 1:
-        print("usage: python -m dem_jax.scenes.impact OUTDIR", file=sys.stderr)
-        return 2
+def run_cli(a):
+    """``dem-jax impact [OUTDIR]``: write figs. 2.26–2.29 into OUTDIR (float64)."""
     jax.config.update("jax_enable_x64", True)
-    out = argv[0]
+    out = a.out
     os.makedirs(out, exist_ok=True)
     plot_fig_2_26(os.path.join(out, "fig_2_26_trajectories.png"))
     d = plot_fig_2_27(os.path.join(out, "fig_2_27_De_vs_dt.png"))
@@ -541,7 +537,14 @@ def main(argv=None):
         print(f"dt = {dt:.3e} s  D_e = {De:.3e} m  D_e_instant = {Dei:.3e} m  e_n = {e:.5f}")
     for a, ea, ec, et in zip(r["alpha_n"], r["e_attractive"], r["e_clipped"], r["e_theory"]):
         print(f"alpha_n = {a:.3f}  e(attractive) = {ea:.4f}  e(clipped) = {ec:.4f}  theory = {et:.4f}")
+    print(f"figures: {out}")
     return 0
+
+
+def main(argv=None):
+    """``python -m dem_jax.scenes.impact [OUTDIR]`` = ``dem-jax impact ...``."""
+    from ..cli import scene_main
+    return scene_main("impact", argv)
 
 
 if __name__ == "__main__":

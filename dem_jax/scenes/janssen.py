@@ -5,12 +5,10 @@ several filling heights; the force measured on the base grows with the mass of g
 then saturates because the tube wall carries the rest by friction (Janssen). Each filling
 is a separate deposition of ``n`` grains (diameters uniform in [d_min, d_max]).
 
-Run: ``python -m dem_jax.scenes.janssen [OUT.png]``.
+Run: ``dem-jax janssen [OUT.png]`` or ``python -m dem_jax.scenes.janssen [OUT.png]``.
 """
 
 from __future__ import annotations
-
-import argparse
 
 import numpy as np
 
@@ -54,11 +52,12 @@ def curve(ns=(100, 250, 500, 800), **kw):
     return [fill(n, **kw) for n in ns]
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("out", nargs="?", default="janssen.png")
-    a = ap.parse_args(argv)
-    rows = curve(progress=True)
+def run_cli(a):
+    """``dem-jax janssen [OUT.png] [--ns N ...]``: ``a`` holds the parsed options."""
+    import os
+
+    from ..cli import fmt
+    rows = curve(ns=tuple(a.ns), progress=True)
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -71,10 +70,20 @@ def main(argv=None):
            title="Janssen effect (fig. 3.27)")
     ax.legend()
     fig.tight_layout()
+    if os.path.dirname(a.out):
+        os.makedirs(os.path.dirname(a.out), exist_ok=True)
     fig.savefig(a.out, dpi=120)
     for r in rows:
-        print(r)
+        print(fmt(dict(r, base_over_weight=r["base"] / r["weight"]), 4))
+    print(f"figure: {a.out}")
+    return 0
+
+
+def main(argv=None):
+    """``python -m dem_jax.scenes.janssen [OUT.png]`` = ``dem-jax janssen ...``."""
+    from ..cli import scene_main
+    return scene_main("janssen", argv)
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

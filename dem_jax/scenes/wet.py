@@ -14,7 +14,6 @@ Run: ``python -m dem_jax.scenes.wet OUTDIR`` (both, with a figure) or ``dem-jax 
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import os
 
@@ -163,11 +162,9 @@ def column(n=600, Rc=3.5e-3, d_min=0.8e-3, d_max=1.2e-3, w=0.01, K_n=1e3, mu=0.4
     return out
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("out", nargs="?", default="out/wet")
-    ap.add_argument("--n", type=int, default=600)
-    a = ap.parse_args(argv)
+def run_cli(a):
+    """``dem-jax wet [OUT] [--n N]``: ``a`` holds the parsed options (see :mod:`dem_jax.cli`)."""
+    from ..cli import fmt
     os.makedirs(a.out, exist_ok=True)
     import matplotlib
     matplotlib.use("Agg")
@@ -179,7 +176,7 @@ def main(argv=None):
     ax[0].set(xlabel="water content w (%)", ylabel="Z_L (bridges per grain)",
               title="liquid coordination (fig. 3.39)")
     ax[0].legend()
-    print("w, Z_L:", list(zip(c["w"].round(5), c["Z_L"].round(3))))
+    print("w, Z_L:", fmt(list(zip(c["w"], c["Z_L"])), 4))
     res = column(n=a.n, progress=True)
     for k, case in enumerate(("wet", "dry")):
         r = res[case]
@@ -187,10 +184,18 @@ def main(argv=None):
         ax[1 + k].scatter(r["x"][s, 0] * 1e3, r["x"][s, 1] * 1e3, s=4)
         ax[1 + k].set(aspect="equal", xlabel="X (mm)", ylabel="Y (mm)",
                       title=f"{case}: h {r['h0']*1e3:.1f} → {r['h1']*1e3:.1f} mm")
-        print(case, {k2: r[k2] for k2 in ("h0", "h1", "r0", "r1", "bridges0", "bridges1")})
+        print(case, fmt({k2: r[k2] for k2 in ("h0", "h1", "r0", "r1", "bridges0", "bridges1")}, 4))
     fig.tight_layout()
     fig.savefig(os.path.join(a.out, "wet.png"), dpi=120)
+    print(f"figure: {os.path.join(a.out, 'wet.png')}")
+    return 0
+
+
+def main(argv=None):
+    """``python -m dem_jax.scenes.wet [OUT] [--n N]`` = ``dem-jax wet ...``."""
+    from ..cli import scene_main
+    return scene_main("wet", argv)
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())
