@@ -35,6 +35,7 @@ FIELDS = {
     "x": lambda s: s.particles.x,
     "v": lambda s: s.particles.v,
     "w": lambda s: s.particles.w,
+    "a": lambda s: s.particles.a,
     "q": lambda s: s.particles.q,
     "t": lambda s: s.t,
     "wall_force": lambda s: s.wall_force,
@@ -328,8 +329,10 @@ class Simulation:
             progress=True, output=None, attrs=None, frames_per_chunk=None, vtu=None):
         """Advance ``n_steps`` steps, recording ``fields`` every ``every`` steps.
 
-        output: optional HDF5 path (a frame is flushed as soon as it is computed);
-        vtu: optional (directory, stem) for a ParaView series of the recorded frames.
+        output: optional HDF5 path (a frame is flushed as soon as it is computed; units,
+        model and parameters as attributes, :func:`dem_jax.io.simulation_trajectory_writer`);
+        vtu: optional (directory, stem): a ParaView series of grains, walls and contact
+        network written frame by frame, whatever ``fields`` holds (:class:`dem_jax.io.VtuSeriesWriter`).
         Returns {field: np.ndarray (n_frames, ...)}.
         """
         n_steps = int(n_steps)
@@ -337,7 +340,9 @@ class Simulation:
         if n_steps < 1 or every < 1 or n_steps % every:
             raise ValueError(f"n_steps ({n_steps}) must be a positive multiple of every ({every})")
         fields = tuple(fields)
-        observe = observer(fields)
+        # the ParaView series needs its own fields whatever the caller records
+        observed = fields + tuple(f for f in dio.VTU_FIELDS if vtu is not None and f not in fields)
+        observe = observer(observed)
         n_frames = n_steps // every
         if frames_per_chunk is None:
             # about 2000 steps per chunk, and at most ~64 MB of buffered observations;
@@ -345,14 +350,12 @@ class Simulation:
             per = sum(int(np.prod(np.shape(v))) * 8 for v in
                       jax.tree_util.tree_leaves(jax.eval_shape(observe, self.state)))
             frames_per_chunk = max(1, min(-(-2000 // every), (64 << 20) // max(per, 1)))
-        writer = None
+        writer = vtu_writer = None
         if output is not None:
-            P = self.state.particles
-            static = {"radius": np.asarray(P.radius), "mass": np.asarray(P.mass),
-                      "species": np.asarray(P.species)}
-            meta = {"dt": float(self.params.dt), "every": every, "dim": self.model.dim,
-                    "laws": str(self.model.laws), **(attrs or {})}
-            writer = dio.TrajectoryWriter(output, attrs=meta, static=static)
+            writer = dio.simulation_trajectory_writer(output, self.model, self.params, self.state,
+                                                      every, attrs)
+        if vtu is not None:
+            vtu_writer = dio.simulation_vtu_writer(*vtu, self.model)
         bar = None
         if progress:
             from tqdm.auto import tqdm
@@ -378,9 +381,12 @@ class Simulation:
                 obs = jax.tree_util.tree_map(lambda o: np.asarray(o)[:k], obs)
                 for f in fields:
                     out[f].append(obs[f])
-                if writer is not None:
-                    for r in range(k):
+                for r in range(k):  # each frame is on disk before the next chunk runs
+                    if writer is not None:
                         writer.append({f: obs[f][r] for f in fields if obs[f] is not None})
+                    if vtu_writer is not None:
+                        vtu_writer.write_observation({f: None if obs[f] is None else obs[f][r]
+                                                      for f in dio.VTU_FIELDS}, new, self.params)
                 done += k
                 if bar is not None:
                     bar.update(k * every)
@@ -389,13 +395,7 @@ class Simulation:
                 bar.close()
             if writer is not None:
                 writer.close()
-        res = {f: np.concatenate(v) if v and v[0] is not None else None for f, v in out.items()}
-        if vtu is not None and "x" in fields:
-            directory, stem = vtu
-            pdata = {k: res[k] for k in ("v", "w") if k in fields}
-            dio.write_vtu_series(directory, stem, res["x"], np.asarray(self.state.particles.radius),
-                                 point_data=pdata, times=res.get("t"))
-        return res
+        return {f: np.concatenate(v) if v and v[0] is not None else None for f, v in out.items()}
 
     # -- checkpoints -----------------------------------------------------------------
     def save(self, path):

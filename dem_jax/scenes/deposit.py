@@ -70,23 +70,27 @@ def deposit(n=3000, d_min=0.8e-3, d_max=1.2e-3, density=2500.0, K_n=1e3, restitu
         os.makedirs(out, exist_ok=True)
         h5 = os.path.join(out, "deposit.h5")
     t0 = time.perf_counter()
-    frames = []
-    writer = None
+    from .. import io as dio
+    writer = vtu_writer = None
+    recorded = ("t", "x", "v", "w", "wall_force")
     if h5:
-        from ..io import TrajectoryWriter
-        writer = TrajectoryWriter(h5, attrs=dict(dt=dt, n=n, K_n=K_n, mu=mu, scene="deposit"),
-                                  static=dict(radius=R, mass=np.asarray(P.mass)))
+        writer = dio.simulation_trajectory_writer(
+            h5, sim.model, sim.params, sim.state, check_every,
+            attrs=dict(n=n, K_n=K_n, mu=mu, scene="deposit"))
+    if out and vtu:  # written frame by frame: a killed run leaves a readable series
+        vtu_writer = dio.simulation_vtu_writer(out, "deposit", sim.model)
 
     def on_frame(frame):
-        frames.append(frame)
         if writer is not None:
-            writer.append(frame)
+            writer.append({k: frame[k] for k in recorded})
+        if vtu_writer is not None:
+            vtu_writer.write_observation(frame, sim.state, sim.params)
 
     try:
         res = prepare.deposit(sim, ke_tol=ke_tol, max_time=max_time, min_time=0.02,
                               check_every=check_every, d_mean=(d_min + d_max) / 2,
-                              fields=("t", "x", "v", "wall_force"), on_frame=on_frame,
-                              progress=progress, desc=f"deposit N={n}")
+                              fields=tuple(dict.fromkeys(recorded + dio.VTU_FIELDS)),
+                              on_frame=on_frame, progress=progress, desc=f"deposit N={n}")
     finally:
         if writer is not None:
             writer.close()
@@ -98,12 +102,7 @@ def deposit(n=3000, d_min=0.8e-3, d_max=1.2e-3, density=2500.0, K_n=1e3, restitu
     z_mech = analysis.coordination(sim.state, exclude_rattlers=True)
     weight = float(np.sum(np.asarray(P.mass)) * 9.81)
     base = float(np.asarray(sim.state.wall_force)[2, 1])  # wall 2 is the floor (y = lo)
-    pvd = None
-    if out and vtu:
-        from ..io import write_vtu_series
-        pvd = write_vtu_series(out, "deposit", np.stack([f["x"] for f in frames]), R,
-                               point_data={"v": np.stack([f["v"] for f in frames])},
-                               times=np.array([f["t"] for f in frames]))
+    pvd = None if vtu_writer is None else vtu_writer.pvd
     return dict(n=n, steps=done, time=done * dt, dt=dt, wall_s=wall_s,
                 particle_steps_per_s=n * done / wall_s, compacity=phi, z=z, z_mechanical=z_mech,
                 floor_force_over_weight=-base / weight, h5=h5, pvd=pvd, x=xs, R=R, lo=lo,
