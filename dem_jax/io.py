@@ -432,8 +432,8 @@ def wall_surfaces(kinds, point, normal, edge, size, lo, hi, n_theta=48):
     Planes become the rectangle of the plane covering the box's projection (3D) or the
     segment of the line covering it (2D); cylinders and shear-box halves the finite sides of
     their meridian section ``size = (ρ_min, ρ_max, z_min, z_max)`` revolved about the axis
-    (``n_theta`` facets: cylinder bands and annular plates; infinite sides are cut at the
-    box), in 2D the same sides mirrored about the axis line; segments the segment.
+    (``n_theta`` facets: cylinder bands and annular plates; sides extending to infinity are
+    cut at the box), in 2D the same sides mirrored about the axis line; segments the segment.
     Returns (points (P, 3) [m], cells: list of point-index tuples, wall index per cell).
     """
     point, normal = np.asarray(point, float), np.asarray(normal, float)
@@ -470,16 +470,21 @@ def wall_surfaces(kinds, point, normal, edge, size, lo, hi, n_theta=48):
             zc = rel @ n
             rho_box = float(np.max(np.linalg.norm(rel - zc[:, None] * n, axis=1)))
             zb0, zb1 = float(zc.min()), float(zc.max())
-            ra, rb = max(r0, 0.0), min(r1, rho_box)
-            za, zb = max(z0, zb0), min(z1, zb1)
+            # finite sides are drawn whole; infinite extents are cut at the box
+            ra = max(r0, 0.0)
+            rb = r1 if np.isfinite(r1) else max(rho_box, 1.25 * ra)
+            za = z0 if np.isfinite(z0) else zb0
+            zb = z1 if np.isfinite(z1) else zb1
+            if za >= zb:  # a half-infinite solid whose finite end lies beyond the box
+                za, zb = (zb - (zb1 - zb0), zb) if not np.isfinite(z0) else (za, za + (zb1 - zb0))
             if not (ra < rb and za < zb):
                 continue
             sides = []  # (("rho", value, z range) | ("z", value, rho range))
             for r in (r0, r1):
-                if np.isfinite(r) and 0 < r <= rho_box:
+                if np.isfinite(r) and r > 0:
                     sides.append(("rho", r, za, zb))
             for z in (z0, z1):
-                if np.isfinite(z) and zb0 <= z <= zb1:
+                if np.isfinite(z):
                     sides.append(("z", z, ra, rb))
             if dim == 3:
                 e1, e2 = _orthonormal(n)
