@@ -467,7 +467,7 @@ def _plane_index(walls, axis, sign):
     """Indices of plane walls whose normal is sign × e_axis."""
     nrm = np.asarray(walls.normal)
     return [w for w in range(walls.n) if walls.kinds[w] == "plane"
-            and nrm[w, axis] * sign > 1 - 1e-9]
+            and nrm[w, axis] * sign > 1 - 1e-6]  # (float32 unit normals: 1 - 6e-8)
 
 
 def _geometry(sim, lid, section, floor_y):
@@ -483,7 +483,7 @@ def _geometry(sim, lid, section, floor_y):
                              "with normal -Y)")
         lid = tops[0]
     if not (0 <= int(lid) < W.n and W.kinds[lid] == "plane"
-            and np.asarray(W.normal)[lid, 1] < -1 + 1e-9):
+            and np.asarray(W.normal)[lid, 1] < -1 + 1e-6):
         raise ValueError(f"lid must index a plane wall of normal -Y, got {lid}")
     pts = np.asarray(W.point)
     if floor_y is None:
