@@ -295,3 +295,22 @@ def test_killed_run_leaves_readable_series_and_hdf5(tmp_path):
         assert f["frames/x"].attrs["units"] == "m" and f["frames/w"].attrs["units"] == "rad/s"
         x = f["frames/x"][:n]
     assert np.all(np.isfinite(x))
+
+
+def test_2d_series(tmp_path):
+    d = 1e-3
+    g = np.stack(np.meshgrid(np.arange(4), np.arange(3), indexing="ij"), -1).reshape(-1, 2)
+    P = dj.make_particles((g + 0.5) * 0.99 * d, radius=0.5 * d, density=2500.0)
+    walls = dj.plane_walls([[0, 0]], [[0, 1]]) + dj.polyline([[-1e-3, 5e-3], [-1e-3, 0], [5e-3, 0]])
+    sim = dj.Simulation.create(P, laws=dj.InteractionModel("linear", dj.Damping()),
+                               species=dict(K_n=1e4, alpha_n=0.2), walls=walls, dt=1e-6)
+    sim.run(400, every=200, fields=("t",), vtu=(tmp_path, "r"), progress=False)
+    g = read_vtu(tmp_path / "r_00001.vtu")
+    assert g["point"]["omega"].shape == (12,)  # rotation about Z: a scalar field
+    np.testing.assert_allclose(g["point"]["omega"], np.asarray(sim.state.particles.w)[:, 0])
+    np.testing.assert_array_equal(g["points"][:, 2], 0.0)
+    w = read_vtu(tmp_path / "r_walls_00001.vtu")
+    assert set(w["types"]) == {3} and w["n_cells"] == 3  # the plane and two segments
+    np.testing.assert_array_equal(w["cell"]["wall"], [0, 1, 2])
+    c = read_vtu(tmp_path / "r_contacts_00001.vtu")
+    assert c["n_cells"] == int((g["point"]["coordination"]).sum() // 2) > 0
