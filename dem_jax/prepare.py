@@ -492,7 +492,7 @@ def _geometry(sim, lid, section, floor_y):
             raise ValueError("floor_y: give the floor height (m) (no single plane of normal +Y)")
         floor_y = float(pts[fl[0], 1])
     cyl = [w for w in range(W.n) if W.kinds[w] == "cylinder"
-           and abs(np.asarray(W.normal)[w, 1]) > 1 - 1e-9]
+           and abs(np.asarray(W.normal)[w, 1]) > 1 - 1e-6]
     if section is None and d == 3 and len(cyl) == 1:  # a vertical cylinder container
         section = float(np.pi * np.asarray(W.size)[cyl[0], 0] ** 2)
     if section is None:

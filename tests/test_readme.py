@@ -81,3 +81,25 @@ def test_named_subcommand_exists(name, tmp_path):
     assert r.returncode == 0, r.stderr
     assert r.stdout.startswith(f"usage: dem-jax {name}")
     assert not any(tmp_path.iterdir())
+
+
+def test_prepare_finds_lid_floor_and_cylinder_in_float32():
+    """Found by the prepare block in float32: NumPy 2 casts the Python tolerance 1 - 1e-9 to
+    float32 (= 1.0), so a float32 unit normal never passed `> 1 - 1e-9` and prepare_sample
+    refused its own lid ('lid must index a plane wall of normal -Y')."""
+    import types
+
+    import jax.numpy as jnp
+    import numpy as np
+
+    import dem_jax as dj
+    from dem_jax.prepare import _geometry
+    f32 = jnp.float32
+    W = (dj.plane_walls([[0, 0, 0], [0, 0.02, 0]], [[0, 1, 0], [0, -1, 0]], dtype=f32)
+         + dj.cylinder_wall([0, 0, 0], [0, 1, 0], 3e-3, dtype=f32))
+    assert W.normal.dtype == np.float32
+    sim = types.SimpleNamespace(state=types.SimpleNamespace(walls=W))
+    lid, floor_y, section = _geometry(sim, None, None, None)
+    assert lid == 1 and floor_y == 0.0
+    assert section == pytest.approx(np.pi * 3e-3**2, rel=1e-6)  # the cylinder's, not 1 m²
+    assert _geometry(sim, 1, None, None)[0] == 1
