@@ -89,7 +89,7 @@ def deposit(n=3000, d_min=0.8e-3, d_max=1.2e-3, density=2500.0, K_n=1e3, restitu
     try:
         res = prepare.deposit(sim, ke_tol=ke_tol, max_time=max_time, min_time=0.02,
                               check_every=check_every, d_mean=(d_min + d_max) / 2,
-                              fields=tuple(dict.fromkeys(recorded + dio.VTU_FIELDS)),
+                              fields=tuple(dict.fromkeys(recorded + (dio.VTU_FIELDS if vtu_writer else ()))),
                               on_frame=on_frame, progress=progress, desc=f"deposit N={n}")
     finally:
         if writer is not None:
