@@ -467,7 +467,7 @@ def _plane_index(walls, axis, sign):
     """Indices of plane walls whose normal is sign × e_axis."""
     nrm = np.asarray(walls.normal)
     return [w for w in range(walls.n) if walls.kinds[w] == "plane"
-            and nrm[w, axis] * sign > 1 - 1e-9]
+            and nrm[w, axis] * sign > 1 - 1e-6]  # (float32 unit normals: 1 - 6e-8)
 
 
 def _geometry(sim, lid, section, floor_y):
@@ -483,7 +483,7 @@ def _geometry(sim, lid, section, floor_y):
                              "with normal -Y)")
         lid = tops[0]
     if not (0 <= int(lid) < W.n and W.kinds[lid] == "plane"
-            and np.asarray(W.normal)[lid, 1] < -1 + 1e-9):
+            and np.asarray(W.normal)[lid, 1] < -1 + 1e-6):
         raise ValueError(f"lid must index a plane wall of normal -Y, got {lid}")
     pts = np.asarray(W.point)
     if floor_y is None:
@@ -492,7 +492,7 @@ def _geometry(sim, lid, section, floor_y):
             raise ValueError("floor_y: give the floor height (m) (no single plane of normal +Y)")
         floor_y = float(pts[fl[0], 1])
     cyl = [w for w in range(W.n) if W.kinds[w] == "cylinder"
-           and abs(np.asarray(W.normal)[w, 1]) > 1 - 1e-9]
+           and abs(np.asarray(W.normal)[w, 1]) > 1 - 1e-6]
     if section is None and d == 3 and len(cyl) == 1:  # a vertical cylinder container
         section = float(np.pi * np.asarray(W.size)[cyl[0], 0] ** 2)
     if section is None:

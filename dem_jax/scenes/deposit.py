@@ -11,7 +11,6 @@ Run: ``dem-jax deposit --out out/deposit`` or ``python -m dem_jax.scenes.deposit
 
 from __future__ import annotations
 
-import argparse
 import os
 import time
 
@@ -71,23 +70,27 @@ def deposit(n=3000, d_min=0.8e-3, d_max=1.2e-3, density=2500.0, K_n=1e3, restitu
         os.makedirs(out, exist_ok=True)
         h5 = os.path.join(out, "deposit.h5")
     t0 = time.perf_counter()
-    frames = []
-    writer = None
+    from .. import io as dio
+    writer = vtu_writer = None
+    recorded = ("t", "x", "v", "w", "wall_force")
     if h5:
-        from ..io import TrajectoryWriter
-        writer = TrajectoryWriter(h5, attrs=dict(dt=dt, n=n, K_n=K_n, mu=mu, scene="deposit"),
-                                  static=dict(radius=R, mass=np.asarray(P.mass)))
+        writer = dio.simulation_trajectory_writer(
+            h5, sim.model, sim.params, sim.state, check_every,
+            attrs=dict(n=n, K_n=K_n, mu=mu, scene="deposit"))
+    if out and vtu:  # written frame by frame: a killed run leaves a readable series
+        vtu_writer = dio.simulation_vtu_writer(out, "deposit", sim.model)
 
     def on_frame(frame):
-        frames.append(frame)
         if writer is not None:
-            writer.append(frame)
+            writer.append({k: frame[k] for k in recorded})
+        if vtu_writer is not None:
+            vtu_writer.write_observation(frame, sim.state, sim.params)
 
     try:
         res = prepare.deposit(sim, ke_tol=ke_tol, max_time=max_time, min_time=0.02,
                               check_every=check_every, d_mean=(d_min + d_max) / 2,
-                              fields=("t", "x", "v", "wall_force"), on_frame=on_frame,
-                              progress=progress, desc=f"deposit N={n}")
+                              fields=tuple(dict.fromkeys(recorded + (dio.VTU_FIELDS if vtu_writer else ()))),
+                              on_frame=on_frame, progress=progress, desc=f"deposit N={n}")
     finally:
         if writer is not None:
             writer.close()
@@ -99,26 +102,15 @@ def deposit(n=3000, d_min=0.8e-3, d_max=1.2e-3, density=2500.0, K_n=1e3, restitu
     z_mech = analysis.coordination(sim.state, exclude_rattlers=True)
     weight = float(np.sum(np.asarray(P.mass)) * 9.81)
     base = float(np.asarray(sim.state.wall_force)[2, 1])  # wall 2 is the floor (y = lo)
-    pvd = None
-    if out and vtu:
-        from ..io import write_vtu_series
-        pvd = write_vtu_series(out, "deposit", np.stack([f["x"] for f in frames]), R,
-                               point_data={"v": np.stack([f["v"] for f in frames])},
-                               times=np.array([f["t"] for f in frames]))
+    pvd = None if vtu_writer is None else vtu_writer.pvd
     return dict(n=n, steps=done, time=done * dt, dt=dt, wall_s=wall_s,
                 particle_steps_per_s=n * done / wall_s, compacity=phi, z=z, z_mechanical=z_mech,
                 floor_force_over_weight=-base / weight, h5=h5, pvd=pvd, x=xs, R=R, lo=lo,
                 hi=hi)
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser(prog="dem-jax deposit", description=__doc__.split("\n")[0])
-    ap.add_argument("--n", type=int, default=3000, help="number of grains")
-    ap.add_argument("--out", default="out/deposit", help="output directory")
-    ap.add_argument("--max-time", type=float, default=0.4, help="physical time limit [s]")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--no-vtu", action="store_true", help="skip ParaView output")
-    a = ap.parse_args(argv)
+def run_cli(a):
+    """``dem-jax deposit``: ``a`` holds the parsed options (see :mod:`dem_jax.cli`)."""
     res = deposit(n=a.n, out=a.out, max_time=a.max_time, seed=a.seed, vtu=not a.no_vtu)
     print(f"deposited N={res['n']} grains: {res['steps']} steps of {res['dt']:.3g} s "
           f"({res['time']:.3f} s simulated) in {res['wall_s']:.1f} s "
@@ -127,8 +119,14 @@ def main(argv=None):
     print(f"mean coordination z = {res['z']:.3f} (without rattlers {res['z_mechanical']:.3f})")
     print(f"floor force / weight = {res['floor_force_over_weight']:.4f}")
     print(f"trajectory: {res['h5']}  ParaView: {res['pvd']}")
-    return res
+    return 0
+
+
+def main(argv=None):
+    """``python -m dem_jax.scenes.deposit [options]`` = ``dem-jax deposit [options]``."""
+    from ..cli import scene_main
+    return scene_main("deposit", argv)
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())
