@@ -90,6 +90,19 @@ def _capillary_args(p):
                    help="output figure (default: %(default)s)")
 
 
+def _run_args(p):
+    p.add_argument("config", nargs="?",
+                   help="scene file (TOML), or the name of a shipped one (see --list)")
+    p.add_argument("--out", default=None,
+                   help="output directory (default: out/<file name without .toml>)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a key of the file, e.g. --set shear.sigma=500 (repeatable)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--list", action="store_true", help="list the shipped scene files and exit")
+
+
+register("run", "run a scene file (TOML) or a campaign of runs; resumes an interrupted campaign",
+         _run_args, "dem_jax.config:run_cli")
 register("deposit", "gravity deposition of polydisperse spheres in a box (the main job)",
          _deposit_args, "dem_jax.scenes.deposit:run_cli")
 register("wet", "Z_L versus water content and the wet/dry column (fig. 3.39, §4.1.2.1)",

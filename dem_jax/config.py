@@ -312,3 +312,30 @@ def _plain(d):
         elif isinstance(v, dict):
             out[k] = _plain(v)
     return out
+
+
+def run_cli(args) -> int:
+    """``dem-jax run CONFIG.toml [--out DIR] [--set key=value ...]``."""
+    import sys
+    if args.list:
+        for name in shipped():
+            with open(os.path.join(configs_dir(), name)) as f:
+                first = f.readline().lstrip("# ").strip()
+            print(f"{name:32s} {first}")
+        return 0
+    if not args.config:
+        print("dem-jax run: give a scene file (or --list)", file=sys.stderr)
+        return 2
+    try:
+        results = run(args.config, out=args.out, overrides=args.overrides,
+                      progress=not args.no_progress)
+    except ConfigError as e:
+        print(f"dem-jax run: {e}", file=sys.stderr)
+        return 2
+    from .cli import fmt
+    for r in results:
+        keys = [k for k in ("run", "sigma", "w", "tau_steady", "Z_L", "inertial_number",
+                            "wall_s") if k in r]
+        print("  ".join(f"{k}={fmt(r[k]) if not isinstance(r[k], str) else r[k]}"
+                        for k in keys))
+    return 0

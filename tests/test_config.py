@@ -120,3 +120,25 @@ def test_missing_file_and_bad_toml(tmp_path):
     p.write_text("[sample]\nn = 3\n")
     with pytest.raises(ConfigError, match="must name its scene"):
         config.load(p)
+
+
+def _cli(*args):
+    import subprocess
+    import sys
+    return subprocess.run([sys.executable, "-m", "dem_jax.cli", *args], capture_output=True,
+                          text=True, timeout=120)
+
+
+def test_cli_run_list_and_errors(tmp_path):
+    r = _cli("run", "--list")
+    assert r.returncode == 0 and "low_stress_shear_quick.toml" in r.stdout
+    r = _cli("run", str(tmp_path / "none.toml"))
+    assert r.returncode == 2 and "not found" in r.stderr
+    p = tmp_path / "bad.toml"
+    p.write_text('scene = "direct_shear"\n[shear]\nvelocity = 0\n')
+    r = _cli("run", str(p), "--out", str(tmp_path / "o"))
+    assert r.returncode == 2 and "shear.velocity: expected a number > 0 [m/s]" in r.stderr
+    r = _cli("run", "low_stress_shear_quick.toml", "--set", "shear.sigma=abc", "--out",
+             str(tmp_path / "o"))
+    assert r.returncode == 2 and "shear.sigma: expected a number" in r.stderr
+    assert "jax" not in r.stderr.lower() or "Traceback" not in r.stderr
