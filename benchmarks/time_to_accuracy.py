@@ -14,6 +14,14 @@ Scenes, each in float32 and float64 (separate processes):
   relative 1 m/s, undamped, no gravity, recorded at every step. References (Hertz, Johnson
   §11.4): δ_max = (15 m_eff v²/(16 E* √R_eff))^{2/5} and t_c = ``dj.hertz_contact_duration``.
   error = max(|δ_max/δ_ref − 1|, |t_c/t_ref − 1|, |e − 1|) (e = restitution, 1 exactly).
+* ``damped_<law>_<convention>`` — two spheres (as ``hertz_pair``; linear: K_n = 1e4 N/m)
+  head-on at a relative 1 m/s with viscous damping (clipped or attractive), α_n from
+  ``dj.alpha_from_restitution(e, law, damping)`` for e = 0.2, 0.5, 0.8, each collision run
+  at 5 contact phases (the first overlap 0.1 … 0.9 of a step after a drift).
+  error = max |e_measured − e| over e and phases (``mean_err``: the signed mean, the bias
+  of the half-step velocity the dashpot sees; the rest is the phase spread of the dashpot
+  switching on at first overlap). dt_over_tc against π√(m_eff/K_n) (linear) or the Hertz
+  impact duration at 1 m/s. wall_s: the 15 collisions of a setting.
 * ``settled_bed`` — the peer pack (N = 1000 quick, 4000 full; peer model) run for a fixed
   physical time T (1 ms quick, 4 ms full) at several dt (skin 0.1 d) and skins (dt = 1e-6 s),
   wall forces recorded 160 times. error = |⟨Σ_walls F_y⟩ − W|/W, the mean over the second
@@ -139,6 +147,57 @@ def hertz_pair_rows(fractions, R=1e-3, E=1e8, nu=0.3, v=1.0):
                    **{k: float(v_) for k, v_ in errs.items()})
 
 
+# -- damped collisions -----------------------------------------------------------------------
+def damped_pair_rows(fractions, es=(0.2, 0.5, 0.8), phases=(0.1, 0.3, 0.5, 0.7, 0.9),
+                     R=1e-3, rho=2500.0, v=1.0):
+    import jax.numpy as jnp
+    import dem_jax as dj
+    from dem_jax.laws.contact import hertz_modulus
+    dtype = jnp.zeros(()).dtype
+    m_eff = rho * 4 / 3 * np.pi * R**3 / 2
+    species = {"linear": dict(K_n=1e4), "hertz": dict(E=1e8, nu=0.3)}
+    t_c = {"linear": float(dj.contact_duration(m_eff, 1e4)),
+           "hertz": float(dj.hertz_contact_duration(m_eff, R / 2, float(hertz_modulus(
+               1e8, 0.3, 1e8, 0.3)), v))}
+    space = dj.free((-10 * R, -5 * R, -5 * R), (10 * R, 5 * R, 5 * R))
+    for normal in ("linear", "hertz"):
+        for conv, damp in (("clipped", dj.Damping()), ("attractive", dj.Damping(True))):
+            laws = dj.InteractionModel(normal, damp)
+            alphas = dj.alpha_from_restitution(np.array(es), normal, damp)
+            for f in fractions:
+                dt = f * t_c[normal]
+                n = int(math.ceil(1.6 * t_c[normal] / dt))
+
+                def one(alpha, ph):
+                    gap = ph * v * dt
+                    x = np.array([[-R - gap / 2, 0, 0], [R + gap / 2, 0, 0]])
+                    P = dj.make_particles(x, R, density=rho, dtype=dtype,
+                                          velocity=np.array([[v / 2, 0, 0], [-v / 2, 0, 0]],
+                                                            dtype))
+                    sim = dj.Simulation.create(P, laws=laws, species=dict(
+                        species[normal], alpha_n=float(alpha)), dt=dt,
+                        gravity=(0.0, 0.0, 0.0), space=space)
+                    st, _ = dj.rollout_jit(sim.model, sim.params, sim.state, 1, n,
+                                           observe=_nothing)
+                    V = np.asarray(st.particles.v, float)
+                    return (V[1, 0] - V[0, 0]) / v
+
+                one(alphas[0], 0.5)  # compile
+                t0 = time.perf_counter()
+                errs = np.array([[one(a, ph) - e for ph in phases] for a, e in zip(alphas, es)])
+                wall = time.perf_counter() - t0
+                yield dict(scene=f"damped_{normal}_{conv}", precision=_prec(), dt_s=dt,
+                           dt_over_tc=f, steps=n * errs.size, wall_s=round(wall, 4),
+                           error=float(np.abs(errs).max()), error_metric="max |e − e_req|",
+                           mean_err=float(errs.mean()),
+                           **{f"err_e{e}": float(np.abs(r).max()) for e, r in zip(es, errs)})
+
+
+def _nothing(s):
+    import jax.numpy as jnp
+    return jnp.zeros(())
+
+
 # -- settled bed ------------------------------------------------------------------------------
 def bed_rows(packs, N, T, dts, skins, d=1e-3):
     import peer_throughput as pt
@@ -177,11 +236,13 @@ def tta_rows(quick, packs):
     if quick:
         yield from wall_impact_rows([4e-6, 2e-6, 1e-6])
         yield from hertz_pair_rows([0.1, 0.05, 0.02])
+        yield from damped_pair_rows([0.05, 0.02, 0.01])
         if packs:
             yield from bed_rows(packs, 1000, 1e-3, [1e-6, 2e-6], [0.1, 0.2])
     else:
         yield from wall_impact_rows([1e-5, 5e-6, 2e-6, 1e-6, 5e-7, 2e-7, 1e-7])
         yield from hertz_pair_rows([0.2, 0.1, 0.05, 0.02, 0.01, 0.005, 0.002, 0.001])
+        yield from damped_pair_rows([0.05, 0.02, 0.01, 0.005, 0.002, 0.001])
         if packs:
             yield from bed_rows(packs, 4000, 4e-3, [5e-7, 1e-6, 2e-6, 4e-6],
                                 [0.05, 0.1, 0.2, 0.4])
@@ -237,7 +298,8 @@ def run(quick: bool, *, out="out/bench", log=print, target=TARGET, **_) -> list[
 def plot(rows, out_dir):
     plt = bc.pyplot()
     import matplotlib.ticker  # noqa: F401
-    scenes = [s for s in ("wall_impact", "hertz_pair", "settled_bed")
+    damped = sorted({r["scene"] for r in rows if str(r.get("scene", "")).startswith("damped_")})
+    scenes = [s for s in ("wall_impact", "hertz_pair", "settled_bed", *damped)
               if any(r.get("scene") == s and "wall_s" in r and r.get("case") != "best" for r in rows)]
     if not scenes:
         return []

@@ -34,7 +34,7 @@ def _collide(normal, conv, alphas, dt_fraction, dtype=np.float64, phase=0.37, sp
     gap = phase * V * dt  # first overlap `phase` of a step after the first drift
     x = np.array([[-R - gap / 2, 0, 0], [R + gap / 2, 0, 0]], dtype)
     vel = np.array([[V / 2, 0, 0], [-V / 2, 0, 0]], dtype)
-    P = dj.make_particles(x, np.asarray(R, dtype), density=RHO, velocity=vel)
+    P = dj.make_particles(x, R, density=RHO, velocity=vel, dtype=dtype)
     space = dj.free((-10 * R, -5 * R, -5 * R), (10 * R, 5 * R, 5 * R))
     n = int(math.ceil(span * t_c / dt))
     out = []
@@ -138,3 +138,24 @@ def test_unreachable_and_uncovered():
     # an InteractionModel carries the law and the convention
     m = dj.InteractionModel("hertz", dj.Damping())
     assert D.alpha_from_restitution(0.5, m) == D.alpha_from_restitution(0.5, "hertz", dj.Damping())
+
+
+def test_float32_collision():
+    """Library precision: float32 arrays (explicit under x64), linear clipped e = 0.5 at
+    dt = 0.2 % Δt_c; tolerance 2e-3 (integrator error 0.9e-3 there, rounding ≈ 1e-5)."""
+    a = D.alpha_from_restitution(0.5, "linear", CONV["clipped"])
+    e_sim, sim = _collide("linear", "clipped", a, 2e-3, dtype=np.float32)
+    assert sim.state.particles.x.dtype == np.float32
+    assert abs(e_sim[0] - 0.5) < 2e-3
+
+
+@pytest.mark.xfail(strict=True, reason="issue 12 item 13 open: at the default dt the dashpot "
+                   "sees the half-step velocity and switches on at first overlap; the error "
+                   "is 3e-2 (linear, 5 % Δt_c) / 6e-3 (Hertz, 2 %), see README time step")
+@pytest.mark.parametrize("normal", D.COVERED)
+def test_default_dt_reaches_1e_3(normal):
+    alpha = D.alpha_from_restitution(np.array([0.2, 0.5]), normal, CONV["clipped"])
+    frac = 0.05 if normal == "linear" else 0.02
+    errs = [np.abs(_collide(normal, "clipped", alpha, frac, phase=ph)[0] - [0.2, 0.5]).max()
+            for ph in (0.1, 0.5, 0.9)]
+    assert max(errs) < 1e-3
