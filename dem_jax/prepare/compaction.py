@@ -14,11 +14,16 @@ from ..integrate import refresh_accelerations
 from .deposition import _ke_reference
 from .sizes import solid_volume
 
+# Tolerance on the components of unit normals, compared in float64: a float32 normal is
+# exact to about 6e-8, and NumPy 2 compares np.float32(-1) with -1 + 1e-9 in float32 (False).
+_AXIS_TOL = 1e-6
+
+
 def _plane_index(walls, axis, sign):
     """Indices of plane walls whose normal is sign × e_axis."""
-    nrm = np.asarray(walls.normal)
+    nrm = np.asarray(walls.normal, np.float64)
     return [w for w in range(walls.n) if walls.kinds[w] == "plane"
-            and nrm[w, axis] * sign > 1 - 1e-9]
+            and nrm[w, axis] * sign > 1 - _AXIS_TOL]
 
 
 def _geometry(sim, lid, section, floor_y):
@@ -34,16 +39,16 @@ def _geometry(sim, lid, section, floor_y):
                              "with normal -Y)")
         lid = tops[0]
     if not (0 <= int(lid) < W.n and W.kinds[lid] == "plane"
-            and np.asarray(W.normal)[lid, 1] < -1 + 1e-9):
+            and np.asarray(W.normal, np.float64)[lid, 1] < -1 + _AXIS_TOL):
         raise ValueError(f"lid must index a plane wall of normal -Y, got {lid}")
-    pts = np.asarray(W.point)
+    pts = np.asarray(W.point, np.float64)
     if floor_y is None:
         fl = _plane_index(W, 1, 1.0)
         if len(fl) != 1:
             raise ValueError("floor_y: give the floor height (m) (no single plane of normal +Y)")
         floor_y = float(pts[fl[0], 1])
     cyl = [w for w in range(W.n) if W.kinds[w] == "cylinder"
-           and abs(np.asarray(W.normal)[w, 1]) > 1 - 1e-9]
+           and abs(np.asarray(W.normal, np.float64)[w, 1]) > 1 - _AXIS_TOL]
     if section is None and d == 3 and len(cyl) == 1:  # a vertical cylinder container
         section = float(np.pi * np.asarray(W.size)[cyl[0], 0] ** 2)
     if section is None:
