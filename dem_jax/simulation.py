@@ -130,6 +130,54 @@ def _check_alarm(state, params):
 _WARNED = []
 
 
+def _pair_fill(name, n):
+    """Value of an empty slot of a per-pair field: the list's own sentinel index N for
+    ``pair_idx``, 0 otherwise."""
+    return n if name == "pair_idx" else 0
+
+
+def _pad_pairs(name, a, n, shape):
+    """Pad the per-pair field ``a`` (a frame or a block of frames) with empty slots up to
+    ``shape`` (the capacity of the neighbour list only grows during a run)."""
+    if not name.startswith("pair_") or shape is None or a.shape == tuple(shape):
+        return a
+    pad = [(0, int(t) - int(c)) for c, t in zip(a.shape, shape)]
+    return np.pad(a, pad, constant_values=_pair_fill(name, n))
+
+
+def _concat_frames(name, chunks, n):
+    """Frames of the chunks of one run as one array; per-pair fields recorded before and
+    after a list re-allocation are padded to the largest capacity with empty slots."""
+    if not chunks or chunks[0] is None:
+        return None
+    if name.startswith("pair_"):
+        shape = np.max([c.shape for c in chunks], axis=0)
+        chunks = [_pad_pairs(name, c, n, (c.shape[0], *shape[1:])) for c in chunks]
+    return np.concatenate(chunks)
+
+
+def writer_shapes(writer, name):
+    """Frame shape of ``name`` in an HDF5 trajectory writer (None before its first frame)."""
+    shapes = getattr(writer, "_shapes", None)
+    return None if not shapes or name not in shapes else shapes[name]
+
+
+def _check_writer_widths(writer, obs, n):
+    """The HDF5 frames of a per-pair field have the width of the first frame: a list grown
+    beyond it cannot be written in that layout; stop before the state advances."""
+    for f, v in obs.items():
+        want = writer_shapes(writer, f)
+        if v is None or want is None or not f.startswith("pair_"):
+            continue
+        if any(c > w for c, w in zip(v.shape[1:], want)):
+            raise ValueError(
+                f"output: the neighbour list grew to {v.shape[1:]} during the run, beyond the "
+                f"{tuple(want)} of the HDF5 field {f!r} (first frame); the frames written so "
+                "far are in the file and the simulation stopped before the lost chunk. Size "
+                "the list first (dj.prepare.reserve_neighbors, or a larger "
+                "capacity_multiplier), or record per-pair fields without output=")
+
+
 class Simulation:
     """A run: static :class:`Model`, traced :class:`Params` and the current state.
 
@@ -374,13 +422,17 @@ class Simulation:
                         "reduce dt or check initial overlaps")
                 if self.checks and new.alarm is not None:
                     _check_alarm(new, self.params)
-                self.state = new
                 obs = jax.tree_util.tree_map(lambda o: np.asarray(o)[:k], obs)
+                if writer is not None:
+                    _check_writer_widths(writer, obs, new.particles.n)
+                self.state = new
                 for f in fields:
                     out[f].append(obs[f])
                 if writer is not None:
                     for r in range(k):
-                        writer.append({f: obs[f][r] for f in fields if obs[f] is not None})
+                        writer.append({f: _pad_pairs(f, obs[f][r], new.particles.n,
+                                                     writer_shapes(writer, f))
+                                       for f in fields if obs[f] is not None})
                 done += k
                 if bar is not None:
                     bar.update(k * every)
@@ -389,7 +441,8 @@ class Simulation:
                 bar.close()
             if writer is not None:
                 writer.close()
-        res = {f: np.concatenate(v) if v and v[0] is not None else None for f, v in out.items()}
+        n = self.state.particles.n
+        res = {f: _concat_frames(f, v, n) for f, v in out.items()}
         if vtu is not None and "x" in fields:
             directory, stem = vtu
             pdata = {k: res[k] for k in ("v", "w") if k in fields}

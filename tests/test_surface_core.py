@@ -63,3 +63,47 @@ def test_readme_prepare_sample_runs_in_default_float32():
     """)
     dtype, phi, lid = out.split()
     assert dtype == "float32" and 0.2 < float(phi) < 0.8 and lid == "5"
+
+
+# --- 10. per-pair output across a list re-allocation --------------------------------------
+
+
+def _converging_cloud(n_side=4, speed=200.0):
+    """n_side³ grains on a sparse lattice (gaps 0.3 d) moving towards the centre: no pair at
+    first, then many, so the neighbour list is re-allocated during the run."""
+    d = 1e-3
+    g = np.stack(np.meshgrid(*[np.arange(n_side)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    x = (g + 0.5) * 1.3 * d
+    P = dj.make_particles(x, 0.5 * d, density=2500.0, velocity=-(x - x.mean(0)) * speed)
+    return dj.Simulation.create(P, laws=dj.InteractionModel("linear", dj.Damping()),
+                                species=dict(K_n=1e4, alpha_n=0.5), gravity=(0, 0, 0))
+
+
+def test_per_pair_frames_survive_a_list_reallocation_during_run():
+    """Item 10: the chunks before and after the growth had capacities 64 and 324, and
+    np.concatenate in Simulation.run raised after the simulation had advanced."""
+    sim = _converging_cloud()
+    N, C0 = sim.state.particles.n, sim.state.nbrs.idx.shape[1]
+    r = sim.run(2000, every=10, fields=("t", "pair_idx", "pair_F_n", "pair_force"),
+                progress=False, frames_per_chunk=20)  # 10 chunks, as a long run
+    C = sim.state.nbrs.idx.shape[1]
+    assert sim.n_reallocations >= 1 and C > C0
+    assert r["pair_idx"].shape == (200, 2, C) and r["pair_F_n"].shape == (200, C)
+    assert r["pair_force"].shape == (200, C, 3)
+    # the frames of the small list are padded with empty slots (index N, zero force)
+    assert np.all(r["pair_idx"][0, :, C0:] == N) and np.all(r["pair_F_n"][0, C0:] == 0)
+    np.testing.assert_array_equal(r["pair_idx"][-1], np.asarray(sim.state.nbrs.idx))
+    assert (r["pair_F_n"] > 0).any()  # the contacts were recorded
+
+
+def test_per_pair_hdf5_output_stops_cleanly_when_the_list_outgrows_it(tmp_path):
+    """Item 10, HDF5: a frame wider than the file's per-pair field is refused before the
+    state advances; the frames written so far stay in the file and match the state."""
+    import h5py
+    sim = _converging_cloud()
+    with pytest.raises(ValueError, match="neighbour list grew"):
+        sim.run(2000, every=10, fields=("t", "pair_idx"), progress=False, frames_per_chunk=20,
+                output=tmp_path / "pairs.h5")
+    with h5py.File(tmp_path / "pairs.h5") as f:
+        t = f["frames/t"][: f.attrs["n_frames"]]
+    assert len(t) > 0 and float(sim.state.t) == pytest.approx(float(t[-1]))
