@@ -104,8 +104,10 @@ def volume_from_water_content(w, solid_mass, rho_liquid=RHO_WATER):
     """V_ℓ = w m_s / ρ*_ℓ [m³] (eq. 3.10): w the gravimetric water content (–), m_s the
     mass of the grains [kg], ρ*_ℓ = 1000 kg/m³ for water."""
     w = np.asarray(w, float) if not isinstance(w, jax.Array) else w
-    if not isinstance(w, jax.Array) and np.any(w < 0):
-        raise ValueError(f"water content w must be >= 0, got {w}")
+    # w is a mass fraction (0.01 = 1 %); the pendular bridges of the thesis need w far
+    # below saturation (a fraction of the pore volume, w < ~0.25 for glass beads)
+    if not isinstance(w, jax.Array) and not np.all((w >= 0) & (w < 1)):
+        raise ValueError(f"water content w must be a fraction in [0, 1) (0.01 = 1 %), got {w}")
     return w * solid_mass / rho_liquid
 
 

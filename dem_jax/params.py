@@ -98,13 +98,18 @@ def _check_range(where, name, value):
 
 
 def make_params(laws, n_species, n_walls, species, walls=None, dt=1e-6, gravity=None,
-                mass_factor=1.0, dim=3, dtype=None):
+                mass_factor=1.0, dim=3, dtype=None, unused="warn"):
     """Validate and assemble :class:`Params` for an :class:`InteractionModel` ``laws``.
 
     ``species`` maps parameter names to a scalar (all species), an (S,) or an (S, S)
     array. ``walls`` maps names to a scalar or (W,) array; a name missing for the walls
     takes the value of species 0 (so a single-material scene needs no wall table).
+    A parameter that none of the laws uses (μ and K_t without a tangential law, f0 without
+    cohesion, ...) is dropped with a warning (``unused='warn'``), refused
+    (``'raise'``) or dropped silently (``'ignore'``).
     """
+    if unused not in ("warn", "raise", "ignore"):
+        raise ValueError(f"unused must be 'warn', 'raise' or 'ignore', got {unused!r}")
     dtype = dtype or jnp.zeros(()).dtype
     required = laws.required_params()
     sp, wl = {}, {}
@@ -116,6 +121,17 @@ def make_params(laws, n_species, n_walls, species, walls=None, dt=1e-6, gravity=
                 raise ValueError(
                     f"unknown parameter {where}[{name!r}]; accepted: {sorted(PARAMETERS)}"
                 )
+    extra = [f"species[{k!r}]" for k in species if k not in required]
+    wall_needed = laws.required_params(walls=True) if n_walls else ()
+    extra += [f"walls[{k!r}]" for k in walls if k not in wall_needed]
+    if extra and unused != "ignore":
+        msg = (f"{', '.join(extra)} not used by the laws {laws} (they use species "
+               f"{sorted(required)}, walls {sorted(wall_needed)}); a friction or cohesion "
+               "parameter without its law has no effect")
+        if unused == "raise":
+            raise ValueError(msg)
+        import warnings
+        warnings.warn(msg + " (unused='ignore' silences this)", UserWarning, stacklevel=3)
     for name in required:
         if name not in species:
             raise ValueError(

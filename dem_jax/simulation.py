@@ -130,6 +130,91 @@ def _check_alarm(state, params):
 _WARNED = []
 
 
+def _as_dtype(tree, dtype):
+    """``tree`` with its floating-point leaves in ``dtype``."""
+    def cast(a):
+        if hasattr(a, "dtype") and jnp.issubdtype(a.dtype, jnp.floating) and a.dtype != dtype:
+            return jnp.asarray(a, dtype)
+        return a
+    return jax.tree_util.tree_map(cast, tree)
+
+
+def _check_geometry(model, state, max_overlap):
+    """Set-up checks: grains inside the domain (non-periodic axes), no grain–grain or
+    grain–wall overlap beyond ``max_overlap`` × the smaller radius (a grain behind a wall,
+    below a floor or outside a box overlaps it by more than its radius)."""
+    P = state.particles
+    x, R = np.asarray(P.x, np.float64), np.asarray(P.radius, np.float64)
+    sp = model.space
+    lo, hi, L = np.asarray(sp.lo), np.asarray(sp.hi), np.asarray(sp.hi) - np.asarray(sp.lo)
+    free_ax = ~np.asarray(sp.periodic)
+    out = np.nonzero(np.any(free_ax & ((x < lo) | (x > hi)), axis=1))[0]
+    if out.size:
+        raise ValueError(f"particles {out[:10].tolist()}{' ...' if out.size > 10 else ''} lie "
+                         f"outside the domain space = [{list(sp.lo)}, {list(sp.hi)}] (m) on a "
+                         "non-periodic axis")
+    if max_overlap is None:
+        return
+    f = float(max_overlap)
+    if not 0 < f < np.inf:
+        raise ValueError(f"max_overlap must be in (0, inf) (fraction of the smaller radius) or "
+                         f"None, got {max_overlap}")
+
+    def image(d):  # minimum image on the periodic axes
+        return np.where(free_ax, d, d - L * np.round(d / L))
+
+    nb, mult = state.nbrs, model.capacity_multiplier
+    for _ in range(10):  # jax-md may under-size the cell list of a first allocation
+        if not neighbor.overflowed(nb):
+            break
+        mult *= 2.0
+        nb = neighbor.allocate(model, P.x, mult)
+    i, j = np.asarray(nb.idx)
+    keep = (i < P.n) & (j < P.n)
+    i, j = i[keep], j[keep]
+    if i.size:
+        D = np.linalg.norm(image(x[i] - x[j]), axis=1) - R[i] - R[j]
+        ratio = -D / np.minimum(R[i], R[j])
+        bad = np.nonzero(ratio > f)[0]
+        if bad.size:
+            pairs = [(int(i[k]), int(j[k])) for k in bad[np.argsort(-ratio[bad])][:10]]
+            raise ValueError(
+                f"initial overlaps beyond max_overlap = {f} x the smaller radius: {bad.size} "
+                f"pairs, e.g. particles {pairs} (largest {ratio[bad].max():.3g} x R); separate "
+                "them (or pass max_overlap=None to skip this check)")
+    W = state.walls
+    if not W.n:
+        return
+    if all(k == "plane" for k in W.kinds):
+        p, n = np.asarray(W.point, np.float64), np.asarray(W.normal, np.float64)
+        D = np.einsum("iwd,wd->iw", image(x[:, None, :] - p[None]), n) - R[:, None]
+    else:
+        from .walls import distances
+        D = np.asarray(distances(W, P.x, P.radius, sp)[0], np.float64)
+    ratio = -D / R[:, None]
+    for w in range(W.n):
+        bad = np.nonzero(ratio[:, w] > f)[0]
+        if bad.size:
+            raise ValueError(
+                f"particles {bad[:10].tolist()}{' ...' if bad.size > 10 else ''} lie behind "
+                f"wall {w} (kind {W.kinds[w]!r}, point {np.asarray(W.point[w]).tolist()}, "
+                f"normal {np.asarray(W.normal[w]).tolist()}) or overlap it by more than "
+                f"max_overlap = {f} x their radius (largest {ratio[bad, w].max():.3g} x R): "
+                "place the grains inside their walls (or pass max_overlap=None)")
+
+
+def _as_int(value, name, minimum=None):
+    """``value`` as an int; ValueError when it is not a whole number (100.7 steps)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name} must be an integer, got {value!r}")
+    v = float(value)
+    if not np.isfinite(v) or v != int(v):
+        raise ValueError(f"{name} must be an integer, got {value!r}")
+    if minimum is not None and v < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(v)
+
+
 def _pair_fill(name, n):
     """Value of an empty slot of a per-pair field: the list's own sentinel index N for
     ``pair_idx``, 0 otherwise."""
@@ -201,7 +286,8 @@ class Simulation:
                mass_factor=1.0, dt_fraction=None, dt_warn_fraction=0.1, v_max=1.0,
                capacity_multiplier=1.5, liquid=None, liquid_volume=None, water_content=None,
                bridge_density=1.0, seed=0, wet=None, bridge_temperature=0.0,
-               max_bridge_volume=None, clumps=None, engine=None):
+               max_bridge_volume=None, clumps=None, engine=None, max_overlap=0.2,
+               unused="warn"):
         """Build a simulation from particles, laws, parameter tables and walls.
 
         species / wall_params: parameter tables (see :func:`dem_jax.params.make_params`).
@@ -224,12 +310,28 @@ class Simulation:
         covers the rupture distance of ``max_bridge_volume`` [m³] (default: twice the
         largest initial bridge, or V_max for GRAVn); a bridge stretched beyond the list
         range breaks there, its liquid going to the reserves (never lost).
+
+        Set-up checks (``ValueError`` naming the particles and the wall): every grain inside
+        its walls and inside ``space`` on its non-periodic axes, and no initial overlap
+        (grain–grain or grain–wall) beyond ``max_overlap`` × the smaller radius (None: no
+        check). Parameters that none of the laws uses: ``unused`` = 'warn' (default),
+        'raise' or 'ignore'. Walls and clumps take the precision of the particles.
         """
-        laws = laws or InteractionModel()
+        laws = InteractionModel() if laws is None else laws
+        if not isinstance(laws, InteractionModel):
+            raise TypeError(f"laws must be a dj.InteractionModel (e.g. dj.InteractionModel("
+                            f"'linear', dj.Damping(), tangential='spring_slider')), got "
+                            f"{laws!r}")
+        if not isinstance(particles, Particles):
+            raise TypeError(f"particles must be dj.Particles (dj.make_particles), got "
+                            f"{type(particles).__name__}")
         dim = particles.dim
-        walls = walls if walls is not None else no_walls(dim, particles.x.dtype)
+        dtype = particles.x.dtype
+        walls = walls if walls is not None else no_walls(dim, dtype)
         if walls.point.shape[-1] != dim:
             raise ValueError(f"walls are {walls.point.shape[-1]}D but particles are {dim}D")
+        walls = _as_dtype(walls, dtype)  # e.g. float32 grains with x64 enabled
+        clumps = None if clumps is None else _as_dtype(clumps, dtype)
         R_max = float(np.max(np.asarray(particles.radius)))
         skin = 0.2 * R_max if skin is None else float(skin)
         if space is None:
@@ -245,7 +347,11 @@ class Simulation:
         V_total = None
         if liquid is not None:
             mass = np.asarray(particles.mass, float)
-            wet_mask = np.ones(particles.n, bool) if wet is None else np.asarray(wet, bool)
+            wet_mask = np.ones(particles.n, bool) if wet is None else np.asarray(wet)
+            if wet_mask.shape != (particles.n,):
+                raise ValueError(f"wet must be a boolean mask of shape ({particles.n},) (one "
+                                 f"entry per grain), got shape {wet_mask.shape}")
+            wet_mask = wet_mask.astype(bool)
             if (liquid_volume is None) == (water_content is None):
                 raise ValueError("a wet sample needs exactly one of liquid_volume (m^3) or "
                                  "water_content (-)")
@@ -264,13 +370,14 @@ class Simulation:
                          skin=skin, n_regen=n_regen, capacity_multiplier=capacity_multiplier,
                          liquid=liquid)
 
+        # the tables are validated first: the list range is computed from them
+        params = make_params(laws, n_species, walls.n, species or {}, wall_params, dt=1.0,
+                             gravity=gravity, mass_factor=mass_factor, dim=dim,
+                             dtype=particles.x.dtype, unused=unused)
         V_range = max_bridge_volume
         if liquid is not None and V_range is None:
             V_range = liquid.V_max if liquid.V_max else 8.0 * V_total / max(particles.n, 1)
         model = build(V_range)
-        params = make_params(laws, n_species, walls.n, species or {}, wall_params, dt=1.0,
-                             gravity=gravity, mass_factor=mass_factor, dim=dim,
-                             dtype=particles.x.dtype)
         dt_c = critical_time_step(laws, params, particles, v_max=v_max)
         if dt_fraction is None:
             dt_fraction = 0.02 if laws.normal in ("hertz", "jkr_simplified") else 0.05
@@ -280,6 +387,7 @@ class Simulation:
         check_time_step(float(dt), dt_c, dt_warn_fraction)
         params = dataclasses.replace(params, dt=jnp.asarray(float(dt), particles.x.dtype))
         state = init_state(model, params, particles, walls, clumps=clumps)
+        _check_geometry(model, state, max_overlap)
         if liquid is None:
             sim = cls(model, params, state)
             if engine is not None:
@@ -373,15 +481,27 @@ class Simulation:
                                         since_rebuild=jnp.zeros_like(state.since_rebuild))
 
     def run(self, n_steps: int, every: int | None = None, fields=DEFAULT_FIELDS,
-            progress=True, output=None, attrs=None, frames_per_chunk=None, vtu=None):
+            progress=True, output=None, attrs=None, frames_per_chunk=None, vtu=None,
+            overwrite=False):
         """Advance ``n_steps`` steps, recording ``fields`` every ``every`` steps.
 
         output: optional HDF5 path (a frame is flushed as soon as it is computed);
-        vtu: optional (directory, stem) for a ParaView series of the recorded frames.
-        Returns {field: np.ndarray (n_frames, ...)}.
+        vtu: optional (directory, stem) for a ParaView series of the recorded frames; an
+        existing file is replaced only with ``overwrite=True``. Per-pair fields
+        (``pair_*``) have the list's capacity; frames recorded before a re-allocation are
+        padded with empty slots (index N, zeros). Returns {field: np.ndarray (n_frames, ...)}.
         """
-        n_steps = int(n_steps)
-        every = n_steps if every is None else int(every)
+        n_steps = _as_int(n_steps, "n_steps", 1)
+        every = n_steps if every is None else _as_int(every, "every", 1)
+        if frames_per_chunk is not None:
+            frames_per_chunk = _as_int(frames_per_chunk, "frames_per_chunk", 1)
+        if isinstance(fields, str):
+            fields = (fields,)
+        _check_overwrite(output, overwrite)
+        if vtu is not None:
+            if len(vtu) != 2:
+                raise ValueError(f"vtu must be (directory, stem), got {vtu!r}")
+            _check_overwrite(os.path.join(vtu[0], f"{vtu[1]}.pvd"), overwrite)
         if n_steps < 1 or every < 1 or n_steps % every:
             raise ValueError(f"n_steps ({n_steps}) must be a positive multiple of every ({every})")
         fields = tuple(fields)
@@ -451,13 +571,99 @@ class Simulation:
         return res
 
     # -- checkpoints -----------------------------------------------------------------
-    def save(self, path):
-        """Write the full state to ``path`` (atomic replace); :meth:`load` restores it."""
-        dio.save_pytree(path, {"state": self.state, "params": self.params})
+    def save(self, path, overwrite=False):
+        """Write the full state, the parameters and the list capacities to ``path`` (atomic
+        replace); :meth:`load` restores them. ``overwrite=False`` refuses an existing file."""
+        _check_overwrite(path, overwrite)
+        nb = self.state.nbrs
+        cap = {"pairs": np.int32(nb.idx.shape[1]),  # 32 bit: loads without x64
+               "cells": np.int32(-1 if nb.cell_list_capacity is None else nb.cell_list_capacity),
+               "multiplier": np.float32(self.capacity_multiplier)}
+        dio.save_pytree(path, {"state": self.state, "params": self.params, "capacity": cap})
 
-    def load(self, path):
-        """Restore a state saved by :meth:`save` from a Simulation of the same set-up
-        (same model and list capacity); a resumed run continues bit-identically."""
-        tree = dio.load_pytree(path, {"state": self.state, "params": self.params})
-        self.state, self.params = tree["state"], tree["params"]
+    def load(self, path, params=True):
+        """Restore a checkpoint written by :meth:`save` into a Simulation of the same set-up
+        (same grains, walls and laws; e.g. a fresh :meth:`create` in a new process): the
+        neighbour list takes the checkpoint's capacity whatever it grew to, and a resumed
+        run continues bit-identically.
+
+        params: True (default) takes the checkpoint's parameters (dt, tables, gravity, ...),
+        with a warning naming those that differ from this Simulation's; False keeps this
+        Simulation's parameters (the state only is restored)."""
+        import h5py
+
+        if params not in (True, False):
+            raise ValueError(f"params must be True (the checkpoint's) or False (keep these), "
+                             f"got {params!r}")
+        with h5py.File(os.fspath(path), "r") as f:
+            shapes = {k: f[k].shape for k in f.keys()}
+            cap = {k: f[f"['capacity']['{k}']"][()] for k in ("pairs", "cells", "multiplier")
+                   if f"['capacity']['{k}']" in f}
+        state = self.state
+        key = "['state'].nbrs.idx"
+        if key in shapes and tuple(shapes[key]) != tuple(state.nbrs.idx.shape):
+            state = self._resized_template(state, shapes)
+        nb = state.nbrs
+        if "cells" in cap and int(cap["cells"]) >= 0 and nb.cell_list_capacity is not None:
+            state = dataclasses.replace(state, nbrs=dataclasses.replace(
+                nb, cell_list_capacity=int(cap["cells"])))
+        like = {"state": state, "params": self.params}
+        if cap:
+            like["capacity"] = {k: np.zeros((), v.dtype) for k, v in cap.items()}
+        tree = dio.load_pytree(path, like)
+        if "multiplier" in cap:
+            self.capacity_multiplier = float(cap["multiplier"])
+        self.state = tree["state"]
+        if params:
+            changed = _param_changes(self.params, tree["params"])
+            if changed:
+                warnings.warn("Simulation.load: the checkpoint's parameters replace this "
+                              f"Simulation's: {'; '.join(changed)} (load(path, params=False) "
+                              "keeps them)", UserWarning, stacklevel=2)
+            self.params = tree["params"]
         return self
+
+    def _resized_template(self, state, shapes):
+        """``state`` with its per-pair leaves (list, pair state, pair outputs) of the shapes
+        stored in a checkpoint (their values come from the file)."""
+        names = {"state": "['state']"}
+
+        def resize(prefix, tree):
+            leaves, treedef = jax.tree_util.tree_flatten_with_path(tree)
+            out = []
+            for kp, leaf in leaves:
+                name = names["state"] + prefix + jax.tree_util.keystr(kp)
+                name = name.replace("%", "%25").replace("/", "%2F")
+                sh = shapes.get(name)
+                out.append(leaf if sh is None or tuple(sh) == np.shape(leaf)
+                           else jnp.zeros(sh, leaf.dtype))
+            return jax.tree_util.tree_unflatten(treedef, out)
+
+        C = int(shapes["['state'].nbrs.idx"][1])
+        nb = dataclasses.replace(state.nbrs, idx=jnp.zeros((2, C), state.nbrs.idx.dtype),
+                                 max_occupancy=C)
+        return dataclasses.replace(state, nbrs=nb, pair=resize(".pair", state.pair),
+                                   pair_out=resize(".pair_out", state.pair_out))
+
+
+def _check_overwrite(path, overwrite):
+    if path is not None and not overwrite and os.path.exists(os.fspath(path)):
+        raise FileExistsError(f"{os.fspath(path)} exists; pass overwrite=True to replace it")
+
+
+def _param_changes(old, new):
+    """'group name: old -> new' for the parameters that differ between two Params."""
+    out = []
+    for group in ("species", "walls"):
+        a, b = getattr(old, group), getattr(new, group)
+        for k in sorted(set(a) | set(b)):
+            va, vb = a.get(k), b.get(k)
+            if va is None or vb is None or np.shape(va) != np.shape(vb) or not np.array_equal(
+                    np.asarray(va), np.asarray(vb)):
+                fmt = lambda v: None if v is None else np.asarray(v).tolist()
+                out.append(f"{group} {k}: {fmt(va)} -> {fmt(vb)}")
+    for k in ("dt", "gravity", "mass_factor"):
+        va, vb = getattr(old, k, None), getattr(new, k, None)
+        if va is not None and vb is not None and not np.array_equal(np.asarray(va), np.asarray(vb)):
+            out.append(f"{k}: {np.asarray(va).tolist()} -> {np.asarray(vb).tolist()}")
+    return out

@@ -250,6 +250,20 @@ def _as(a, dtype, shape, name):
     return a
 
 
+def _indices(a, N, name):
+    """(N,) int32 from a scalar or (N,) of whole numbers (0.7 is refused, not truncated)."""
+    a = np.asarray(a)
+    if a.shape not in ((), (N,)):
+        raise ValueError(f"{name} must be a scalar or have shape ({N},), got {a.shape}")
+    if a.dtype == bool or not np.issubdtype(a.dtype, np.number):
+        raise ValueError(f"{name} must hold integer indices, got dtype {a.dtype}")
+    if not np.all(np.isfinite(a)) or np.any(a != np.round(a)):
+        bad = np.nonzero(np.broadcast_to(~np.isfinite(a) | (a != np.round(a)), (N,)))[0]
+        raise ValueError(f"{name} must hold integer indices; not integers for particles "
+                         f"{bad[:10].tolist()} (e.g. {np.broadcast_to(a, (N,))[bad[0]]})")
+    return np.broadcast_to(a, (N,)).astype(np.int32)
+
+
 def make_particles(positions, radius, density=None, mass=None, velocity=None,
                    angular_velocity=None, species=None, blocked=None, disk_length=1.0,
                    orientation=None, dtype=None):
@@ -271,19 +285,29 @@ def make_particles(positions, radius, density=None, mass=None, velocity=None,
     if not np.all(np.isfinite(x)):
         bad = np.nonzero(~np.all(np.isfinite(x), axis=1))[0]
         raise ValueError(f"positions must be finite; non-finite for particles {bad[:10].tolist()}")
-    R = np.broadcast_to(np.asarray(radius, dtype=float), (N,)).copy()
+    R = np.asarray(radius, dtype=float)
+    if R.shape not in ((), (N,)):
+        raise ValueError(f"radius must be a scalar or have shape ({N},) (one per position), "
+                         f"got shape {R.shape}")
+    R = np.broadcast_to(R, (N,)).copy()
     if not np.all(np.isfinite(R) & (R > 0)):
         raise ValueError(f"radius must be finite and > 0 (m); bad for particles {np.nonzero(~(R > 0))[0][:10].tolist()}")
     if (density is None) == (mass is None):
         raise ValueError("give exactly one of density (kg/m^3) or mass (kg)")
     if mass is None:
-        rho = np.broadcast_to(np.asarray(density, dtype=float), (N,))
+        rho = np.asarray(density, dtype=float)
+        if rho.shape not in ((), (N,)):
+            raise ValueError(f"density must be a scalar or have shape ({N},), got {rho.shape}")
+        rho = np.broadcast_to(rho, (N,))
         if not np.all(np.isfinite(rho) & (rho > 0)):
             raise ValueError("density must be finite and > 0 (kg/m^3)")
         vol = np.pi * R**2 * disk_length if dim == 2 else 4.0 / 3.0 * np.pi * R**3
         m = rho * vol
     else:
-        m = np.broadcast_to(np.asarray(mass, dtype=float), (N,)).copy()
+        m = np.asarray(mass, dtype=float)
+        if m.shape not in ((), (N,)):
+            raise ValueError(f"mass must be a scalar or have shape ({N},), got {m.shape}")
+        m = np.broadcast_to(m, (N,)).copy()
         if not np.all(np.isfinite(m) & (m > 0)):
             raise ValueError("mass must be finite and > 0 (kg)")
     inertia = (0.5 if dim == 2 else 0.4) * m * R**2
@@ -295,10 +319,16 @@ def make_particles(positions, radius, density=None, mass=None, velocity=None,
     for name, arr in (("velocity", v), ("angular_velocity", w)):
         if not np.all(np.isfinite(arr)):
             raise ValueError(f"{name} must be finite")
-    sp = np.zeros(N, np.int32) if species is None else np.broadcast_to(np.asarray(species), (N,)).astype(np.int32)
+    sp = np.zeros(N, np.int32) if species is None else _indices(species, N, "species")
     if np.any(sp < 0):
         raise ValueError("species indices must be >= 0")
-    bl = np.zeros(N, bool) if blocked is None else np.broadcast_to(np.asarray(blocked, bool), (N,))
+    if blocked is None:
+        bl = np.zeros(N, bool)
+    else:
+        bl = np.asarray(blocked)
+        if bl.shape not in ((), (N,)):
+            raise ValueError(f"blocked must be a bool or have shape ({N},), got {bl.shape}")
+        bl = np.broadcast_to(bl.astype(bool), (N,))
     q = None
     if orientation is True:
         q = np.tile([1.0, 0.0, 0.0, 0.0], (N, 1))
@@ -331,7 +361,13 @@ def plane_walls(points, normals, velocities=None, dtype=None):
 def box_walls(lo, hi, open_top=True, dtype=None):
     """The walls of an axis-aligned box [lo, hi] (Y vertical): 2·dim planes, or one fewer
     with an open top (the face y = hi[1] is omitted)."""
-    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    lo, hi = np.asarray(lo, float).ravel(), np.asarray(hi, float).ravel()
+    if lo.size not in (2, 3) or hi.size != lo.size:
+        raise ValueError(f"box_walls: lo and hi must both have 2 (2D) or 3 (3D) entries, got "
+                         f"{lo.tolist()} and {hi.tolist()}")
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(hi > lo)):
+        raise ValueError(f"box_walls: need finite lo < hi on every axis (m), got lo={lo.tolist()}, "
+                         f"hi={hi.tolist()}")
     dim = lo.size
     pts, nrm = [], []
     for ax in range(dim):

@@ -11,7 +11,7 @@ import numpy as np
 
 from .. import analysis, drivers
 from ..integrate import refresh_accelerations
-from .deposition import _ke_reference
+from .deposition import _ke_reference, finish_bar
 from .sizes import solid_volume
 
 # Tolerance on the components of unit normals, compared in float64: a float32 normal is
@@ -218,6 +218,8 @@ def compact(sim, target_phi, load, lid=None, section=None, floor_y=None, lid_mas
         set_mu(mu0, 1.0)
         for _ in range(n_hold):
             phi = advance(2, float(np.max(np.asarray(mu0))))
+        if bar is not None:
+            finish_bar(bar, "held" if reached else "target not reached")
     finally:
         if bar is not None:
             bar.close()

@@ -44,6 +44,13 @@ def reserve_neighbors(sim, phi=0.64, margin=None):
     return C
 
 
+def finish_bar(bar, status):
+    """Complete a progress bar whose run ended before its planned total (criterion met)."""
+    bar.total = bar.n
+    bar.set_postfix_str(f"{bar.postfix or ''} {status}".strip(), refresh=False)
+    bar.refresh()
+
+
 def _ke_reference(sim, ke_tol, d_mean=None):
     """ke_tol × m̄ g d̄ [J] (m̄, d̄ the mean grain mass and diameter)."""
     P = sim.state.particles
@@ -106,6 +113,8 @@ def deposit(sim, ke_tol=1e-4, max_time=0.4, min_time=0.02, check_every=1000, d_m
                 bar.set_postfix(ke_ratio=f"{ratio:.2g}")
             if ratio < 1.0 and done * dt > min_time:
                 break
+        if bar is not None:  # ended by the criterion: the bar ends at 100 %, not at 34 %
+            finish_bar(bar, "converged" if ratio < 1.0 else "max_time reached")
     finally:
         if bar is not None:
             bar.close()
