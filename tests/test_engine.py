@@ -293,7 +293,7 @@ def test_nan_is_reported_with_step_and_particles():
     x = np.array([[0.0, 0, 0], [0.5 * D, 0, 0], [5 * D, 0, 0]])
     P = dj.make_particles(x, radius=0.5 * D, density=2500.0)
     sim = dj.Simulation.create(P, laws=dj.InteractionModel("linear", None), species=dict(K_n=1e4),
-                               dt=1e-6, gravity=(0, 0, 0))
+                               dt=1e-6, gravity=(0, 0, 0), max_overlap=None)
     # inject a NaN velocity into particle 2 to emulate a blow-up
     v = sim.state.particles.v.at[2, 0].set(jnp.nan)
     sim.state = dataclasses.replace(sim.state, particles=dataclasses.replace(sim.state.particles, v=v))
