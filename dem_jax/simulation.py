@@ -626,13 +626,11 @@ class Simulation:
     def _resized_template(self, state, shapes):
         """``state`` with its per-pair leaves (list, pair state, pair outputs) of the shapes
         stored in a checkpoint (their values come from the file)."""
-        names = {"state": "['state']"}
-
         def resize(prefix, tree):
             leaves, treedef = jax.tree_util.tree_flatten_with_path(tree)
             out = []
             for kp, leaf in leaves:
-                name = names["state"] + prefix + jax.tree_util.keystr(kp)
+                name = "['state']" + prefix + jax.tree_util.keystr(kp)  # as io._leaf_name
                 name = name.replace("%", "%25").replace("/", "%2F")
                 sh = shapes.get(name)
                 out.append(leaf if sh is None or tuple(sh) == np.shape(leaf)
