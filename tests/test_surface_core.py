@@ -124,6 +124,7 @@ def cloud(K_n=1e4):
 """
 
 
+@pytest.mark.slow
 def test_checkpoint_restarts_in_a_new_process_after_the_list_has_grown(tmp_path):
     """Item 2: loading into a freshly created identical Simulation raised 'pytree structure
     mismatch: nbrs.idx (2, 324) vs (2, 64)' once the deposit had grown the list. Both
