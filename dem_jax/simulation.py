@@ -286,7 +286,7 @@ class Simulation:
                mass_factor=1.0, dt_fraction=None, dt_warn_fraction=0.1, v_max=1.0,
                capacity_multiplier=1.5, liquid=None, liquid_volume=None, water_content=None,
                bridge_density=1.0, seed=0, wet=None, bridge_temperature=0.0,
-               max_bridge_volume=None, clumps=None, engine=None, max_overlap=0.2,
+               max_bridge_volume=None, clumps=None, engine=None, max_overlap=0.5,
                unused="warn"):
         """Build a simulation from particles, laws, parameter tables and walls.
 
