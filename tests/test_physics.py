@@ -12,6 +12,10 @@ compares with a closed-form (or independently integrated) result:
 6. Mass factor κ_m: weight m g on the wall, free fall at g/κ.
 7. Blocked grains keep their velocity and still push others.
 8. Grains that start out of neighbour-list range.
+
+Each test names the engine it validates: the scenes the native engine covers (impacts,
+restitution, friction on a wall, the energy of a walled box) run on both (``engine`` in the
+test id), the others on the JAX engine.
 """
 
 import dataclasses
@@ -20,6 +24,7 @@ import numpy as np
 import pytest
 
 import dem_jax as dj
+from _engines import both_engines, on_both, used
 
 G = 9.81
 
@@ -53,7 +58,8 @@ def _hertz_reference(m_eff, R_eff, E_star, v):
 R_G, E_G, NU_G, RHO_G = 1e-3, 70e9, 0.22, 2500.0  # glass bead
 
 
-def test_hertz_impact_two_spheres():
+@both_engines
+def test_hertz_impact_two_spheres(engine):
     v = 0.5  # relative approach speed [m/s]
     gap = 1e-5
     x = np.array([[-R_G - gap / 2, 0.0, 0.0], [R_G + gap / 2, 0.0, 0.0]])
@@ -66,7 +72,9 @@ def test_hertz_impact_two_spheres():
 
     dt = t_c / 200
     sim = dj.Simulation.create(P, laws=dj.InteractionModel("hertz", damping=None),
-                               species=dict(E=E_G, nu=NU_G), dt=dt, gravity=(0, 0, 0))
+                               species=dict(E=E_G, nu=NU_G), dt=dt, gravity=(0, 0, 0),
+                               engine=engine)
+    used(sim, engine)
     n = int((gap / v + 1.3 * t_c) / dt)
     res = sim.run(n, every=1, fields=("t", "x", "v", "pair_F_n"), progress=False)
     d = np.linalg.norm(res["x"][:, 0] - res["x"][:, 1], axis=1) - 2 * R_G
@@ -80,7 +88,8 @@ def test_hertz_impact_two_spheres():
     np.testing.assert_allclose(res["v"][-1, :, 0], [-v / 2, v / 2], rtol=1e-3)
 
 
-def test_hertz_impact_sphere_on_wall():
+@both_engines
+def test_hertz_impact_sphere_on_wall(engine):
     v = 0.5
     E_w, nu_w = 210e9, 0.3  # steel wall: E* mixes grain and wall moduli
     gap = 1e-5
@@ -94,7 +103,9 @@ def test_hertz_impact_sphere_on_wall():
     dt = t_c / 200
     sim = dj.Simulation.create(P, laws=dj.InteractionModel("hertz", damping=None),
                                species=dict(E=E_G, nu=NU_G), walls=walls,
-                               wall_params=dict(E=E_w, nu=nu_w), dt=dt, gravity=(0, 0, 0))
+                               wall_params=dict(E=E_w, nu=nu_w), dt=dt, gravity=(0, 0, 0),
+                               engine=engine)
+    used(sim, engine)
     n = int((gap / v + 1.3 * t_c) / dt)
     res = sim.run(n, every=1, fields=("t", "x", "v", "wall_force"), progress=False)
     d = res["x"][:, 0, 1] - R_G
@@ -116,7 +127,7 @@ def test_hertz_impact_sphere_on_wall():
 ALPHAS = np.array([0.05, 0.2, 0.4, 0.6])
 
 
-def _restitution_sim(allow_attractive, steps_per_contact=1000):
+def _restitution_sim(allow_attractive, engine, steps_per_contact=1000):
     """One simulation, one pair per α_n (species s = pair s), pairs far apart; returns e."""
     R, K, m, v = 1e-3, 1e3, 1e-5, 0.2
     S = ALPHAS.size
@@ -132,8 +143,8 @@ def _restitution_sim(allow_attractive, steps_per_contact=1000):
     dt_c = dj.contact_duration(m_eff, K)
     dt = dt_c / steps_per_contact
     laws = dj.InteractionModel("linear", dj.Damping(allow_attractive=allow_attractive))
-    sim = dj.Simulation.create(P, laws=laws, species=dict(K_n=K, alpha_n=ALPHAS), dt=dt,
-                               gravity=(0, 0, 0))
+    sim = used(dj.Simulation.create(P, laws=laws, species=dict(K_n=K, alpha_n=ALPHAS), dt=dt,
+                                    gravity=(0, 0, 0), engine=engine), engine)
     n = int((gap / v + 1.5 * dt_c) / dt)
     res = sim.run(n, every=n, fields=("x", "v"), progress=False)
     vf = res["v"][-1].reshape(S, 2, 3)
@@ -169,8 +180,9 @@ def _clipped_restitution_rk4(alphas, h=2e-4):
     return e
 
 
-def test_restitution_attractive_tail_allowed():
-    e = _restitution_sim(True)
+@both_engines
+def test_restitution_attractive_tail_allowed(engine):
+    e = _restitution_sim(True, engine)
     e_ref = dj.restitution_from_alpha(ALPHAS)
     np.testing.assert_allclose(e_ref, np.exp(-ALPHAS * np.pi / np.sqrt(1 - ALPHAS**2)))
     err = e / e_ref - 1
@@ -179,8 +191,9 @@ def test_restitution_attractive_tail_allowed():
     np.testing.assert_allclose(dj.alpha_from_restitution(e_ref), ALPHAS, rtol=1e-12)
 
 
-def test_restitution_clipped():
-    e = _restitution_sim(False)
+@both_engines
+def test_restitution_clipped(engine):
+    e = _restitution_sim(False, engine)
     e_ref = _clipped_restitution_rk4(ALPHAS)
     err = e / e_ref - 1
     print("restitution (clipped) e:", e, "ref:", e_ref, "rel. err:", err)
@@ -194,7 +207,7 @@ def test_restitution_clipped():
 # ---------------------------------------------------------------------------------------
 
 
-def _sliding_run(dim, tangential, K_t, v0=0.5, mu=0.4):
+def _sliding_run(dim, tangential, K_t, engine, v0=0.5, mu=0.4):
     R, K_n = 1e-3, 1e4
     if dim == 3:
         P0 = dj.make_particles([[0.0, 0.0, 0.0]], R, density=RHO_G)
@@ -218,18 +231,20 @@ def _sliding_run(dim, tangential, K_t, v0=0.5, mu=0.4):
     sim = dj.Simulation.create(P, laws=dj.InteractionModel("linear", dj.Damping(),
                                                            tangential=tangential),
                                species=dict(K_n=K_n, alpha_n=0.3, mu=mu, K_t=K_t), walls=walls,
-                               dt=dt, gravity=gravity)
+                               dt=dt, gravity=gravity, engine=engine)
+    used(sim, engine)
     res = sim.run(n, every=every, fields=("t", "x", "v", "w", "wall_force"), progress=False)
     return res, dict(R=R, m=m, v0=v0, mu=mu, v_end=v_end, t_slide=t_slide, dt=dt)
 
 
-@pytest.mark.parametrize("dim,tangential,K_t", [
-    (3, "spring_slider", 2857.0),
-    (3, "coulomb", 0.5),   # regularization viscosity [N.s/m]: slip-velocity scale μmg/K_t ~ 1e-4 m/s
-    (2, "spring_slider", 2857.0),
+@pytest.mark.parametrize("dim,tangential,K_t,engine", [
+    *on_both(3, "spring_slider", 2857.0),
+    # regularization viscosity [N.s/m]: slip-velocity scale μmg/K_t ~ 1e-4 m/s
+    *on_both(3, "coulomb", 0.5),
+    (2, "spring_slider", 2857.0, "jax"),  # 2D: JAX engine only
 ])
-def test_sliding_to_rolling(dim, tangential, K_t):
-    res, c = _sliding_run(dim, tangential, K_t)
+def test_sliding_to_rolling(dim, tangential, K_t, engine):
+    res, c = _sliding_run(dim, tangential, K_t, engine)
     R, v0, mu, v_end, t_s = c["R"], c["v0"], c["mu"], c["v_end"], c["t_slide"]
     t, vx = res["t"], res["v"][:, 0, 0]
     wz = res["w"][:, 0, -1]
@@ -263,7 +278,8 @@ def test_sliding_to_rolling(dim, tangential, K_t):
 # ---------------------------------------------------------------------------------------
 
 
-def test_energy_conservation_box_with_gravity():
+@both_engines
+def test_energy_conservation_box_with_gravity(engine):
     rng = np.random.default_rng(1)
     R, K, rho = 1e-3, 1e3, RHO_G
     L = 8e-3
@@ -287,7 +303,8 @@ def test_energy_conservation_box_with_gravity():
     # capacity for all pairs: no list re-allocation (and recompilation) during the run
     sim = dj.Simulation.create(P, laws=dj.InteractionModel("linear", damping=None),
                                species=dict(K_n=K), walls=walls, dt=dt, gravity=g,
-                               capacity_multiplier=N * (N - 1) / 2)
+                               capacity_multiplier=N * (N - 1) / 2, engine=engine)
+    used(sim, engine)
     n_steps, every = 100_000, 1000
     res = sim.run(n_steps, every=every, fields=("x", "v"), progress=False)
     X = np.concatenate([x[None], res["x"]])
@@ -346,7 +363,8 @@ def test_in_plane_collision_2d_equals_3d():
         walls = dj.plane_walls(pad(np.asarray(walls2.point), 0.0), pad(np.asarray(walls2.normal), 0.0))
         g = np.zeros(dim)
         g[1] = -G
-        sim = dj.Simulation.create(P, laws=laws, species=species, walls=walls, dt=dt, gravity=g)
+        sim = dj.Simulation.create(P, laws=laws, species=species, walls=walls, dt=dt, gravity=g,
+                                   engine="jax")  # rolling friction: JAX engine only
         out[dim] = sim.run(n, every=every, fields=("x", "v", "w", "wall_force"), progress=False)
     r2, r3 = out[2], out[3]
     print(f"2D/3D: max |dx| = {np.abs(r3['x'][..., :2] - r2['x']).max():.1e} m, "
@@ -382,7 +400,7 @@ def test_mass_factor_weight_and_free_fall():
     dt = dj.contact_duration(kappa * m, K) / 50
     sim = dj.Simulation.create(P, laws=dj.InteractionModel("linear", dj.Damping()),
                                species=dict(K_n=K, alpha_n=0.5), walls=walls, dt=dt,
-                               gravity=(0, -G, 0), mass_factor=kappa)
+                               gravity=(0, -G, 0), mass_factor=kappa, engine="jax")
     every = 10
     n = every * int(0.015 / (dt * every))
     res = sim.run(n, every=every, fields=("t", "x", "wall_force"), progress=False)
@@ -410,7 +428,8 @@ def test_blocked_grain_supports_a_grain_under_gravity():
     P = dj.make_particles(x, R, mass=m, blocked=[True, False])
     dt = dj.contact_duration(m, K) / 50
     sim = dj.Simulation.create(P, laws=dj.InteractionModel("linear", dj.Damping()),
-                               species=dict(K_n=K, alpha_n=0.5), dt=dt, gravity=(0, -G, 0))
+                               species=dict(K_n=K, alpha_n=0.5), dt=dt, gravity=(0, -G, 0),
+                               engine="jax")
     every = 100
     n = every * int(0.01 / (dt * every))
     res = sim.run(n, every=every, fields=("x", "v"), progress=False)
@@ -428,7 +447,7 @@ def test_blocked_grain_with_prescribed_velocity_pushes():
     dt_c = dj.contact_duration(m, K)  # a blocked grain behaves as an infinite mass
     dt = dt_c / 200
     sim = dj.Simulation.create(P, laws=dj.InteractionModel("linear", damping=None),
-                               species=dict(K_n=K), dt=dt, gravity=(0, 0, 0))
+                               species=dict(K_n=K), dt=dt, gravity=(0, 0, 0), engine="jax")
     every = 10
     n = every * int((gap / vb + 2.0 * dt_c) / (dt * every))
     res = sim.run(n, every=every, fields=("t", "x", "v"), progress=False)
@@ -456,7 +475,7 @@ def test_grains_entering_neighbour_range_from_afar():
     dt_c = dj.contact_duration(m / 2, K)
     dt = dt_c / 100
     sim = dj.Simulation.create(P, laws=dj.InteractionModel("linear", damping=None),
-                               species=dict(K_n=K), dt=dt, gravity=(0, 0, 0))
+                               species=dict(K_n=K), dt=dt, gravity=(0, 0, 0), engine="jax")
     n = 100 * int((4 * R / (2 * v) + 2 * dt_c) / (100 * dt))
     res = sim.run(n, every=100, fields=("v",), progress=False)
     np.testing.assert_allclose(res["v"][-1, :, 0], [-v, v], rtol=1e-3)
