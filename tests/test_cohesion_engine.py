@@ -1,5 +1,7 @@
 """Cohesion laws wired into the engine: two-grain pull test with hysteresis (figs. 2.12–2.13),
-walls never cohesive, neighbour range includes the rupture distance."""
+walls never cohesive, neighbour range includes the rupture distance. The pull tests and the
+wall test run on both engines (``engine`` in the test id); the gradient test differentiates
+``rollout``, which is the JAX engine."""
 
 import dataclasses
 
@@ -8,13 +10,14 @@ import numpy as np
 import pytest
 
 import dem_jax as dj
+from _engines import both_engines, used
 from _gradcheck import assert_grad_matches_fd
 from dem_jax.laws import capillary_force, capillary_rupture_distance
 
 V_B, THETA, GAMMA = 1e-12, 0.1, 0.072
 
 
-def pull_sim(R1, R2, cohesion="capillary", **species):
+def pull_sim(R1, R2, cohesion="capillary", engine="jax", **species):
     # both grains blocked: grain 1 is driven at a prescribed velocity along X
     x = np.array([[0.0, 0.0, 0.0], [R1 + R2 - 1e-6, 0.0, 0.0]])
     P = dj.make_particles(x, radius=[R1, R2], density=2500.0, blocked=True,
@@ -22,7 +25,8 @@ def pull_sim(R1, R2, cohesion="capillary", **species):
     sp = dict(K_n=1e4, alpha_n=0.1, theta=THETA, gamma=GAMMA, D_form=0.0, V_b=V_B)
     sp.update(species)
     laws = dj.InteractionModel("linear", dj.Damping(), cohesion=cohesion)
-    return dj.Simulation.create(P, laws=laws, species=sp, dt=1e-6, gravity=(0, 0, 0))
+    return dj.Simulation.create(P, laws=laws, species=sp, dt=1e-6, gravity=(0, 0, 0),
+                                engine=engine)
 
 
 def gap_and_force(sim, n):
@@ -35,8 +39,9 @@ def gap_and_force(sim, n):
 
 
 @pytest.mark.parametrize("R1, R2", [(5e-4, 5e-4), (4e-4, 6e-4)])
-def test_capillary_pull_test_with_hysteresis(R1, R2):
-    sim = pull_sim(R1, R2)
+@both_engines
+def test_capillary_pull_test_with_hysteresis(R1, R2, engine):
+    sim = used(pull_sim(R1, R2, engine=engine), engine)
     D_rupt = float(capillary_rupture_distance(V_B, THETA))
     assert sim.model.cutoff >= R1 + R2 + D_rupt  # the list sees the whole bridge
     D_n, F = gap_and_force(sim, 2000)  # separates to 0.2 mm > D_rupt = 0.105 mm
@@ -54,20 +59,24 @@ def test_capillary_pull_test_with_hysteresis(R1, R2):
     assert np.any(D_back < 0) and np.all(F_back[D_back < -1e-7] > 0)
 
 
-def test_uniform_cohesion_forms_at_D_form_and_breaks_at_D_rupt():
-    sim = pull_sim(5e-4, 5e-4, cohesion="uniform", f0=1e-4, D_form=0.0, D_rupt=5e-5)
+@both_engines
+def test_uniform_cohesion_forms_at_D_form_and_breaks_at_D_rupt(engine):
+    sim = used(pull_sim(5e-4, 5e-4, cohesion="uniform", engine=engine, f0=1e-4, D_form=0.0,
+                        D_rupt=5e-5), engine)
     D_n, F = gap_and_force(sim, 1000)
     np.testing.assert_allclose(F[(D_n > 1e-7) & (D_n < 5e-5 - 1e-7)], -1e-4)
     assert np.all(F[D_n > 5e-5 + 1e-7] == 0.0)
 
 
-def test_walls_are_never_cohesive():
+@both_engines
+def test_walls_are_never_cohesive(engine):
     P = dj.make_particles(np.array([[0.0, 5.01e-4, 0.0]]), radius=5e-4, density=2500.0,
                           blocked=True)
     laws = dj.InteractionModel("linear", dj.Damping(), cohesion="uniform")
     sim = dj.Simulation.create(P, laws=laws, walls=dj.plane_walls([[0, 0, 0]], [[0, 1, 0]]),
                                species=dict(K_n=1e4, alpha_n=0.1, f0=1.0, D_form=1e-5, D_rupt=1e-4),
-                               dt=1e-6, gravity=(0, 0, 0))
+                               dt=1e-6, gravity=(0, 0, 0), engine=engine)
+    used(sim, engine)
     r = sim.run(10, every=10, fields=("wall_force",), progress=False)
     assert np.all(r["wall_force"] == 0.0) and sim.state.wall_pair == {}
 
@@ -102,7 +111,8 @@ def test_grad_of_wet_rollout_wrt_gamma_theta_and_K_n():
     P = dj.make_particles(x, radius=R, density=2500.0, velocity=[[-0.02, 0, 0], [0.02, 0, 0]])
     laws = dj.InteractionModel("linear", dj.Damping(), cohesion="capillary")
     sim = dj.Simulation.create(P, laws=laws, species=dict(K_n=1e4, alpha_n=0.1, theta=0.2,
-                               gamma=0.072, D_form=0.0, V_b=1e-12), dt=1e-6, gravity=(0, 0, 0))
+                               gamma=0.072, D_form=0.0, V_b=1e-12), dt=1e-6, gravity=(0, 0, 0),
+                               engine="jax")
     model, params, state = sim.model, sim.params, sim.state
 
     def sep(gamma, theta, K_n):

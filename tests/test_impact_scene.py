@@ -3,8 +3,12 @@
 Reference numbers (float64, K_n set by Δt_c = π√(m/K_n) = 2e-5 s): D_e = 6.1e-7 m at
 dt = 5e-7 s, 1.5e-5 m at 1e-6 s, 1.0e-2 m at 1e-5 s; e measured at dt = 1e-8 s within
 0.15 % of exp(−απ/√(1−α²)) for α ≤ 0.5 with the attractive convention.
+
+Engine: JAX (the scene steps ``dj.step`` in its own jitted loop, not ``Simulation.run``;
+tests/test_physics.py runs impacts and restitution on both engines).
 """
 
+import functools
 import math
 
 import numpy as np
@@ -14,6 +18,9 @@ import dem_jax as dj
 from dem_jax.scenes import impact
 
 DT_C = impact.CONTACT_DURATION
+
+# the same runs serve several tests (read-only results): each is simulated once per session
+wall_impact = functools.cache(impact.wall_impact)
 
 
 def test_scene_constants_match_table_2_5():
@@ -41,9 +48,9 @@ def test_analytic_trajectory_returns_to_start():
 
 def test_de_jumps_above_thesis_dt_max():
     """Fig. 2.27: small D_e below δt_max ≈ 2e-6 s, three to four decades more at 1e-5 s."""
-    fine = impact.wall_impact(1e-6)
-    finer = impact.wall_impact(5e-7, flight="analytic")
-    coarse = impact.wall_impact(1e-5)
+    fine = wall_impact(1e-6)
+    finer = wall_impact(5e-7, flight="analytic")
+    coarse = wall_impact(1e-5)
     for r in (fine, finer, coarse):
         assert r["touched"]
     assert fine["D_e"] < 1e-4  # measured 1.5e-5 m
@@ -56,15 +63,15 @@ def test_de_jumps_above_thesis_dt_max():
 
 def test_thesis_floor_is_the_contact_duration():
     """With the thesis's reference (instantaneous bounce), D_e levels off at v_x Δt_c."""
-    r = impact.wall_impact(1e-7, flight="analytic")
+    r = wall_impact(1e-7, flight="analytic")
     assert r["D_e"] < 1e-6
     assert r["D_e_instant"] == pytest.approx(1.0 * DT_C, rel=0.01)
 
 
 def test_printed_wall_position_gives_the_same_picture():
     """With the table's X_w the impact is 1e-4 s after the apex; nothing else changes."""
-    fine = impact.wall_impact(1e-6, wall_x=impact.WALL_X_TABLE, flight="analytic")
-    coarse = impact.wall_impact(1e-5, wall_x=impact.WALL_X_TABLE, flight="analytic")
+    fine = wall_impact(1e-6, wall_x=impact.WALL_X_TABLE, flight="analytic")
+    coarse = wall_impact(1e-5, wall_x=impact.WALL_X_TABLE, flight="analytic")
     assert fine["t_choc"] == pytest.approx(impact.WALL_X_TABLE - 1e-2)
     assert fine["contact_start"] == pytest.approx(fine["t_choc"], abs=1e-9)
     assert fine["final_position"][0] == pytest.approx(0.0, abs=1e-4)
@@ -74,8 +81,8 @@ def test_printed_wall_position_gives_the_same_picture():
 @pytest.mark.parametrize("dt,alpha", [(1e-5, 0.0), (3e-6, 0.0), (3e-6, 0.3)])
 def test_analytic_flight_equals_simulated_flight(dt, alpha):
     """Velocity Verlet is exact in free flight: the short-cut gives the same run."""
-    a = impact.wall_impact(dt, alpha_n=alpha)
-    b = impact.wall_impact(dt, alpha_n=alpha, flight="analytic")
+    a = wall_impact(dt, alpha_n=alpha)
+    b = wall_impact(dt, alpha_n=alpha, flight="analytic")
     assert a["n_steps"] == b["n_steps"]
     np.testing.assert_allclose(a["t"], b["t"], rtol=0, atol=1e-11)
     np.testing.assert_allclose(a["x"], b["x"], rtol=0, atol=1e-8)
@@ -84,8 +91,8 @@ def test_analytic_flight_equals_simulated_flight(dt, alpha):
 
 
 def test_elastic_restitution_is_one():
-    assert impact.wall_impact(1e-6)["e_n"] == pytest.approx(1.0, abs=1e-3)  # 1.00015
-    assert impact.wall_impact(1e-8, flight="analytic")["e_n"] == pytest.approx(1.0, abs=1e-6)
+    assert wall_impact(1e-6)["e_n"] == pytest.approx(1.0, abs=1e-3)  # 1.00015
+    assert wall_impact(1e-8, flight="analytic")["e_n"] == pytest.approx(1.0, abs=1e-6)
 
 
 ALPHAS = (0.1, 0.215, 0.5)
@@ -116,13 +123,13 @@ def test_clipped_damping_restitutes_more(restitution):
 
 def test_contact_duration_matches_oscillating_mass():
     """Eq. 2.54: Δt_c = π√(m/K_n); damped (attractive): π/(ω√(1−α²))."""
-    r = impact.wall_impact(1e-6)
+    r = wall_impact(1e-6)
     assert r["contact_duration"] == pytest.approx(DT_C, rel=0.02)  # measured −0.1 %
     assert r["contact_start"] == pytest.approx(r["t_choc"], abs=1e-9)
     assert r["max_overlap"] == pytest.approx(1.0 * DT_C / math.pi, rel=0.02)  # v/ω
-    r = impact.wall_impact(1e-8, flight="analytic")
+    r = wall_impact(1e-8, flight="analytic")
     assert r["contact_duration"] == pytest.approx(DT_C, rel=1e-3)
-    r = impact.wall_impact(1e-8, alpha_n=0.5, allow_attractive=True, flight="analytic")
+    r = wall_impact(1e-8, alpha_n=0.5, allow_attractive=True, flight="analytic")
     assert r["contact_duration"] == pytest.approx(DT_C / math.sqrt(0.75), rel=0.01)
 
 
