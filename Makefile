@@ -1,9 +1,10 @@
-# dem_jax: `make demo` (set up + main job), `make test` (set up + test suite).
+# dem_jax: `make demo` (set up + main job), `make test` (set up + full test suite, what CI
+# runs), `make test-fast` (the suite without the tests marked `slow`).
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test impact bench clean
+.PHONY: demo test test-fast impact bench clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -16,6 +17,9 @@ demo: $(VENV)/.installed
 
 test: $(VENV)/.installed
 	$(BIN)/python -m pytest -q
+
+test-fast: $(VENV)/.installed
+	$(BIN)/python -m pytest -q -m "not slow"
 
 impact: $(VENV)/.installed
 	$(BIN)/dem-jax impact out/impact

@@ -2,9 +2,10 @@
 
 ``both_engines``: parametrise a test over the JAX and the native engine (``engine``
 argument, the engine in the test id), for scenes the native engine covers; the native case
-is skipped, with the reason, where the kernel cannot be built. ``on_both(*values)``: the same
-for a row of a multi-argument parametrisation (``engine`` last). A test pins
-``engine="jax"`` otherwise.
+is skipped, with the reason, where the kernel cannot be built. ``both_engines_jax_slow``:
+the same with the JAX case marked ``slow`` (compiling its scene costs several seconds; the
+native case stays in ``make test-fast``). ``on_both(*values)``: the two rows of a
+multi-argument parametrisation (``engine`` last). A test pins ``engine="jax"`` otherwise.
 """
 
 import pytest
@@ -15,13 +16,14 @@ _NEEDS_NATIVE = pytest.mark.skipif(not native.available(),
                                    reason="native engine unavailable (no C++ compiler)")
 
 
-def on_both(*values):
+def on_both(*values, jax_slow=False):
     """Two parametrisation rows: ``(*values, "jax")`` and ``(*values, "native")``."""
-    return [pytest.param(*values, "jax"), pytest.param(*values, "native", marks=_NEEDS_NATIVE)]
+    return [pytest.param(*values, "jax", marks=pytest.mark.slow if jax_slow else ()),
+            pytest.param(*values, "native", marks=_NEEDS_NATIVE)]
 
 
-BOTH = [pytest.param("jax"), pytest.param("native", marks=_NEEDS_NATIVE)]
-both_engines = pytest.mark.parametrize("engine", BOTH)
+both_engines = pytest.mark.parametrize("engine", on_both())
+both_engines_jax_slow = pytest.mark.parametrize("engine", on_both(jax_slow=True))
 
 
 def used(sim, engine):

@@ -1,7 +1,8 @@
 """Cohesion laws wired into the engine: two-grain pull test with hysteresis (figs. 2.12–2.13),
 walls never cohesive, neighbour range includes the rupture distance. The pull tests and the
 wall test run on both engines (``engine`` in the test id); the gradient test differentiates
-``rollout``, which is the JAX engine."""
+``rollout``, which is the JAX engine. The JAX cases and the gradient are marked ``slow``
+(compilation-bound, several seconds each)."""
 
 import dataclasses
 
@@ -10,7 +11,7 @@ import numpy as np
 import pytest
 
 import dem_jax as dj
-from _engines import both_engines, used
+from _engines import both_engines_jax_slow, used
 from _gradcheck import assert_grad_matches_fd
 from dem_jax.laws import capillary_force, capillary_rupture_distance
 
@@ -39,7 +40,7 @@ def gap_and_force(sim, n):
 
 
 @pytest.mark.parametrize("R1, R2", [(5e-4, 5e-4), (4e-4, 6e-4)])
-@both_engines
+@both_engines_jax_slow
 def test_capillary_pull_test_with_hysteresis(R1, R2, engine):
     sim = used(pull_sim(R1, R2, engine=engine), engine)
     D_rupt = float(capillary_rupture_distance(V_B, THETA))
@@ -59,7 +60,7 @@ def test_capillary_pull_test_with_hysteresis(R1, R2, engine):
     assert np.any(D_back < 0) and np.all(F_back[D_back < -1e-7] > 0)
 
 
-@both_engines
+@both_engines_jax_slow
 def test_uniform_cohesion_forms_at_D_form_and_breaks_at_D_rupt(engine):
     sim = used(pull_sim(5e-4, 5e-4, cohesion="uniform", engine=engine, f0=1e-4, D_form=0.0,
                         D_rupt=5e-5), engine)
@@ -68,7 +69,7 @@ def test_uniform_cohesion_forms_at_D_form_and_breaks_at_D_rupt(engine):
     assert np.all(F[D_n > 5e-5 + 1e-7] == 0.0)
 
 
-@both_engines
+@both_engines_jax_slow
 def test_walls_are_never_cohesive(engine):
     P = dj.make_particles(np.array([[0.0, 5.01e-4, 0.0]]), radius=5e-4, density=2500.0,
                           blocked=True)
@@ -102,6 +103,7 @@ def test_capillary_curves_figure(tmp_path):
     assert (tmp_path / "c.png").stat().st_size > 1000
 
 
+@pytest.mark.slow
 def test_grad_of_wet_rollout_wrt_gamma_theta_and_K_n():
     # two free grains bonded by a bridge and given separating velocities: the bridge pulls
     # them back into contact and they oscillate; the final separation depends smoothly on

@@ -46,6 +46,7 @@ def test_analytic_trajectory_returns_to_start():
         assert abs(a - b) < 1e-9
 
 
+@pytest.mark.slow
 def test_de_jumps_above_thesis_dt_max():
     """Fig. 2.27: small D_e below δt_max ≈ 2e-6 s, three to four decades more at 1e-5 s."""
     fine = wall_impact(1e-6)
@@ -103,6 +104,7 @@ def restitution():
     return impact.restitution_versus_alpha(ALPHAS, dt=1e-8)
 
 
+@pytest.mark.slow  # the restitution fixture: three runs at dt = 1e-8 s
 def test_attractive_damping_matches_eq_2_58(restitution):
     r = restitution
     np.testing.assert_allclose(r["e_attractive"], np.exp(-r["alpha_n"] * np.pi / np.sqrt(1 - r["alpha_n"] ** 2)),
@@ -113,6 +115,7 @@ def test_attractive_damping_matches_eq_2_58(restitution):
     assert r["e_attractive"][1] == pytest.approx(0.5, abs=5e-3)  # α = 0.215 ↔ e = 0.5
 
 
+@pytest.mark.slow
 def test_clipped_damping_restitutes_more(restitution):
     r = restitution
     assert np.all(r["e_clipped"] > 1.01 * r["e_attractive"])

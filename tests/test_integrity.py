@@ -49,6 +49,7 @@ def test_checks_can_be_switched_off_and_steps_agree(engine):
     assert np.array_equal(np.asarray(sim.state.alarm), np.asarray(ref.state.alarm))
 
 
+@pytest.mark.slow
 def test_normal_runs_raise_nothing():
     sim = _pair(0.1)
     sim.run(2000, every=1000, progress=False)

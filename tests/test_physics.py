@@ -15,7 +15,8 @@ compares with a closed-form (or independently integrated) result:
 
 Each test names the engine it validates: the scenes the native engine covers (impacts,
 restitution, friction on a wall, the energy of a walled box) run on both (``engine`` in the
-test id), the others on the JAX engine.
+test id), the others on the JAX engine. Tests marked ``slow`` (left out by ``make test-fast``)
+cost more than ~5 s each, mostly the compilation of their scene by the JAX engine.
 """
 
 import dataclasses
@@ -24,7 +25,7 @@ import numpy as np
 import pytest
 
 import dem_jax as dj
-from _engines import both_engines, on_both, used
+from _engines import both_engines, both_engines_jax_slow, on_both, used
 
 G = 9.81
 
@@ -58,7 +59,7 @@ def _hertz_reference(m_eff, R_eff, E_star, v):
 R_G, E_G, NU_G, RHO_G = 1e-3, 70e9, 0.22, 2500.0  # glass bead
 
 
-@both_engines
+@both_engines_jax_slow
 def test_hertz_impact_two_spheres(engine):
     v = 0.5  # relative approach speed [m/s]
     gap = 1e-5
@@ -88,7 +89,7 @@ def test_hertz_impact_two_spheres(engine):
     np.testing.assert_allclose(res["v"][-1, :, 0], [-v / 2, v / 2], rtol=1e-3)
 
 
-@both_engines
+@both_engines_jax_slow
 def test_hertz_impact_sphere_on_wall(engine):
     v = 0.5
     E_w, nu_w = 210e9, 0.3  # steel wall: E* mixes grain and wall moduli
@@ -180,7 +181,7 @@ def _clipped_restitution_rk4(alphas, h=2e-4):
     return e
 
 
-@both_engines
+@both_engines_jax_slow
 def test_restitution_attractive_tail_allowed(engine):
     e = _restitution_sim(True, engine)
     e_ref = dj.restitution_from_alpha(ALPHAS)
@@ -238,10 +239,10 @@ def _sliding_run(dim, tangential, K_t, engine, v0=0.5, mu=0.4):
 
 
 @pytest.mark.parametrize("dim,tangential,K_t,engine", [
-    *on_both(3, "spring_slider", 2857.0),
+    *on_both(3, "spring_slider", 2857.0, jax_slow=True),
     # regularization viscosity [N.s/m]: slip-velocity scale μmg/K_t ~ 1e-4 m/s
-    *on_both(3, "coulomb", 0.5),
-    (2, "spring_slider", 2857.0, "jax"),  # 2D: JAX engine only
+    *on_both(3, "coulomb", 0.5, jax_slow=True),
+    pytest.param(2, "spring_slider", 2857.0, "jax", marks=pytest.mark.slow),  # 2D: JAX only
 ])
 def test_sliding_to_rolling(dim, tangential, K_t, engine):
     res, c = _sliding_run(dim, tangential, K_t, engine)
@@ -278,7 +279,7 @@ def test_sliding_to_rolling(dim, tangential, K_t, engine):
 # ---------------------------------------------------------------------------------------
 
 
-@both_engines
+@both_engines_jax_slow
 def test_energy_conservation_box_with_gravity(engine):
     rng = np.random.default_rng(1)
     R, K, rho = 1e-3, 1e3, RHO_G
@@ -338,6 +339,7 @@ def test_energy_conservation_box_with_gravity(engine):
 # ---------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_in_plane_collision_2d_equals_3d():
     """Two disks vs two spheres in the XY plane (same masses, same moments of inertia),
     damped linear contact, spring–slider friction, rolling friction, a tilted floor and
@@ -391,6 +393,7 @@ def test_in_plane_collision_2d_equals_3d():
 # ---------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_mass_factor_weight_and_free_fall():
     R, K, m, kappa = 1e-3, 1e3, 1e-5, 4.0
     h = 5e-3
@@ -466,6 +469,7 @@ def test_blocked_grain_with_prescribed_velocity_pushes():
 # ---------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_grains_entering_neighbour_range_from_afar():
     """Two grains 6 R apart approach and collide elastically (velocities exchanged): the
     list starts with no pair in range and must make room when one appears."""
