@@ -1,6 +1,7 @@
 """Contact adhesion in a model (thesis §2.2.2.1): Hertz + DMT/JKR pull-off (eq. 2.5) as
 cohesion laws, the simplified JKR law (eq. 2.6) as a normal law with its bond status;
-slip threshold on the repulsive part (eq. 2.16); engine pull test; gradients; bad input."""
+slip threshold on the repulsive part (eq. 2.16); engine pull test; gradients; bad input.
+JKR and DMT are JAX-engine laws: the runs pin ``engine="jax"``."""
 
 import dataclasses
 
@@ -139,7 +140,8 @@ def pull_sim(R_a, R_b, laws, overlap=5e-6, **species):
                           velocity=[[0, 0, 0], [0.1, 0, 0]])
     sp = dict(K_jkr=K_JKR, w_adh=W_ADH)
     sp.update(species)
-    return dj.Simulation.create(P, laws=laws, species=sp, dt=1e-6, gravity=(0, 0, 0))
+    return dj.Simulation.create(P, laws=laws, species=sp, dt=1e-6, gravity=(0, 0, 0),
+                                engine="jax")
 
 
 def gap_and_force(sim, n):
@@ -213,6 +215,7 @@ def test_range_and_time_step():
     assert dj.critical_time_step(laws, params2, P) < dt_c
 
 
+@pytest.mark.slow
 def test_grad_of_jkr_rollout_matches_fd():
     # two free grains in adhesive contact, pushed apart slowly: the bond holds, they
     # oscillate about the force-free overlap; the final separation is smooth in w_adh, K_jkr
@@ -221,7 +224,7 @@ def test_grad_of_jkr_rollout_matches_fd():
     P = dj.make_particles(x, radius=R, density=2500.0, velocity=[[-1e-3, 0, 0], [1e-3, 0, 0]])
     laws = dj.InteractionModel("jkr_simplified", dj.Damping())
     sim = dj.Simulation.create(P, laws=laws, species=dict(K_jkr=K_JKR, w_adh=W_ADH, alpha_n=0.1),
-                               dt=2e-6, gravity=(0, 0, 0))
+                               dt=2e-6, gravity=(0, 0, 0), engine="jax")
     model, params, state = sim.model, sim.params, sim.state
 
     def sep(w, K):

@@ -1,5 +1,6 @@
 """Analysis measures (thesis §3.2.4, eqs. 3.9, 3.21; Appendix B figs. 6, 11, 12): classes of
-interactions z^{c+}, z^{c−}, z^−, liquid coordination Z_L, cohesion index η, force PDFs."""
+interactions z^{c+}, z^{c−}, z^−, liquid coordination Z_L, cohesion index η, force PDFs.
+The measures read a state; the one run (a wet pair) pins ``engine="jax"``."""
 
 import dataclasses
 
@@ -130,7 +131,8 @@ def test_liquid_coordination_of_a_wet_run():
     x += [[x0, 0.0, 0.0], [x0 + 2 * R - 1e-6, 0.0, 0.0]]
     P = dj.make_particles(np.array(x), radius=R, density=2500.0)
     laws = dj.InteractionModel("linear", dj.Damping(), cohesion="capillary")
-    sim = dj.Simulation.create(P, laws=laws, species=WET, dt=1e-6, gravity=(0, 0, 0))
+    sim = dj.Simulation.create(P, laws=laws, species=WET, dt=1e-6, gravity=(0, 0, 0),
+                               engine="jax")
     sim.run(300, every=300, fields=("t",), progress=False)
     st = sim.state
     idx = np.asarray(st.nbrs.idx)

@@ -1,6 +1,6 @@
 """Wall and clump drivers (thesis §2.3.5.1, tables 2.3–2.4): position functions followed
 exactly, force-driven walls and clumps in equilibrium with the grains, ramps, clumps in a
-mono-periodic cell."""
+mono-periodic cell. Driven walls and clumps are JAX-engine physics: ``engine="jax"``."""
 
 import dataclasses
 
@@ -18,9 +18,11 @@ LAWS = dj.InteractionModel("linear", dj.Damping(), tangential="spring_slider")
 def one_grain(walls, dt=1e-5, gravity=(0, 0, 0), x=((0.0, 5e-3, 0.0),)):
     P = dj.make_particles(np.array(x), 5e-4, density=2500.0)
     return dj.Simulation.create(P, LAWS, SP, walls=walls, dt=dt, gravity=gravity,
-                                space=dj.free((-0.05, -0.05, -0.05), (0.05, 0.05, 0.05)))
+                                space=dj.free((-0.05, -0.05, -0.05), (0.05, 0.05, 0.05)),
+                                engine="jax")
 
 
+@pytest.mark.slow
 def test_position_drivers_follow_their_law_exactly():
     w = dj.plane_walls([[0, 0, 0]] * 3, [[0, 1, 0]] * 3)
     w = D.drive(w, 0, x=D.cyclic(2e-3, 40.0, 0.3), y="fixed", z=D.velocity(0.01))
@@ -63,6 +65,7 @@ def test_driver_validation():
         D.drive(w, 3, y="fixed")
 
 
+@pytest.mark.slow
 def test_force_driven_lid_settles_to_load_equal_force_plus_weight():
     rng = np.random.default_rng(0)
     n = 4
@@ -75,7 +78,7 @@ def test_force_driven_lid_settles_to_load_equal_force_plus_weight():
     lid = dj.plane_walls([[0, n * 1.05e-3 + 2e-4, 0]], [[0, -1, 0]])
     F = 5e-3  # N, about 6 times the weight of the grains
     lid = D.drive(lid, x="fixed", y=D.force(-F), z="fixed", mass=2e-5)
-    sim = dj.Simulation.create(P, LAWS, SP, walls=box + lid, dt_fraction=0.1)
+    sim = dj.Simulation.create(P, LAWS, SP, walls=box + lid, dt_fraction=0.1, engine="jax")
     sim.run(20000, progress=False)
     load = float(sim.state.wall_force[5, 1])  # force of the grains on the lid (up)
     assert load == pytest.approx(F + 2e-5 * 9.81, rel=1e-3)
@@ -104,9 +107,11 @@ def clump_scene(v_x=0.0, F_down=0.0, periodic=False, n_base=12):
     cl = D.drive(cl, 0, x=D.velocity(v_x), y=D.force(-F_down), z="fixed")
     space = (dj.mono_periodic((0, -2e-3, -2e-3), (n_base * d, 6e-3, 2e-3), axis=0) if periodic
              else dj.free((-2e-3, -2e-3, -2e-3), ((n_base + 2) * d, 6e-3, 2e-3)))
-    return dj.Simulation.create(P, LAWS, SP, space=space, dt_fraction=0.1, clumps=cl), n_base
+    return dj.Simulation.create(P, LAWS, SP, space=space, dt_fraction=0.1, clumps=cl,
+                                engine="jax"), n_base
 
 
+@pytest.mark.slow
 def test_clump_moves_rigidly_and_rests_on_the_base_with_its_weight_plus_force():
     sim, nb = clump_scene(F_down=2e-4)
     off = np.asarray(sim.state.clumps.offset)[nb:]
@@ -132,6 +137,7 @@ def test_clump_free_fall_is_exact_and_members_are_blocked():
     assert np.all(np.asarray(sim.state.particles.blocked)[nb:])
 
 
+@pytest.mark.slow
 def test_clump_crosses_the_periodic_boundary():
     # a loaded shoe driven along the periodic X axis over the rough base (trafficability
     # geometry): its grains are wrapped into the cell and it keeps sliding on the base
