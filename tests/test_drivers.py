@@ -22,7 +22,6 @@ def one_grain(walls, dt=1e-5, gravity=(0, 0, 0), x=((0.0, 5e-3, 0.0),)):
                                 engine="jax")
 
 
-@pytest.mark.slow
 def test_position_drivers_follow_their_law_exactly():
     w = dj.plane_walls([[0, 0, 0]] * 3, [[0, 1, 0]] * 3)
     w = D.drive(w, 0, x=D.cyclic(2e-3, 40.0, 0.3), y="fixed", z=D.velocity(0.01))

@@ -104,7 +104,6 @@ def restitution():
     return impact.restitution_versus_alpha(ALPHAS, dt=1e-8)
 
 
-@pytest.mark.slow  # the restitution fixture: three runs at dt = 1e-8 s
 def test_attractive_damping_matches_eq_2_58(restitution):
     r = restitution
     np.testing.assert_allclose(r["e_attractive"], np.exp(-r["alpha_n"] * np.pi / np.sqrt(1 - r["alpha_n"] ** 2)),
@@ -115,7 +114,6 @@ def test_attractive_damping_matches_eq_2_58(restitution):
     assert r["e_attractive"][1] == pytest.approx(0.5, abs=5e-3)  # α = 0.215 ↔ e = 0.5
 
 
-@pytest.mark.slow
 def test_clipped_damping_restitutes_more(restitution):
     r = restitution
     assert np.all(r["e_clipped"] > 1.01 * r["e_attractive"])

@@ -157,6 +157,7 @@ def test_write_vtu_single(tmp_path):
         dio.write_vtu(tmp_path / "bad", np.zeros((4, 4)), 0.02)
 
 
+@pytest.mark.slow  # two fresh processes import JAX and compile a scene
 def test_checkpoint_reloads_in_a_new_process(tmp_path):
     # the treedef holds jax-md closures printed with process-specific addresses: the
     # structure is checked by leaf paths and shapes, so another process can resume

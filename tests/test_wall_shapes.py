@@ -2,7 +2,8 @@
 against planes, cylinders (inside and outside), shear-box halves (cylinder face, rim, plate)
 and 2D segments / polylines; equilibrium on each kind; a grain bouncing in a drum; the
 moment on a wall; kinds absent from the trace; periodic images; a two-compartment hopper
-whose trap opens at t0."""
+whose trap opens at t0. Cylinders, shear boxes and segments are JAX-engine walls: the runs
+pin ``engine="jax"``."""
 
 import jax
 import jax.numpy as jnp
@@ -216,6 +217,7 @@ def test_constructor_validation():
 NORMAL_ONLY = dj.InteractionModel("linear", dj.Damping())
 
 
+@pytest.mark.slow
 def test_grain_resting_on_each_kind_3d():
     """A grain on each kind settles at the overlap m g / K_n (walls in arbitrary order)."""
     K = 1e3
@@ -226,7 +228,8 @@ def test_grain_resting_on_each_kind_3d():
     walls = tube + rod + floor + box  # groups reordered internally
     x = np.array([[0.1, 3 * R, 0], [0.2, 8 * R, 0], [0.4, R, 0], [0.3 + 5 * R, 0.01 + R, 0]])
     P = dj.make_particles(x, R, density=2500.0)
-    sim = dj.Simulation.create(P, NORMAL_ONLY, dict(K_n=K, alpha_n=0.9), walls=walls)
+    sim = dj.Simulation.create(P, NORMAL_ONLY, dict(K_n=K, alpha_n=0.9), walls=walls,
+                               engine="jax")
     sim.run(2000, every=2000, fields=("t",), progress=False)
     xf = np.asarray(sim.state.particles.x)
     D, _ = dist(walls, xf)
@@ -238,6 +241,7 @@ def test_grain_resting_on_each_kind_3d():
                                rtol=1e-6)
 
 
+@pytest.mark.slow
 def test_grain_resting_on_segments_2d():
     """2D disks on a segment and on a polyline just past (0.1 µm) two collinear joints:
     a joint is counted once (overlap m g / K_n, not half of it)."""
@@ -246,7 +250,8 @@ def test_grain_resting_on_segments_2d():
         [[0.02, 0], [0.025, 0], [0.03, 0], [0.035, 0]])
     x = np.array([[0.004, R], [0.025 + 1e-7, R], [0.03 - 1e-7, R]])
     P = dj.make_particles(x, R, density=2500.0)
-    sim = dj.Simulation.create(P, NORMAL_ONLY, dict(K_n=K, alpha_n=0.9), walls=walls)
+    sim = dj.Simulation.create(P, NORMAL_ONLY, dict(K_n=K, alpha_n=0.9), walls=walls,
+                               engine="jax")
     sim.run(2000, every=2000, fields=("t",), progress=False)
     D, _ = dist(walls, np.asarray(sim.state.particles.x))
     want = float(P.mass[0]) * 9.81 / K
@@ -256,13 +261,15 @@ def test_grain_resting_on_segments_2d():
     assert D[1, 1] > 0.5 * W.NO_CONTACT and D[2, 3] > 0.5 * W.NO_CONTACT
 
 
+@pytest.mark.slow
 def test_grain_bouncing_in_a_drum_stays_inside():
     Rc = 8 * R
     drum = dj.cylinder_wall([0, 0, -5 * R], [0, 0, 1], Rc, height=10 * R)
     P = dj.make_particles([[2 * R, 0.0, 0.0]], R, density=2500.0, velocity=[[0.4, 0.25, 0.0]],
                           angular_velocity=[[0, 0, 30.0]])
     laws = dj.InteractionModel("linear", dj.Damping(), tangential="spring_slider")
-    sim = dj.Simulation.create(P, laws, dict(K_n=1e4, alpha_n=0.1, mu=0.4, K_t=3e3), walls=drum)
+    sim = dj.Simulation.create(P, laws, dict(K_n=1e4, alpha_n=0.1, mu=0.4, K_t=3e3), walls=drum,
+                               engine="jax")
     n = 20_000
     r = sim.run(n, every=20, fields=("x", "wall_force"), progress=False)
     x = r["x"][:, 0]
@@ -293,7 +300,7 @@ def test_wall_torque_is_r_cross_f(dim):
         x = q + 0.8 * R * np.array([0.6, 0.8])
     P = dj.make_particles([x], R, density=2500.0)
     sim = dj.Simulation.create(P, NORMAL_ONLY, dict(K_n=K, alpha_n=0.3), walls=walls,
-                               gravity=np.zeros(dim))
+                               gravity=np.zeros(dim), engine="jax")
     nrm = (x - q) / np.linalg.norm(x - q)
     delta = R - np.linalg.norm(x - q)
     f_wall = -K * delta * nrm
@@ -339,6 +346,7 @@ def test_absent_kinds_are_not_traced(monkeypatch):
 # --- the two-compartment hopper of fig. 4.11 -------------------------------------------------
 
 
+@pytest.mark.slow
 def test_hopper_trap_opens_at_t0():
     """48 disks settle in the upper compartment on a closed trap; the trap slides away at
     t0 (drivers.after) and the grains flow into the lower compartment (fig. 4.11)."""
@@ -357,7 +365,7 @@ def test_hopper_trap_opens_at_t0():
     P = dj.make_particles(x, rng.uniform(0.85, 1.15, len(x)) * mm, density=2500.0)
     laws = dj.InteractionModel("linear", dj.Damping(), tangential="spring_slider")
     sim = dj.Simulation.create(P, laws, dict(K_n=2e5, alpha_n=0.3, mu=0.3, K_t=5e4),
-                               walls=walls, dt=dt, capacity_multiplier=4.0)
+                               walls=walls, dt=dt, capacity_multiplier=4.0, engine="jax")
     r1 = sim.run(3500, every=500, fields=("x", "v", "wall_point"), progress=False)  # t0 − 0.01 s
     xb, vb = r1["x"][-1], r1["v"][-1]
     assert np.all(xb[:, 1] > y_trap), "a grain passed the closed trap"
