@@ -1,6 +1,7 @@
 """Liquid distribution models (thesis §3.1, DESIGN §6): water content, initial bridges and
 bridge density, RAY / RES+ / RES0 / GRAV1 / GRAVn, the conservation invariant at every
-step, and liquid surviving neighbour-list rebuilds."""
+step, and liquid surviving neighbour-list rebuilds. Liquid models are JAX-engine physics:
+the runs pin ``engine="jax"``."""
 
 import dataclasses
 
@@ -65,6 +66,7 @@ def pairs_and_gaps(state):
     return ok, i, j, D, R
 
 
+@pytest.mark.slow
 def test_initial_distribution_volumes_and_eligibility():
     x, R = lattice()
     P = dj.make_particles(x, R, density=2500.0)
@@ -89,6 +91,7 @@ def test_initial_distribution_volumes_and_eligibility():
     np.testing.assert_allclose(float(liquid.total(st)), sim.liquid_volume, rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_bridge_density_is_homogeneous_and_reproducible():
     x, R = lattice(n=(10, 10, 6), jitter=2e-5)
     P = dj.make_particles(x, R, density=2500.0)
@@ -123,7 +126,7 @@ def two_grains(model, R1=5e-4, R2=3e-4, V=1e-12, **kw):
     P = dj.make_particles(x, radius=[R1, R2], density=2500.0, blocked=True,
                           velocity=[[0, 0, 0], [0.1, 0, 0]])
     return dj.Simulation.create(P, LAWS, SP, dt=1e-6, gravity=(0, 0, 0),
-                                liquid=dj.Liquid(model, **kw), liquid_volume=V)
+                                liquid=dj.Liquid(model, **kw), liquid_volume=V, engine="jax")
 
 
 def set_velocity(sim, v):
@@ -132,6 +135,7 @@ def set_velocity(sim, v):
         P, v=P.v.at[1, 0].set(v)))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model", ["RES+", "RES0"])
 def test_rupture_splits_onto_reserves_and_reformation(model):
     R1, R2, V = 5e-4, 3e-4, 1e-12
@@ -166,7 +170,7 @@ def stack(R, touching, wet, model, V, **kw):
     v[-1, 1] = 0.1
     P = dj.make_particles(x, radius=R, density=2500.0, blocked=True, velocity=v)
     return dj.Simulation.create(P, LAWS, SP, dt=1e-6, gravity=(0, 0, 0), wet=wet,
-                                liquid=dj.Liquid(model, **kw), liquid_volume=V)
+                                liquid=dj.Liquid(model, **kw), liquid_volume=V, engine="jax")
 
 
 def bridge_volumes(sim):
@@ -177,6 +181,7 @@ def bridge_volumes(sim):
     return {(int(idx[0, k]), int(idx[1, k])): float(V[k]) for k in np.nonzero(b)[0]}
 
 
+@pytest.mark.slow
 def test_grav1_sends_shares_to_the_link_below():
     # C (0) at the bottom, B (1) on it (dry contact: C is not wet), A (2) bridged to B
     R = [4e-4, 5e-4, 3e-4]
@@ -192,6 +197,7 @@ def test_grav1_sends_shares_to_the_link_below():
     assert float(liquid.total(sim.state)) == pytest.approx(V, rel=1e-12)
 
 
+@pytest.mark.slow
 def test_gravn_cascades_the_excess_and_discards_the_rest():
     # D (0) – C (1) dry contact, C – B (2) and B – A (3) bridges; A pulled up
     R = [5e-4, 5e-4, 5e-4, 5e-4]
@@ -215,6 +221,7 @@ def test_gravn_cascades_the_excess_and_discards_the_rest():
     assert total == pytest.approx(V, rel=1e-12)
 
 
+@pytest.mark.slow
 def test_ray_redistributes_everything_to_present_bridges():
     R = [5e-4, 4e-4, 3e-4]
     V = 2e-12
@@ -239,9 +246,11 @@ def shear_sim(model, n_regen=None, steps=None, **kw):
     space = dj.mono_periodic((0, -2e-3, -1e-3), (6e-3, 8e-3, 4e-3), axis=0)
     walls = dj.plane_walls([[0, 0, 0], [0, 0, 3e-3]], [[0, 0, 1], [0, 0, -1]])
     return dj.Simulation.create(P, LAWS, SP, walls=walls, space=space, n_regen=n_regen,
-                                liquid=dj.Liquid(model, **kw), water_content=0.01)
+                                liquid=dj.Liquid(model, **kw), water_content=0.01,
+                                engine="jax")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model, kw", [("RAY", {}), ("RES+", {}), ("RES0", {}), ("GRAV1", {}),
                                        ("GRAVn", {"V_max": 4e-12})])
 def test_liquid_conserved_at_every_step_under_shear(model, kw):
@@ -265,6 +274,7 @@ def test_liquid_conserved_at_every_step_under_shear(model, kw):
         assert float(sim.state.liquid["discarded"]) >= 0
 
 
+@pytest.mark.slow
 def test_liquid_state_independent_of_rebuild_frequency():
     a = shear_sim("RES+")
     b = shear_sim("RES+", n_regen=1)
@@ -299,9 +309,10 @@ def hanging(n_pairs=3):
     P = dj.make_particles(np.array(x), R, density=2500.0, blocked=bl)
     return dj.Simulation.create(P, LAWS, SP, dt=2e-6, liquid=dj.Liquid("RES+"),
                                 liquid_volume=3e-12, bridge_density=0.5,
-                                bridge_temperature=0.2)
+                                bridge_temperature=0.2, engine="jax")
 
 
+@pytest.mark.slow
 def test_grad_of_wet_rollout_wrt_bridge_density_gamma_theta_Kn():
     sim = hanging()
     model, params, state0 = sim.model, sim.params, sim.state
