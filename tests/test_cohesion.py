@@ -138,6 +138,7 @@ def test_gradients_finite_dry_bridge():
     assert all(float(x) == 0.0 for x in gr)
 
 
+@pytest.mark.slow
 def test_check_grads_capillary_all_args():
     # dimensionless O(1) values, away from the kink D_n = 0
     for D in (0.05, -0.1):

@@ -1,12 +1,14 @@
 """The main job (gravity deposition) on a small sample: outputs and sane measures."""
 
 import numpy as np
+import pytest
 
 import dem_jax as dj
 from dem_jax import analysis
 from dem_jax.scenes import deposit
 
 
+@pytest.mark.slow
 def test_small_deposit_writes_outputs_and_settles(tmp_path):
     res = deposit.deposit(n=150, max_time=0.12, out=str(tmp_path), progress=False,
                           width=6 * 1.05 * 1.2e-3)

@@ -123,6 +123,7 @@ def test_clump_moves_rigidly_and_rests_on_the_base_with_its_weight_plus_force():
     assert abs(float(sim.state.clumps.velocity[0, 1])) < 1e-4
 
 
+@pytest.mark.slow
 def test_clump_free_fall_is_exact_and_members_are_blocked():
     sim, nb = clump_scene()
     P = sim.state.particles

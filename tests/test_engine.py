@@ -1,5 +1,8 @@
 """Engine tests: neighbour lists, pair-state history, periodicity, rollout, grad, vmap,
-compile-once, overflow recovery, bad input, NaN reporting, checkpoints."""
+compile-once, overflow recovery, bad input, NaN reporting, checkpoints.
+
+The JAX engine throughout (``engine="jax"``; tests/test_native.py covers the native
+engine's list, checkpoints and float32), except the pair-history test, which runs on both."""
 
 import dataclasses
 import itertools
@@ -10,6 +13,7 @@ import numpy as np
 import pytest
 
 import dem_jax as dj
+from _engines import both_engines, used
 from _gradcheck import assert_grad_matches_fd
 from dem_jax import neighbor
 
@@ -72,7 +76,7 @@ def test_remap_carries_state_by_key():
     np.testing.assert_array_equal(out["xi"][2], [0.0, 0.0, 0.0])
 
 
-def shear_setup(n_regen=None, skin=0.1 * D, capacity_multiplier=1.5, dim=3, engine="auto"):
+def shear_setup(n_regen=None, skin=0.1 * D, capacity_multiplier=1.5, dim=3, engine="jax"):
     """A loose lattice collapsing under gravity: contacts form, slide and persist."""
     rng = np.random.default_rng(3)
     shape = (4, 3, 4)[:dim]
@@ -86,9 +90,11 @@ def shear_setup(n_regen=None, skin=0.1 * D, capacity_multiplier=1.5, dim=3, engi
                                 capacity_multiplier=capacity_multiplier, engine=engine)
 
 
-def test_trajectory_independent_of_rebuild_frequency():
-    a = shear_setup()
-    b = shear_setup(n_regen=1)
+@pytest.mark.slow
+@both_engines
+def test_trajectory_independent_of_rebuild_frequency(engine):
+    a = used(shear_setup(engine=engine), engine)
+    b = used(shear_setup(n_regen=1, engine=engine), engine)
     ra = a.run(6000, every=1000, fields=("x", "v", "w"), progress=False)
     rb = b.run(6000, every=1000, fields=("x", "v", "w"), progress=False)
     assert int(b.state.n_rebuilds) >= 6000 > 10 * int(a.state.n_rebuilds)
@@ -98,6 +104,7 @@ def test_trajectory_independent_of_rebuild_frequency():
     assert np.any(np.abs(np.asarray(a.state.pair["xi"])) > 0)
 
 
+@pytest.mark.slow
 def test_overflow_is_recovered_and_physics_unchanged():
     # no spare capacity: the settling bed gains pairs, the list overflows and is re-allocated
     # (the JAX engine's list; tests/test_native.py covers the native one)
@@ -119,7 +126,7 @@ def test_mono_periodic_images_and_wrap():
     v = np.array([[-0.1, 0, 0], [0.1, 0, 0]])
     P = dj.make_particles(x, radius=0.5 * D, density=2500.0, velocity=v)
     sim = dj.Simulation.create(P, laws=dj.InteractionModel("linear", None), species=dict(K_n=1e4),
-                               dt=1e-6, space=space, gravity=(0, 0, 0))
+                               dt=1e-6, space=space, gravity=(0, 0, 0), engine="jax")
     r = sim.run(2000, every=100, fields=("x", "v"), progress=False)
     # the pair collided through the boundary (gap 0.05 mm closing at 0.2 m/s): velocities reversed
     assert r["v"][-1][0, 0] > 0.09 and r["v"][-1][1, 0] < -0.09
@@ -129,7 +136,7 @@ def test_mono_periodic_images_and_wrap():
     P2 = dj.make_particles(np.array([[L - 0.1 * D, 2 * D, 2 * D]]), radius=0.5 * D, density=2500.0,
                            velocity=np.array([[1.0, 0, 0]]))
     s2 = dj.Simulation.create(P2, laws=dj.InteractionModel("linear", None), species=dict(K_n=1e4),
-                              dt=1e-6, space=space, gravity=(0, 0, 0))
+                              dt=1e-6, space=space, gravity=(0, 0, 0), engine="jax")
     r2 = s2.run(200, every=200, fields=("x",), progress=False)
     np.testing.assert_allclose(r2["x"][-1][0, 0], 0.1 * D, rtol=1e-9)
 
@@ -157,6 +164,7 @@ def with_species(params, **kw):
     return dataclasses.replace(params, species={**params.species, **sp}, walls={**params.walls, **wl})
 
 
+@pytest.mark.slow
 def test_grad_through_rollout_matches_finite_differences():
     model, params, state = small_scene()
 
@@ -169,6 +177,7 @@ def test_grad_through_rollout_matches_finite_differences():
     assert_grad_matches_fd(observable, [params.species[k][0] for k in ("K_n", "mu", "alpha_n")])
 
 
+@pytest.mark.slow
 def test_vmap_over_params_equals_loop_and_grad_commutes():
     model, params, state = small_scene()
     Ks = jnp.array([5e3, 1e4, 2e4])
@@ -178,14 +187,17 @@ def test_vmap_over_params_equals_loop_and_grad_commutes():
         return dj.rollout(model, p, state, 4, 100, observe=lambda s: s.t)[0].particles.x
 
     batched = jax.jit(jax.vmap(final_x))(Ks)
-    looped = jnp.stack([jax.jit(final_x)(K) for K in Ks])
+    one = jax.jit(final_x)  # compiled once, outside the loop
+    looped = jnp.stack([one(K) for K in Ks])
     np.testing.assert_allclose(batched, looped, rtol=0, atol=1e-13)
     obs = lambda K: jnp.sum(final_x(K)[:, 1])
     gv = jax.jit(jax.vmap(jax.grad(obs)))(Ks)
-    gl = jnp.stack([jax.jit(jax.grad(obs))(K) for K in Ks])
+    grad_one = jax.jit(jax.grad(obs))  # a jit(grad) built per K recompiled it every time
+    gl = jnp.stack([grad_one(K) for K in Ks])
     np.testing.assert_allclose(gv, gl, rtol=1e-9, atol=1e-14)
 
 
+@pytest.mark.slow
 def test_step_compiles_once_per_model():
     model, params, state = small_scene()
     traces = []
@@ -211,6 +223,7 @@ def test_step_compiles_once_per_model():
     assert run_frames._cache_size() == n0
 
 
+@pytest.mark.slow
 def test_2d_runs_and_spins_about_z():
     sim = shear_setup(dim=2)
     r = sim.run(2000, every=1000, fields=("x", "w"), progress=False)
@@ -222,7 +235,7 @@ def test_orientation_is_integrated_only_when_asked():
     P = dj.make_particles(np.array([[0.0, 0.0, 0.0]]), radius=D, density=2500.0,
                           angular_velocity=np.array([[0.0, 0.0, 10.0]]))
     kw = dict(laws=dj.InteractionModel("linear", None), species=dict(K_n=1e2), dt=1e-4,
-              gravity=(0, 0, 0))
+              gravity=(0, 0, 0), engine="jax")
     sim = dj.Simulation.create(P, orientation=True, **kw)
     r = sim.run(1000, every=1000, fields=("q",), progress=False)
     q = r["q"][-1][0]
@@ -293,7 +306,7 @@ def test_nan_is_reported_with_step_and_particles():
     x = np.array([[0.0, 0, 0], [0.5 * D, 0, 0], [5 * D, 0, 0]])
     P = dj.make_particles(x, radius=0.5 * D, density=2500.0)
     sim = dj.Simulation.create(P, laws=dj.InteractionModel("linear", None), species=dict(K_n=1e4),
-                               dt=1e-6, gravity=(0, 0, 0))
+                               dt=1e-6, gravity=(0, 0, 0), engine="jax")
     # inject a NaN velocity into particle 2 to emulate a blow-up
     v = sim.state.particles.v.at[2, 0].set(jnp.nan)
     sim.state = dataclasses.replace(sim.state, particles=dataclasses.replace(sim.state.particles, v=v))
@@ -301,6 +314,7 @@ def test_nan_is_reported_with_step_and_particles():
         sim.run(100, every=50, progress=False)
 
 
+@pytest.mark.slow
 def test_checkpoint_resume_is_bit_identical(tmp_path):
     a = shear_setup()
     a.run(1000, every=500, progress=False)
@@ -323,6 +337,7 @@ def test_hdf5_output_is_written_per_frame(tmp_path):
     np.testing.assert_allclose(tr["frames"]["t"], np.arange(1, 5) * 250 * 1e-6)
 
 
+@pytest.mark.slow
 def test_float32_runs_keep_float32():
     with jax.enable_x64(False):
         sim = shear_setup()
