@@ -1,3 +1,20 @@
 import jax
+import pytest
 
 jax.config.update("jax_enable_x64", True)
+
+# Tests of files that other work owns, above ~5 s of CPU each (long rollouts, their
+# gradients): marked ``slow`` here, by test function (every parametrised case), so that
+# ``make test-fast`` (-m "not slow") stays short. A @pytest.mark.slow in the file does the same.
+SLOW_ELSEWHERE = {
+    "test_joints.py": {"test_gradient_of_a_bonded_rollout",
+                       "test_joints_survive_rebuilds_and_do_not_depend_on_their_frequency",
+                       "test_cantilever_under_gravity_bends_down_and_stays_intact"},
+}
+
+
+@pytest.hookimpl(tryfirst=True)  # before -m deselects
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if getattr(item, "originalname", item.name) in SLOW_ELSEWHERE.get(item.path.name, ()):
+            item.add_marker(pytest.mark.slow)
