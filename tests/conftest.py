@@ -10,6 +10,9 @@ SLOW_ELSEWHERE = {
     "test_joints.py": {"test_gradient_of_a_bonded_rollout",
                        "test_joints_survive_rebuilds_and_do_not_depend_on_their_frequency",
                        "test_cantilever_under_gravity_bends_down_and_stays_intact"},
+    # test_native_matches_jax (six law sets) stays in the fast tier as the agreement check
+    "test_native.py": {"test_native_overflow_recovered", "test_native_periodic_two_species",
+                       "test_native_cohesion_matches_jax"},
 }
 
 
