@@ -79,6 +79,7 @@ def test_transform_errors():
         calibration.Unconstrained.of("gamma")
 
 
+@pytest.mark.slow
 def test_sweep_equals_loop_of_single_runs(case):
     cfg, tex = case
     ws, ss = [0.0, 0.01], [200.0, 400.0]
@@ -94,6 +95,7 @@ def test_sweep_equals_loop_of_single_runs(case):
     assert sw.c.shape == (2,) and np.all(np.isfinite(sw.c))
 
 
+@pytest.mark.slow
 def test_sweep_first_frame_matches_the_scene_run(case):
     """The batched run follows the scene's schedule: its first frame (100 steps) equals the
     Simulation.run of direct_shear.shear to round-off amplified by the contacts."""
