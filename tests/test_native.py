@@ -226,3 +226,62 @@ def test_engine_choice_and_fallback():
     assert dry.engine_used() == "native"
     dry.engine = "jax"
     assert dry.engine_used() == "jax"
+
+
+def test_interface_table_header_and_kernel_agree():
+    """One declaration (native/interface.py) makes the C++ header and the call; the kernel
+    reports the table it was built from and refuses buffers that do not fit it."""
+    import ctypes
+
+    import jax
+    from dem_jax.native import interface
+    h = interface.header()
+    for k, f in enumerate(interface.INPUTS):
+        assert f"IN_{f.name.upper()}" in h
+    assert f"#define DJ_IO_SIGNATURE \"{interface.signature()}\"" in h
+    lib = native.load()
+    fn = lib.DemJaxNativeInterface
+    fn.restype = ctypes.c_char_p
+    assert fn().decode() == interface.signature()
+
+    class Stale:  # a library built from another table is refused at load
+        @staticmethod
+        def DemJaxNativeInterface():
+            return b"0123456789abcdef"
+    Stale.DemJaxNativeInterface.restype = None
+    with pytest.raises(native.NativeUnavailable, match="rebuild"):
+        native.check_interface(Stale)
+
+    laws = dj.InteractionModel("linear", dj.Damping(), tangential="spring_slider")
+    s = _scene(laws, n=8, engine="native")
+    captured = {}
+    real_call = native.call_kernel
+
+    def spy(ins, attrs, dims, real):
+        captured.update(ins=ins, attrs=attrs, dims=dims, real=real)
+        return real_call(ins, attrs, dims, real)
+    native.call_kernel = spy
+    try:
+        native.steps(s.model, s.params, s.state, 1)
+    finally:
+        native.call_kernel = real_call
+    ins, attrs, dims, real = (captured[k] for k in ("ins", "attrs", "dims", "real"))
+    # the Python side refuses a missing or misshapen field by name
+    with pytest.raises(ValueError, match="missing \\['bond'\\]"):
+        native.call_kernel({k: v for k, v in ins.items() if k != "bond"}, attrs, dims, real)
+    with pytest.raises(ValueError, match="'radius'"):
+        native.call_kernel(dict(ins, radius=ins["radius"][:-1]), attrs, dims, real)
+    # the kernel itself refuses buffers in another order (v swapped with radius: same
+    # count, other sizes) and an unknown attribute
+    names = [f.name for f in interface.INPUTS]
+    args = [ins[n] for n in names]
+    a, b = names.index("v"), names.index("radius")
+    args[a], args[b] = args[b], args[a]
+    res = [jax.ShapeDtypeStruct(interface.shape(f, dims), real if f.kind == "T" else jnp.int32)
+           for f in interface.OUTPUTS]
+    call = jax.ffi.ffi_call(native._TARGET, res)
+    with pytest.raises(Exception, match="input '.*' has the wrong dtype or size"):
+        jax.block_until_ready(call(*args, **{k: np.int64(v) for k, v in attrs.items()}))
+    with pytest.raises(Exception, match="unknown attributes"):
+        jax.block_until_ready(call(*[ins[n] for n in names], extra=np.int64(0),
+                                   **{k: np.int64(v) for k, v in attrs.items()}))

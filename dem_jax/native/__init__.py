@@ -24,6 +24,11 @@ the per-step synchronisation costs more than a second thread saves. Results agre
 JAX engine to rounding (the sums of forces are taken in another order, libm's exp/log/pow
 differ from XLA's in the last bit); they are deterministic for a given thread count.
 
+Interface: the kernel's inputs, outputs, packed scalar slots and attributes are declared
+once, by name, in :mod:`.interface`; the build writes them as the C++ header the kernel
+includes, :func:`call_kernel` builds the call from the same tables, and a library built from
+another table is refused at load (its signature differs).
+
 Development: ``$DEM_JAX_NATIVE_LIB`` loads a library built by hand instead, e.g. with
 ``-DDJ_PROF`` added to the flags of :func:`build`, which prints the time per step of each
 phase (contact test, kernel, scatter, walls, kick, drift) to stderr after every call.
@@ -45,6 +50,8 @@ import threading
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from . import interface
 
 _SRC = os.path.join(os.path.dirname(__file__), "engine.cc")
 _TARGET = "dem_jax_native_steps"
@@ -84,7 +91,8 @@ def build(verbose=False) -> str:
     cxx = os.environ.get("CXX", "g++")
     with open(_SRC, "rb") as f:
         src = f.read()
-    key = hashlib.sha256(b"\0".join([src, jaxlib.__version__.encode(), cxx.encode(),
+    hdr = interface.header().encode()  # the interface table, as C++ (engine_io.h)
+    key = hashlib.sha256(b"\0".join([src, hdr, jaxlib.__version__.encode(), cxx.encode(),
                                      " ".join(_FLAGS).encode(), platform.machine().encode(),
                                      _cpu_name().encode()])).hexdigest()[:16]
     out = os.path.join(_cache_dir(), f"native_{key}.so")
@@ -92,12 +100,18 @@ def build(verbose=False) -> str:
         return out
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=os.path.dirname(out))
     os.close(fd)
-    cmd = [cxx, *_FLAGS, "-I", jax.ffi.include_dir(), _SRC, "-o", tmp]
+    inc = tempfile.mkdtemp(dir=os.path.dirname(out))
+    with open(os.path.join(inc, "engine_io.h"), "wb") as f:
+        f.write(hdr)
+    cmd = [cxx, *_FLAGS, "-I", inc, "-I", jax.ffi.include_dir(), _SRC, "-o", tmp]
     try:
         r = subprocess.run(cmd, capture_output=True, text=True)
     except OSError as e:
         os.unlink(tmp)
         raise NativeUnavailable(f"cannot run the C++ compiler {cxx!r}: {e}") from e
+    finally:
+        os.unlink(os.path.join(inc, "engine_io.h"))
+        os.rmdir(inc)
     if r.returncode:
         os.unlink(tmp)
         raise NativeUnavailable(f"compiling the native kernel failed ({' '.join(cmd)}):\n"
@@ -117,6 +131,7 @@ def load():
             raise NativeUnavailable(_state["error"])
         try:
             lib = ctypes.cdll.LoadLibrary(build())
+            check_interface(lib)
             jax.ffi.register_ffi_target(_TARGET, jax.ffi.pycapsule(lib.DemJaxNativeSteps),
                                         platform="cpu")
         except (NativeUnavailable, OSError) as e:
@@ -124,6 +139,20 @@ def load():
             raise NativeUnavailable(str(e)) from e
         _state["lib"] = lib
         return lib
+
+
+def check_interface(lib):
+    """Refuse a library built from another interface table than :mod:`.interface`."""
+    try:
+        fn = lib.DemJaxNativeInterface
+    except AttributeError:
+        raise NativeUnavailable("the native library reports no interface signature (built "
+                                "before dem_jax/native/interface.py): rebuild it") from None
+    fn.restype = ctypes.c_char_p
+    got, want = fn().decode(), interface.signature()
+    if got != want:
+        raise NativeUnavailable(f"the native library was built from interface {got}, this "
+                                f"dem_jax declares {want}: rebuild it")
 
 
 def available() -> bool:
@@ -203,8 +232,39 @@ def _tables(model, params, dtype):
     return pp, _table(q, cols, (S, W), dtype), cq
 
 
-def steps(model, params, state, n_steps: int, threads: int | None = None):
-    """``n_steps`` steps of ``state`` with the native kernel (inside or outside jit)."""
+def call_kernel(ins: dict, attrs: dict, dims: dict, real) -> dict:
+    """One FFI call of the kernel from named inputs and attributes (the tables of
+    :mod:`.interface`); returns the outputs by name. Refuses a missing, unknown or misshapen
+    field before calling."""
+    names = [f.name for f in interface.INPUTS]
+    if set(ins) != set(names):
+        raise ValueError(f"native kernel inputs: missing {sorted(set(names) - set(ins))}, "
+                         f"unknown {sorted(set(ins) - set(names))}")
+    if set(attrs) != {a for a, _ in interface.ATTRS}:
+        raise ValueError(f"native kernel attributes {sorted(attrs)} are not "
+                         f"{sorted(a for a, _ in interface.ATTRS)}")
+    kind = {"T": real, "I": jnp.int32}
+    for fd in interface.INPUTS:
+        a = ins[fd.name]
+        want = interface.shape(fd, dims)
+        if tuple(a.shape) != want or a.dtype != kind[fd.kind]:
+            raise ValueError(f"native kernel input {fd.name!r}: {a.dtype}{tuple(a.shape)}, "
+                             f"expected {jnp.dtype(kind[fd.kind])}{want}")
+    res = [jax.ShapeDtypeStruct(interface.shape(fd, dims), kind[fd.kind])
+           for fd in interface.OUTPUTS]
+    call = jax.ffi.ffi_call(_TARGET, res, vmap_method="sequential")
+    out = call(*[ins[n] for n in names], **{k: np.int64(v) for k, v in attrs.items()})
+    return dict(zip([fd.name for fd in interface.OUTPUTS], out))
+
+
+def steps(model, params, state, n_steps: int, threads: int | None = None, probe=False):
+    """``n_steps`` steps of ``state`` with the native kernel (inside or outside jit).
+
+    probe: also return the last step's intermediate fields by stage (the ``probe_*``
+    outputs of :mod:`.interface`, prefix dropped): ``D_n`` (C,), ``n`` (C, 3)
+    (pair_geometry), ``torque_i``, ``torque_j`` (C, 3) (pair_laws), ``pair_sum`` (N, 6)
+    (scatter: [F, T] per grain), ``total_sum`` (N, 6) (after wall_contacts), in the order of
+    the returned list."""
     from jax_md.partition import PartitionErrorCode
     load()
     P, walls, nbrs = state.particles, state.walls, state.nbrs
@@ -234,48 +294,57 @@ def steps(model, params, state, n_steps: int, threads: int | None = None):
     w = P.w if P.w.shape[1] == 3 else jnp.zeros((N, 3), dt_)
     dw = P.dw if P.dw.shape[1] == 3 else jnp.zeros((N, 3), dt_)
     f = lambda a: jnp.asarray(a).astype(dt_)  # every real input in the grains' precision
-    args = (P.x, f(P.v), f(w), f(P.a), f(dw), f(P.radius), f(P.mass), f(P.inertia),
-            P.species.astype(i32), P.blocked.astype(i32), nbrs.idx.astype(i32),
-            f(nbrs.reference_position), f(xi), f(walls.point), f(walls.normal),
-            f(walls.velocity), jnp.asarray(moves), f(wxi), pp, wp, sc, ints, cq, bond)
-    S = jax.ShapeDtypeStruct
-    res = (S((N, 3), dt_),) * 5 + (S((2, C), i32), S((N, 3), dt_), S((C, 3), dt_),
-                                  S((W, 3), dt_), S((W, 3), dt_), S((N, W, 3), dt_),
-                                  S((W, 3), dt_), S((W, 3), dt_), S((C,), dt_), S((C, 3), dt_),
-                                  S((2,), dt_), S((7,), i32), S((C, 2), dt_))
-    threads = int(os.environ.get("DEM_JAX_THREADS") or 0) if threads is None else int(threads)
-    per = sum(1 << k for k, p in enumerate(space.periodic) if p)
-    call = jax.ffi.ffi_call(_TARGET, res, vmap_method="sequential")
-    o = call(*args, n_steps=np.int64(n_steps), normal=np.int64(laws.normal == "hertz"),
-             damping=np.int64(0 if laws.damping is None else
-                              (2 if laws.damping.allow_attractive else 1)),
-             tangential=np.int64({None: 0, "coulomb": 1, "spring_slider": 2}[laws.tangential]),
-             periodic=np.int64(per), n_regen=np.int64(model.n_regen or 0),
-             threads=np.int64(threads), cohesion=np.int64(coh))
-    (x, v, w_, a, dw_, idx, ref, xi_, wpoint, wvel, wxi_, wforce, wtorque, Fn, force, sco, io,
-     bond_) = o
-    overflow = io[4] > 0
+    ins = dict(x=P.x, v=f(P.v), w=f(w), a=f(P.a), dw=f(dw), radius=f(P.radius),
+               mass=f(P.mass), inertia=f(P.inertia), species=P.species.astype(i32),
+               blocked=P.blocked.astype(i32), idx=nbrs.idx.astype(i32),
+               ref=f(nbrs.reference_position), xi=f(xi), wall_point=f(walls.point),
+               wall_normal=f(walls.normal), wall_velocity=f(walls.velocity),
+               wall_moves=jnp.asarray(moves), wall_xi=f(wxi), pair_table=pp, wall_table=wp,
+               scalars=sc, ints=ints, cohesion_table=cq, bond=bond)
+    attrs = dict(n_steps=n_steps, normal=int(laws.normal == "hertz"),
+                 damping=0 if laws.damping is None else (2 if laws.damping.allow_attractive
+                                                         else 1),
+                 tangential={None: 0, "coulomb": 1, "spring_slider": 2}[laws.tangential],
+                 periodic=sum(1 << k for k, p in enumerate(space.periodic) if p),
+                 n_regen=model.n_regen or 0,
+                 threads=int(os.environ.get("DEM_JAX_THREADS") or 0) if threads is None
+                 else int(threads), cohesion=coh, probe=int(probe))
+    S = int(pp.shape[0])
+    o = call_kernel(ins, attrs, dict(N=N, C=C, W=W, S=S, Q=C if probe else 0,
+                                     M=N if probe else 0), dt_)
+    x, v, w_, a, dw_ = (o[k] for k in ("x", "v", "w", "a", "dw"))
+    sco, io = o["scalars"], o["ints"]
+    slot = lambda slots, name: [n for n, _ in slots].index(name)  # one-long slots
+    io_ = lambda name: io[slot(interface.INTS_OUT, name)]
+    overflow = io_("overflow") > 0
     nbrs = dataclasses.replace(
-        nbrs, idx=idx.astype(nbrs.idx.dtype), reference_position=ref,
+        nbrs, idx=o["idx"].astype(nbrs.idx.dtype), reference_position=o["ref"],
         error=nbrs.error.update(PartitionErrorCode.NEIGHBOR_LIST_OVERFLOW, overflow))
     if P.w.shape[1] != 3:
         w_, dw_ = P.w, P.dw
     P = dataclasses.replace(P, x=x, v=v, w=w_, a=a, dw=dw_)
-    walls = dataclasses.replace(walls, point=wpoint, velocity=wvel) if W else walls
-    pair = dict(state.pair, xi=xi_) if spring else dict(state.pair)
+    walls = (dataclasses.replace(walls, point=o["wall_point"], velocity=o["wall_velocity"])
+             if W else walls)
+    pair = dict(state.pair, xi=o["xi"]) if spring else dict(state.pair)
     if coh:
-        pair["bonded"] = bond_[:, 0]
+        pair["bonded"] = o["bond"][:, 0]
         if "V" in pair:
-            pair["V"] = bond_[:, 1]
+            pair["V"] = o["bond"][:, 1]
     new = dataclasses.replace(
         state, particles=P, walls=walls, nbrs=nbrs, pair=pair,
-        wall_pair=dict(state.wall_pair, xi=wxi_) if spring and W else state.wall_pair,
-        pair_out={"F_n": Fn, "force": force}, wall_force=wforce,
-        wall_torque=wtorque, t=sco[0], t_err=sco[1], step=io[0], since_rebuild=io[1],
-        n_rebuilds=io[2], bad_step=io[3],
-        alarm=None if state.alarm is None else io[5:7])
+        wall_pair=dict(state.wall_pair, xi=o["wall_xi"]) if spring and W else state.wall_pair,
+        pair_out={"F_n": o["pair_F_n"], "force": o["pair_force"]}, wall_force=o["wall_force"],
+        wall_torque=o["wall_torque"], t=sco[slot(interface.SCALARS_OUT, "t")],
+        t_err=sco[slot(interface.SCALARS_OUT, "t_err")], step=io_("step"),
+        since_rebuild=io_("since_rebuild"), n_rebuilds=io_("n_rebuilds"),
+        bad_step=io_("bad_step"),
+        alarm=None if state.alarm is None else jnp.stack([io_("overlap_step"),
+                                                          io_("hop_step")]))
     # each leaf keeps its dtype (e.g. a float64 clock or reference with float32 grains)
-    return jax.tree_util.tree_map(lambda n, o: n.astype(o.dtype), new, state)
+    new = jax.tree_util.tree_map(lambda n, o: n.astype(o.dtype), new, state)
+    if probe:
+        return new, {k[len("probe_"):]: v for k, v in o.items() if k.startswith("probe_")}
+    return new
 
 
 @functools.partial(jax.jit, static_argnames=("model", "max_frames", "steps_per_frame", "observe"))

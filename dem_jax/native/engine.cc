@@ -10,24 +10,10 @@
 // build (or every n_regen steps) and the pair history follows its pair key. A list that
 // would exceed C pairs stops the run with the overflow flag set (the host re-allocates).
 //
-// Inputs (T = float or double, I = int32), in this order:
-//   0 x (N,3) 1 v 2 w 3 a 4 dw 5 radius (N) 6 mass 7 inertia 8 species (N) I 9 blocked I
-//   10 idx (2,C) I 11 ref (N,3) (positions - lo at the last build) 12 xi (C,3)
-//   13 wall point (W,3) 14 wall normal 15 wall velocity 16 wall moves (W,3) I (1: velocity)
-//   17 wall xi (N,W,3) 18 pair table (S,S,4) [K_n|E*, alpha_n, mu, K_t]
-//   19 wall table (S,W,4) 20 scalars (16): dt t t_err g(3) kappa lo(3) L(3) skin r_list
-//   21 ints (6): step since_rebuild n_rebuilds bad_step overlap_step hop_step
-//   22 cohesion table (S,S,4) (uniform, affine: [f0, D_form, D_rupt, -]; capillary:
-//   [theta, gamma_L, D_form, V_b]) 23 cohesion pair state (C,2) [bonded, V]
-// Outputs: 0 x 1 v 2 w 3 a 4 dw 5 idx 6 ref 7 xi 8 wall point 9 wall velocity 10 wall xi
-//   11 wall force (W,3) 12 wall torque (W,3) 13 pair F_n (C) 14 pair force (C,3)
-//   15 scalars (2): t t_err 16 ints (7): step since_rebuild n_rebuilds bad_step overflow
-//   overlap_step hop_step (first step with an overlap > min(R_i, R_j) / a hop > R/2)
-//   17 cohesion pair state (C,2)
-// Attributes: n_steps, normal (0 linear, 1 hertz), damping (0 none, 1 clipped,
-//   2 attractive), tangential (0 none, 1 coulomb, 2 spring_slider), periodic (bit mask),
-//   n_regen (0: none), threads (0: OpenMP default), cohesion (0 none, 1 uniform, 2 affine,
-//   3 capillary with constant bridge volume).
+// Interface: the inputs, outputs (T = float or double, I = int32), packed scalar slots and
+// attributes are declared once, by name, in interface.py, which writes engine_io.h (enums
+// dj_io::IN_*, OUT_*, SC_*, IV_*, SO_*, IO_*, the field table checked by dispatch() and
+// DJ_ATTRS); see there what each field holds.
 
 #include <omp.h>
 
@@ -35,8 +21,10 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <string>
 #include <vector>
 
+#include "engine_io.h"  // the interface, generated from interface.py
 #include "xla/ffi/api/ffi.h"
 
 namespace ffi = xla::ffi;
@@ -207,6 +195,25 @@ inline T cohesion(int law, T D_n, T Ri, T Rj, const T* c, T& bonded, T& V) {
   return F;
 }
 
+// Stage pair_geometry of one pair (laws/geometry.py): the minimum image dr of x_i - x_j
+// (d - Lm nearbyint(d / Ld)), the normal distance D_n = |dr| - R_i - R_j [m] (returned) and
+// the unit normal nn = dr / |dr| (towards i), from the grain records G at offsets oi, oj.
+template <typename T>
+__attribute__((always_inline)) inline T pair_geometry(const T* __restrict G, int oi, int oj,
+                                                      T L0, T L1, T L2, T D0, T D1, T D2,
+                                                      T* nn) {
+  T dr[3] = {G[oi + 0] - G[oj + 0], G[oi + 1] - G[oj + 1], G[oi + 2] - G[oj + 2]};
+  dr[0] = dr[0] - L0 * std::nearbyint(dr[0] / D0);
+  dr[1] = dr[1] - L1 * std::nearbyint(dr[1] / D1);
+  dr[2] = dr[2] - L2 * std::nearbyint(dr[2] / D2);
+  const T dist2 = dot3(dr, dr);
+  const T Ri = G[oi + 3], Rj = G[oj + 3];
+  const bool nz = dist2 > T(0);
+  const T dist = std::sqrt(nz ? dist2 : T(1));
+  for (int c = 0; c < 3; ++c) nn[c] = dr[c] / dist;
+  return nz ? (dist - Ri) - Rj : T(1);
+}
+
 // Forces of n <= TILE candidate pairs src.cand[k], read from the grain records and the pair
 // state (gathers, no branches: the compiler vectorises it; the cohesive variants are
 // scalar). out[c * LD + k]: force on i (3), moment on i (3), on j (3), F_n, new history (3),
@@ -227,16 +234,9 @@ void pair_kernel(int n, const PairSrc<T>& src, T* __restrict out, T dt, int coh)
   for (int k = 0; k < n; ++k) {
     const int pk = cand[k], i = rowof[pk], j = jj[pk];
     const int oi = GS * i, oj = GS * j;  // (int offsets: the loads become gathers)
-    T dr[3] = {G[oi + 0] - G[oj + 0], G[oi + 1] - G[oj + 1], G[oi + 2] - G[oj + 2]};  // displacement()
-    dr[0] = dr[0] - L0 * std::nearbyint(dr[0] / D0);
-    dr[1] = dr[1] - L1 * std::nearbyint(dr[1] / D1);
-    dr[2] = dr[2] - L2 * std::nearbyint(dr[2] / D2);
-    const T dist2 = dot3(dr, dr);
+    T nn[3];
+    const T D_n = pair_geometry(G, oi, oj, L0, L1, L2, D0, D1, D2, nn);
     const T Ri = G[oi + 3], Rj = G[oj + 3];
-    const bool nz = dist2 > T(0);
-    const T dist = std::sqrt(nz ? dist2 : T(1));
-    const T D_n = nz ? (dist - Ri) - Rj : T(1);
-    T nn[3] = {dr[0] / dist, dr[1] / dist, dr[2] / dist};
     T rn_i[3] = {-Ri * nn[0], -Ri * nn[1], -Ri * nn[2]}, rn_j[3] = {Rj * nn[0], Rj * nn[1], Rj * nn[2]};
     const T wi[3] = {G[oi + 8], G[oi + 9], G[oi + 10]};
     const T wj[3] = {G[oj + 8], G[oj + 9], G[oj + 10]};
@@ -495,9 +495,8 @@ bool build_list(const Scene<T>& s, const T* x, std::vector<int32_t>& off,
 }
 
 template <typename T>
-ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps,
-               int64_t normal, int64_t damping, int64_t tangential, int64_t periodic,
-               int64_t n_regen, int64_t threads, int64_t cohesion_law) {
+ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::Attrs& at) {
+  const int64_t n_steps = at.n_steps, periodic = at.periodic, threads = at.threads;
   auto in = [&](int k) { return args.get<ffi::AnyBuffer>(k).value(); };
   auto out = [&](int k) { return rets.get<ffi::AnyBuffer>(k).value(); };
   auto inT = [&](int k) { return reinterpret_cast<const T*>(in(k).untyped_data()); };
@@ -506,70 +505,86 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
   auto outI = [&](int k) { return reinterpret_cast<int32_t*>(out(k)->untyped_data()); };
 
   Scene<T> s;
-  s.N = int(in(5).element_count());
-  s.C = int(in(10).element_count() / 2);
-  s.W = int(in(13).element_count() / 3);
+  s.N = int(in(dj_io::IN_RADIUS).element_count());
+  s.C = int(in(dj_io::IN_IDX).element_count() / 2);
+  s.W = int(in(dj_io::IN_WALL_POINT).element_count() / 3);
   {
-    size_t S2 = in(18).element_count() / 4;
+    size_t S2 = in(dj_io::IN_PAIR_TABLE).element_count() / 4;
     s.S = int(std::lround(std::sqrt(double(S2))));
   }
-  s.normal = int(normal);
-  s.damping = int(damping);
-  s.tangential = int(tangential);
-  s.n_regen = int(n_regen);
-  s.cohesion = int(cohesion_law);
+  s.normal = int(at.normal);
+  s.damping = int(at.damping);
+  s.tangential = int(at.tangential);
+  s.n_regen = int(at.n_regen);
+  s.cohesion = int(at.cohesion);
   const bool coh = s.cohesion != COH_NONE;
   // pair state kept by pair key: the spring-slider history, the cohesion state
   const bool keep_xi = s.tangential == 2, keep = keep_xi || coh;
   for (int k = 0; k < 3; ++k) s.per[k] = (periodic >> k) & 1;
-  const T* sc = inT(20);
-  s.dt = sc[0];
+  const T* sc = inT(dj_io::IN_SCALARS);
+  s.dt = sc[dj_io::SC_DT];
   for (int k = 0; k < 3; ++k) {
-    s.g[k] = sc[3 + k];
-    s.lo[k] = sc[7 + k];
-    s.L[k] = sc[10 + k];
+    s.g[k] = sc[dj_io::SC_G + k];
+    s.lo[k] = sc[dj_io::SC_LO + k];
+    s.L[k] = sc[dj_io::SC_L + k];
   }
-  s.kappa = sc[6];
-  s.skin = sc[13];
-  s.r_list = sc[14];
-  s.radius = inT(5);
-  s.mass = inT(6);
-  s.inertia = inT(7);
-  s.species = inI(8);
-  s.blocked = inI(9);
-  s.wnormal = inT(14);
-  s.wmove = inI(16);
-  s.pp = inT(18);
-  s.wp = inT(19);
-  s.cq = inT(22);
+  s.kappa = sc[dj_io::SC_KAPPA];
+  s.skin = sc[dj_io::SC_SKIN];
+  s.r_list = sc[dj_io::SC_R_LIST];
+  s.radius = inT(dj_io::IN_RADIUS);
+  s.mass = inT(dj_io::IN_MASS);
+  s.inertia = inT(dj_io::IN_INERTIA);
+  s.species = inI(dj_io::IN_SPECIES);
+  s.blocked = inI(dj_io::IN_BLOCKED);
+  s.wnormal = inT(dj_io::IN_WALL_NORMAL);
+  s.wmove = inI(dj_io::IN_WALL_MOVES);
+  s.pp = inT(dj_io::IN_PAIR_TABLE);
+  s.wp = inT(dj_io::IN_WALL_TABLE);
+  s.cq = inT(dj_io::IN_COHESION_TABLE);
   const int N = s.N, C = s.C, W = s.W, S = s.S;
   const T dt = s.dt;
 
-  T *x = outT(0), *v = outT(1), *w = outT(2), *a = outT(3), *dw = outT(4);
-  std::memcpy(x, inT(0), sizeof(T) * 3 * N);
-  std::memcpy(v, inT(1), sizeof(T) * 3 * N);
-  std::memcpy(w, inT(2), sizeof(T) * 3 * N);
-  std::memcpy(a, inT(3), sizeof(T) * 3 * N);
-  std::memcpy(dw, inT(4), sizeof(T) * 3 * N);
-  T* ref = outT(6);
-  std::memcpy(ref, inT(11), sizeof(T) * 3 * N);
-  T *wpoint = outT(8), *wvel = outT(9), *wxi = outT(10);
-  std::memcpy(wpoint, inT(13), sizeof(T) * 3 * W);
-  std::memcpy(wvel, inT(15), sizeof(T) * 3 * W);
-  std::memcpy(wxi, inT(17), sizeof(T) * 3 * N * W);
-  T *wforce = outT(11), *wtorque = outT(12), *pFn = outT(13), *pF = outT(14);
-  T t = sc[1], t_err = sc[2];
-  const int32_t* iv = inI(21);
-  int32_t step = iv[0], since = iv[1], n_reb = iv[2], bad = iv[3], overflow = 0;
-  int32_t ov_step = iv[4], hop_step = iv[5];
+  T *x = outT(dj_io::OUT_X), *v = outT(dj_io::OUT_V), *w = outT(dj_io::OUT_W), *a = outT(dj_io::OUT_A), *dw = outT(dj_io::OUT_DW);
+  std::memcpy(x, inT(dj_io::IN_X), sizeof(T) * 3 * N);
+  std::memcpy(v, inT(dj_io::IN_V), sizeof(T) * 3 * N);
+  std::memcpy(w, inT(dj_io::IN_W), sizeof(T) * 3 * N);
+  std::memcpy(a, inT(dj_io::IN_A), sizeof(T) * 3 * N);
+  std::memcpy(dw, inT(dj_io::IN_DW), sizeof(T) * 3 * N);
+  T* ref = outT(dj_io::OUT_REF);
+  std::memcpy(ref, inT(dj_io::IN_REF), sizeof(T) * 3 * N);
+  T *wpoint = outT(dj_io::OUT_WALL_POINT), *wvel = outT(dj_io::OUT_WALL_VELOCITY), *wxi = outT(dj_io::OUT_WALL_XI);
+  std::memcpy(wpoint, inT(dj_io::IN_WALL_POINT), sizeof(T) * 3 * W);
+  std::memcpy(wvel, inT(dj_io::IN_WALL_VELOCITY), sizeof(T) * 3 * W);
+  std::memcpy(wxi, inT(dj_io::IN_WALL_XI), sizeof(T) * 3 * N * W);
+  T *wforce = outT(dj_io::OUT_WALL_FORCE), *wtorque = outT(dj_io::OUT_WALL_TORQUE);
+  T *pFn = outT(dj_io::OUT_PAIR_F_N), *pF = outT(dj_io::OUT_PAIR_FORCE);
+  // probes: the last step's intermediate fields (contract test), empty unless asked
+  const bool probe = at.probe != 0;
+  T *prD = outT(dj_io::OUT_PROBE_D_N), *prN = outT(dj_io::OUT_PROBE_N);
+  T *prTi = outT(dj_io::OUT_PROBE_TORQUE_I), *prTj = outT(dj_io::OUT_PROBE_TORQUE_J);
+  T *prSp = outT(dj_io::OUT_PROBE_PAIR_SUM), *prSt = outT(dj_io::OUT_PROBE_TOTAL_SUM);
+  if (probe) {
+    std::fill(prD, prD + C, T(0));
+    for (T* pr : {prN, prTi, prTj}) std::fill(pr, pr + 3 * size_t(C), T(0));
+    for (T* pr : {prSp, prSt}) std::fill(pr, pr + 6 * size_t(N), T(0));
+  }
+  auto probe_sums = [&](int nb, const T* acc, T* dst) {  // [F(3), T(3)] of nb grains
+    for (int q = 0; q < nb; ++q)
+      for (int c = 0; c < 6; ++c) dst[6 * q + c] = acc[FS * q + c];
+  };
+  T t = sc[dj_io::SC_T], t_err = sc[dj_io::SC_T_ERR];
+  const int32_t* iv = inI(dj_io::IN_INTS);
+  int32_t step = iv[dj_io::IV_STEP], since = iv[dj_io::IV_SINCE_REBUILD],
+          n_reb = iv[dj_io::IV_N_REBUILDS], bad = iv[dj_io::IV_BAD_STEP], overflow = 0;
+  int32_t ov_step = iv[dj_io::IV_OVERLAP_STEP], hop_step = iv[dj_io::IV_HOP_STEP];
 
   // the incoming list, sorted by i (counting sort; history carried with its pair)
   std::vector<int32_t> off(N + 1, 0), jj;
   std::vector<T> xi, bd;  // per pair: history (3), cohesion state [bonded, V]
   {
-    const int32_t* idx = inI(10);
-    const T* xi_in = inT(12);
-    const T* bd_in = inT(23);
+    const int32_t* idx = inI(dj_io::IN_IDX);
+    const T* xi_in = inT(dj_io::IN_XI);
+    const T* bd_in = inT(dj_io::IN_BOND);
     std::vector<int32_t> ii_, jj_;
     std::vector<T> xs_, bs_;
     for (int c = 0; c < C; ++c) {
@@ -855,6 +870,11 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
         if (last) {
           std::fill(pFn + p, pFn + pe, T(0));
           std::fill(pF + 3 * size_t(p), pF + 3 * size_t(pe), T(0));
+          if (probe)  // the geometry of every listed pair (the kernel sees the candidates)
+            for (int q = 0; q < m; ++q) {
+              prD[p + q] = pair_geometry(Gp, GS * ri[q], GS * rj[q], Lm[0], Lm[1], Lm[2],
+                                         Ld[0], Ld[1], Ld[2], prN + 3 * size_t(p + q));
+            }
         }
         for (int q = 0; q < m; ++q) {
           cand[nc] = p + q;
@@ -889,6 +909,11 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
           if (last) {
             pFn[pk] = o[O_FN * LD + k];
             for (int c = 0; c < 3; ++c) pF[3 * pk + c] = o[(O_F + c) * LD + k];
+            if (probe)
+              for (int c = 0; c < 3; ++c) {
+                prTi[3 * pk + c] = o[(O_TI + c) * LD + k];
+                prTj[3 * pk + c] = o[(O_TJ + c) * LD + k];
+              }
           }
         }
         DJ_TOC(3, tp);
@@ -922,6 +947,7 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
           }
         }
         DJ_TOC(11, tp);
+        if (last && probe) probe_sums(nb, acc, prSp + 6 * size_t(b0));  // after scatter
         // walls a grain is close to: bit wI of fb[q] (a vectorised test with a margin; the
         // exact law below decides contact)
         std::fill(fb, fb + nb, 0u);
@@ -991,6 +1017,7 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
           }
         }
         DJ_TOC(12, tp);
+        if (last && probe) probe_sums(nb, acc, prSt + 6 * size_t(b0));  // after wall_contacts
         // kick to v(t+dt), w(t+dt) (eqs. 2.33-2.37) and, but after the last step, the next
         // step's drift (eqs. 2.30-2.32; periodic wrap and list check below)
         {
@@ -1038,9 +1065,9 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
   }
 #endif
   // the list back in the JAX layout (2, C), padded with N
-  int32_t* idx = outI(5);
-  T* xi_out = outT(7);
-  T* bd_out = outT(17);
+  int32_t* idx = outI(dj_io::OUT_IDX);
+  T* xi_out = outT(dj_io::OUT_XI);
+  T* bd_out = outT(dj_io::OUT_BOND);
   P = off[N];
   for (int p = 0; p < C; ++p) {
     idx[p] = p < P ? rowof[p] : N;
@@ -1052,47 +1079,94 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps
       pF[3 * p] = pF[3 * p + 1] = pF[3 * p + 2] = T(0);
     }
   }
-  T* sc_out = outT(15);
-  sc_out[0] = t;
-  sc_out[1] = t_err;
-  int32_t* io = outI(16);
-  io[0] = step;
-  io[1] = since;
-  io[2] = n_reb;
-  io[3] = bad;
-  io[4] = overflow;
-  io[5] = ov_step;
-  io[6] = hop_step;
+  T* sc_out = outT(dj_io::OUT_SCALARS);
+  sc_out[dj_io::SO_T] = t;
+  sc_out[dj_io::SO_T_ERR] = t_err;
+  int32_t* io = outI(dj_io::OUT_INTS);
+  io[dj_io::IO_STEP] = step;
+  io[dj_io::IO_SINCE_REBUILD] = since;
+  io[dj_io::IO_N_REBUILDS] = n_reb;
+  io[dj_io::IO_BAD_STEP] = bad;
+  io[dj_io::IO_OVERFLOW] = overflow;
+  io[dj_io::IO_OVERLAP_STEP] = ov_step;
+  io[dj_io::IO_HOP_STEP] = hop_step;
   return ffi::Error::Success();
 }
 
-ffi::Error dispatch(ffi::RemainingArgs args, ffi::RemainingRets rets, int64_t n_steps,
-                    int64_t normal, int64_t damping, int64_t tangential, int64_t periodic,
-                    int64_t n_regen, int64_t threads, int64_t cohesion) {
-  if (args.size() != 24 || rets.size() != 18)
-    return ffi::Error::InvalidArgument("dem_jax native step: expected 24 inputs, 18 outputs");
+// Every buffer against the declaration (engine_io.h): count, dtype and size, so that a
+// call built from another table is refused instead of read wrongly.
+ffi::Error check_fields(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::Attrs& at,
+                        ffi::DataType real) {
+  if (args.size() != dj_io::IN_COUNT || rets.size() != dj_io::OUT_COUNT)
+    return ffi::Error::InvalidArgument(
+        "dem_jax native step: expected " + std::to_string(int(dj_io::IN_COUNT)) + " inputs, " +
+        std::to_string(int(dj_io::OUT_COUNT)) + " outputs (interface " DJ_IO_SIGNATURE ")");
+  auto in = [&](int k) { return args.get<ffi::AnyBuffer>(k).value(); };
+  const int64_t N = int64_t(in(dj_io::IN_RADIUS).element_count());
+  const int64_t C = int64_t(in(dj_io::IN_IDX).element_count() / 2);
+  const int64_t W = int64_t(in(dj_io::IN_WALL_POINT).element_count() / 3);
+  const int64_t S = std::llround(std::sqrt(double(in(dj_io::IN_PAIR_TABLE).element_count() / 4)));
+  const int64_t Q = at.probe ? C : 0, M = at.probe ? N : 0;
+  auto size = [&](const dj_io::Field& f) {
+    int64_t n = 1;
+    for (int r = 0; r < f.rank; ++r) {
+      const int d = f.dims[r];
+      n *= d >= 0 ? d : d == dj_io::DIM_N ? N : d == dj_io::DIM_C ? C : d == dj_io::DIM_W ? W
+           : d == dj_io::DIM_S ? S : d == dj_io::DIM_Q ? Q : M;
+    }
+    return n;
+  };
+  auto check = [&](const dj_io::Field& f, ffi::DataType t, size_t n, const char* io) {
+    const ffi::DataType want = f.kind == 'I' ? ffi::DataType::S32 : real;
+    if (t != want || int64_t(n) != size(f))
+      return ffi::Error::InvalidArgument(std::string("dem_jax native step: ") + io + " '" +
+                                         f.name + "' has the wrong dtype or size (" +
+                                         std::to_string(n) + " elements, expected " +
+                                         std::to_string(size(f)) + ")");
+    return ffi::Error::Success();
+  };
+  for (int k = 0; k < dj_io::IN_COUNT; ++k) {
+    auto b = in(k);
+    ffi::Error e = check(dj_io::IN_FIELDS[k], b.element_type(), b.element_count(), "input");
+    if (e.failure()) return e;
+  }
+  for (int k = 0; k < dj_io::OUT_COUNT; ++k) {
+    auto b = rets.get<ffi::AnyBuffer>(k).value();
+    ffi::Error e = check(dj_io::OUT_FIELDS[k], b->element_type(), b->element_count(), "output");
+    if (e.failure()) return e;
+  }
+  return ffi::Error::Success();
+}
+
+ffi::Error dispatch(ffi::RemainingArgs args, ffi::RemainingRets rets, ffi::Dictionary attrs) {
+  dj_io::Attrs at;
+#define DJ_READ(name)                                                                      \
+  {                                                                                        \
+    auto v = attrs.get<int64_t>(#name);                                                    \
+    if (!v.has_value())                                                                    \
+      return ffi::Error::InvalidArgument("dem_jax native step: attribute '" #name "' missing"); \
+    at.name = *v;                                                                          \
+  }
+  DJ_ATTRS(DJ_READ)
+#undef DJ_READ
+  if (attrs.size() != sizeof(dj_io::Attrs) / sizeof(int64_t))
+    return ffi::Error::InvalidArgument("dem_jax native step: unknown attributes (interface "
+                                       DJ_IO_SIGNATURE ")");
+  if (args.size() < 1) return ffi::Error::InvalidArgument("dem_jax native step: no inputs");
   auto x = args.get<ffi::AnyBuffer>(0);
   if (!x.has_value()) return ffi::Error::InvalidArgument("bad input 0");
-  if (x->element_type() == ffi::DataType::F64)
-    return run<double>(args, rets, n_steps, normal, damping, tangential, periodic, n_regen,
-                       threads, cohesion);
-  if (x->element_type() == ffi::DataType::F32)
-    return run<float>(args, rets, n_steps, normal, damping, tangential, periodic, n_regen,
-                      threads, cohesion);
-  return ffi::Error::InvalidArgument("dem_jax native step: float32 or float64 only");
+  const ffi::DataType real = x->element_type();
+  if (real != ffi::DataType::F64 && real != ffi::DataType::F32)
+    return ffi::Error::InvalidArgument("dem_jax native step: float32 or float64 only");
+  ffi::Error e = check_fields(args, rets, at, real);
+  if (e.failure()) return e;
+  return real == ffi::DataType::F64 ? run<double>(args, rets, at) : run<float>(args, rets, at);
 }
 
 }  // namespace
 
 XLA_FFI_DEFINE_HANDLER_SYMBOL(DemJaxNativeSteps, dispatch,
-                              ffi::Ffi::Bind()
-                                  .RemainingArgs()
-                                  .RemainingRets()
-                                  .Attr<int64_t>("n_steps")
-                                  .Attr<int64_t>("normal")
-                                  .Attr<int64_t>("damping")
-                                  .Attr<int64_t>("tangential")
-                                  .Attr<int64_t>("periodic")
-                                  .Attr<int64_t>("n_regen")
-                                  .Attr<int64_t>("threads")
-                                  .Attr<int64_t>("cohesion"));
+                              ffi::Ffi::Bind().RemainingArgs().RemainingRets().Attrs());
+
+// the signature of the declaration this library was built from (checked at load)
+extern "C" const char* DemJaxNativeInterface() { return DJ_IO_SIGNATURE; }
