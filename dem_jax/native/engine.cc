@@ -234,9 +234,17 @@ void pair_kernel(int n, const PairSrc<T>& src, T* __restrict out, T dt, int coh)
   for (int k = 0; k < n; ++k) {
     const int pk = cand[k], i = rowof[pk], j = jj[pk];
     const int oi = GS * i, oj = GS * j;  // (int offsets: the loads become gathers)
-    T nn[3];
-    const T D_n = pair_geometry(G, oi, oj, L0, L1, L2, D0, D1, D2, nn);
+    // pair_geometry, written out (calling it here measured ~1.6x slower at N = 16 000)
+    T dr[3] = {G[oi + 0] - G[oj + 0], G[oi + 1] - G[oj + 1], G[oi + 2] - G[oj + 2]};
+    dr[0] = dr[0] - L0 * std::nearbyint(dr[0] / D0);
+    dr[1] = dr[1] - L1 * std::nearbyint(dr[1] / D1);
+    dr[2] = dr[2] - L2 * std::nearbyint(dr[2] / D2);
+    const T dist2 = dot3(dr, dr);
     const T Ri = G[oi + 3], Rj = G[oj + 3];
+    const bool nz = dist2 > T(0);
+    const T dist = std::sqrt(nz ? dist2 : T(1));
+    const T D_n = nz ? (dist - Ri) - Rj : T(1);
+    T nn[3] = {dr[0] / dist, dr[1] / dist, dr[2] / dist};
     T rn_i[3] = {-Ri * nn[0], -Ri * nn[1], -Ri * nn[2]}, rn_j[3] = {Rj * nn[0], Rj * nn[1], Rj * nn[2]};
     const T wi[3] = {G[oi + 8], G[oi + 9], G[oi + 10]};
     const T wj[3] = {G[oj + 8], G[oj + 9], G[oj + 10]};
