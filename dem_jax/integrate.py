@@ -1,14 +1,20 @@
 """Velocity-Verlet integration (thesis §2.3.2, eqs. 2.30–2.37) and rollouts.
 
-One step, ``step(model, params, state) -> state``:
-  1. x(t+dt) = x + v dt + a dt²/2; v(t+dt/2) = v + a dt/2; ω(t+dt/2) = ω + ω̇ dt/2
-     (eqs. 2.30–2.32); quaternions advanced by the exact rotation of ω(t+dt/2) dt when
-     the model integrates orientations; periodic wrap; walls move at their velocity.
-  2. neighbour update; the pair state is remapped by pair key when the list was rebuilt.
-  3. pair geometry → pair parameters (mixed in jit) → laws (vmapped) → forces, moments.
-  4. walls: same laws with wall geometry.
-  5. a = (F + m g)/(κ_m m), ω̇ = M/(κ_m I) (eqs. 2.33–2.35); blocked grains keep their
-     velocity; v(t+dt) = v(t+dt/2) + a dt/2 (eqs. 2.36–2.37).
+One step, ``step(model, params, state) -> state``, is a column of named stages, each
+f(model, params, state, work...) -> a small NamedTuple, the same names and order as the
+native kernel's per-step loop (native/engine.cc):
+  drift          x(t+dt) = x + v dt + a dt²/2; v(t+dt/2) = v + a dt/2; ω(t+dt/2) = ω + ω̇ dt/2
+                 (eqs. 2.30–2.32); quaternions by the exact rotation of ω(t+dt/2) dt; clump
+                 members follow their clump; periodic wrap; walls' drivers, first half.
+  update_list    neighbour update; the pair state is remapped by pair key after a rebuild.
+  pair_geometry  per pair D_n, n, v_rel, ... and the mixed parameters.
+  pair_laws      the laws (vmapped) → forces, moments, new pair state.
+  scatter        sums onto the grains.
+  wall_contacts  the same laws with wall geometry; walls' loads.
+  bodies         walls' and clumps' drivers, second half.
+  kick           a = (F + m g)/(κ_m m), ω̇ = M/(κ_m I) (eqs. 2.33–2.35), blocked grains keep
+                 their velocity; v(t+dt) = v(t+dt/2) + a dt/2 (eqs. 2.36–2.37).
+  checks         first non-finite step, integrity alarms.
 ``rollout`` nests two ``lax.scan`` (frames × steps), the inner chunk under
 ``jax.checkpoint`` so that gradients through long runs keep bounded memory.
 """
@@ -17,13 +23,15 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from . import drivers, liquid, neighbor
-from .laws.geometry import pair_geometry, vdot
+from .laws.geometry import pair_geometry as _pair_geometry
+from .laws.geometry import vdot
 from .params import pair_params
 from .state import SimState
 from .walls import wall_forces
@@ -33,13 +41,139 @@ def _zeros_spec(spec, lead, dtype):
     return {k: jnp.zeros(lead + tuple(shape), dtype) for k, shape in spec.items()}
 
 
-def pair_forces(model, params, P, m_in, v, w, nbrs, pair_state, with_overlap=False):
-    """Forces/moments of all candidate pairs. Returns (F (N, dim), T or None, pair_out,
-    new pair state) and, with ``with_overlap``, the largest overlap over the smaller radius
-    max(−D_n / min(R_i, R_j)) (0 without contact)."""
+# --- one step as named stages -------------------------------------------------------------
+# Each stage is f(model, params, state, work...) -> a small named result; step() below reads
+# as the column of them, in the order of the native kernel's per-step loop (engine.cc):
+# drift, update_list, pair_geometry, pair_laws, scatter, wall_contacts, bodies, kick, checks.
+
+
+class Drift(NamedTuple):
+    """drift: positions at t+dt, half-step velocities, the clock and the driven bodies'
+    first half (eqs. 2.30–2.32)."""
+    x: jax.Array  # x(t+dt), wrapped (clump members placed)
+    v: jax.Array  # v(t+dt/2)
+    w: jax.Array  # ω(t+dt/2)
+    q: jax.Array | None  # orientations at t+dt
+    hop: jax.Array  # this step's displacement (tunnelling check)
+    t: jax.Array  # t+dt (Kahan sum)
+    y: jax.Array  # the Kahan increment (for t_err)
+    walls: object
+    clumps: object
+
+
+class ListUpdate(NamedTuple):
+    """update_list: the neighbour list at x(t+dt), the pair state remapped by pair key."""
+    nbrs: object
+    pair: dict
+    rebuilt: jax.Array
+    released: jax.Array  # liquid of the bridges dropped from the list
+
+
+class Kinematics(NamedTuple):
+    """What the force stages read: positions, velocities, the grains and the list."""
+    x: jax.Array
+    v: jax.Array
+    w: jax.Array
+    P: object  # the particles (x replaced)
+    m_in: jax.Array  # κ_m m, the inertial mass
+    nbrs: object
+    walls: object
+
+
+class PairGeometry(NamedTuple):
+    """pair_geometry: per listed pair, the geometry dict of laws.geometry.pair_geometry
+    (D_n, n, v_rel, ...), the mixed parameters, and the padding mask."""
+    g: dict
+    p: dict
+    valid: jax.Array
+    R_min: jax.Array  # min(R_i, R_j)
+
+
+class PairLaws(NamedTuple):
+    """pair_laws: per pair the laws' outputs (force on i, F_n, moments) and the new pair
+    state."""
+    out: dict
+    pair: dict
+
+
+class Sums(NamedTuple):
+    """scatter / wall_contacts: force and moment on each grain, the largest overlap over
+    the smaller radius; with walls also the walls' loads and state."""
+    F: jax.Array
+    T: jax.Array | None
+    overlap: jax.Array
+    wall_force: jax.Array | None = None
+    wall_torque: jax.Array | None = None
+    wall_pair: dict | None = None
+
+
+class Kick(NamedTuple):
+    """kick: a, ω̇ at t+dt and v(t+dt), ω(t+dt) (eqs. 2.33–2.37)."""
+    a: jax.Array
+    dw: jax.Array
+    v: jax.Array
+    w: jax.Array
+
+
+class Bodies(NamedTuple):
+    """bodies: walls and clumps after their drivers' second half."""
+    walls: object
+    clumps: object
+    clump_force: jax.Array | None
+
+
+class Checks(NamedTuple):
+    """checks: first non-finite step, integrity alarms."""
+    bad_step: jax.Array
+    alarm: jax.Array | None
+
+
+def drift(model, params, state) -> Drift:
+    """x(t+dt) = x + v dt + a dt²/2; v(t+dt/2) = v + a dt/2; ω(t+dt/2) = ω + ω̇ dt/2
+    (eqs. 2.30–2.32); quaternions by the exact rotation of ω(t+dt/2) dt; clump members follow
+    their clump; periodic wrap; walls move (drivers' first half)."""
+    dt = params.dt
+    P = state.particles
+    x = P.x + P.v * dt + 0.5 * P.a * dt * dt
+    hop = x - P.x
+    v_half = P.v + 0.5 * P.a * dt
+    w_half = P.w + 0.5 * P.dw * dt
+    q = P.q
+    if model.orientation and q is not None:
+        q = _quat_step(q, w_half, dt)
+    y = dt - state.t_err  # Kahan summation of the clock
+    t_new = state.t + y
+    clumps = state.clumps
+    if clumps is not None:
+        clumps = drivers.first_half(clumps, t_new, dt)
+        x, v_half = _clump_members(clumps, x, v_half)
+    x = model.space.wrap(x)
+    walls = state.walls
+    if model.n_walls:
+        walls = drivers.first_half(walls, t_new, dt)
+    return Drift(x, v_half, w_half, q, hop, t_new, y, walls, clumps)
+
+
+def update_list(model, params, state, d: Drift) -> ListUpdate:
+    """Neighbour update at x(t+dt) (thesis §2.3.7.1); the pair state follows its pair key
+    when the list was rebuilt."""
+    nbrs, pstate, rebuilt, released = neighbor.update(model, state.nbrs, d.x, state.pair,
+                                                      state.since_rebuild,
+                                                      state.particles.radius)
+    return ListUpdate(nbrs, pstate, rebuilt, released)
+
+
+def kinematics(model, params, P, x, v, w, nbrs, walls) -> Kinematics:
+    P = dataclasses.replace(P, x=x)
+    return Kinematics(x, v, w, P, params.mass_factor * P.mass, nbrs, walls)
+
+
+def pair_geometry(model, params, state, k: Kinematics) -> PairGeometry:
+    """Geometry (laws/geometry.py) and mixed parameters of every listed pair."""
     laws = model.laws
+    P, v, w, m_in = k.P, k.v, k.w, k.m_in
     N = P.n
-    i, j = nbrs.idx[0], nbrs.idx[1]
+    i, j = k.nbrs.idx[0], k.nbrs.idx[1]
     valid = i < N
     ic, jc = jnp.where(valid, i, 0), jnp.where(valid, j, 0)
     # One row gather per side of a packed [x, v, w, R, m] table: far cheaper on CPU than
@@ -53,20 +187,34 @@ def pair_forces(model, params, P, m_in, v, w, nbrs, pair_state, with_overlap=Fal
     dr = model.space.displacement(xi_, xj_)
     # Padding pairs get a harmless geometry (far apart) so no law sees 0/0.
     dr = jnp.where(valid[:, None], dr, jnp.ones_like(dr) * (10.0 * model.cutoff + 1.0))
-    g = jax.vmap(pair_geometry)(dr, Ri_[:, 0], Rj_[:, 0], vi_, vj_, wi_, wj_, mi_[:, 0], mj_[:, 0])
+    g = jax.vmap(_pair_geometry)(dr, Ri_[:, 0], Rj_[:, 0], vi_, vj_, wi_, wj_, mi_[:, 0],
+                                 mj_[:, 0])
     if laws.joint is not None:  # solid joints follow the grains' orientations (laws/joint.py)
         g = dict(g, q_i=P.q[ic], q_j=P.q[jc])
     p = pair_params(laws.required_params(), params.species, P.species[ic], P.species[jc])
     # Stage boundaries: without them XLA:CPU re-computes the geometry inside many consumer
     # fusions (measured 3x slower at 60k pairs).
     g, p = jax.lax.optimization_barrier((g, p))
-    out, new_state = jax.vmap(laws.evaluate, in_axes=(0, 0, 0, None))(g, p, pair_state, params.dt)
+    return PairGeometry(g, p, valid, jnp.minimum(Ri_[:, 0], Rj_[:, 0]))
+
+
+def pair_laws(model, params, state, geo: PairGeometry, pair_state) -> PairLaws:
+    """The contact laws of every pair (vmapped laws.evaluate, fixed order of laws/model.py).
+    Padding pairs sit far apart: every law returns zero force, moment and state for them."""
+    out, new_state = jax.vmap(model.laws.evaluate, in_axes=(0, 0, 0, None))(
+        geo.g, geo.p, pair_state, params.dt)
     out, new_state = jax.lax.optimization_barrier((out, new_state))
-    # Padding pairs sit far apart: every law returns zero force, moment and state for them,
-    # and their index N is dropped by the scatter, so no masking is needed here.
+    return PairLaws(out, new_state)
+
+
+def scatter(model, params, state, k: Kinematics, geo: PairGeometry, lw: PairLaws) -> Sums:
+    """Sum the pair forces (and moments) onto the grains (padding index N dropped)."""
+    N = k.P.n
+    i, j = k.nbrs.idx[0], k.nbrs.idx[1]
+    out = lw.out
     f = out["force"]
     T = None
-    if laws.has_torque:
+    if model.laws.has_torque:
         # one scatter per side for force and moment together
         d = f.shape[1]
         acc = jnp.zeros((N, d + out["torque_i"].shape[1]), f.dtype)
@@ -75,42 +223,95 @@ def pair_forces(model, params, P, m_in, v, w, nbrs, pair_state, with_overlap=Fal
         F, T = acc[:, :d], acc[:, d:]
     else:
         F = jnp.zeros((N, f.shape[1]), f.dtype).at[i].add(f, mode="drop").at[j].add(-f, mode="drop")
-    pair_out = {"F_n": out["F_n"], "force": f}
-    if with_overlap:
-        ov = jnp.max(jnp.where(valid, -g["D_n"] / jnp.minimum(Ri_[:, 0], Rj_[:, 0]), 0.0),
-                     initial=0.0)
-        return F, T, pair_out, new_state, jax.lax.stop_gradient(ov)
-    return F, T, pair_out, new_state
+    ov = jnp.max(jnp.where(geo.valid, -geo.g["D_n"] / geo.R_min, 0.0), initial=0.0)
+    return Sums(F, T, jax.lax.stop_gradient(ov))
 
 
-def accelerations(model, params, state, x, v, w):
-    """All forces at (x, v, w): returns (a, ω̇, pair_out, pair state, wall_force, wall state,
-    extra) with extra = {wall_torque, F (contact force on each grain, without weight)}."""
-    P = state.particles
-    P = dataclasses.replace(P, x=x)
-    kappa = params.mass_factor
-    m_in = kappa * P.mass
-    F, T, pair_out, pstate, overlap = pair_forces(model, params, P, m_in, v, w, state.nbrs,
-                                                  state.pair, with_overlap=True)
-    wall_force = jnp.zeros((0, model.dim), x.dtype)
-    wall_torque = jnp.zeros((0, w.shape[1] if model.dim == 3 else 1), x.dtype)
-    wstate = state.wall_pair
+def wall_contacts(model, params, state, k: Kinematics, sums: Sums) -> Sums:
+    """Grain–wall contacts (the same laws with wall geometry) added to the grains' sums; the
+    walls' loads and moments."""
+    dim = model.dim
+    x, w = k.x, k.w
+    if not model.n_walls:
+        return sums._replace(wall_force=jnp.zeros((0, dim), x.dtype),
+                             wall_torque=jnp.zeros((0, w.shape[1] if dim == 3 else 1), x.dtype),
+                             wall_pair=state.wall_pair)
+    Fw, Tw, wall_force, wstate, wall_torque, ov_w = wall_forces(
+        model, params, k.P, k.walls, k.m_in, k.v, w, state.wall_pair, with_overlap=True)
+    T = sums.T + Tw if sums.T is not None else None
+    return Sums(sums.F + Fw, T, jnp.maximum(sums.overlap, ov_w), wall_force, wall_torque,
+                wstate)
+
+
+def bodies(model, params, state, d: Drift, sums: Sums) -> Bodies:
+    """Driven walls and clumps: their drivers' second half from the loads at t+dt."""
+    walls, clumps, clump_force = d.walls, d.clumps, state.clump_force
     if model.n_walls:
-        Fw, Tw, wall_force, wstate, wall_torque, ov_w = wall_forces(
-            model, params, P, state.walls, m_in, v, w, wstate, with_overlap=True)
-        overlap = jnp.maximum(overlap, ov_w)
-        F = F + Fw
-        if T is not None:
-            T = T + Tw
-    a = (F + P.mass[:, None] * params.gravity) / m_in[:, None]
+        walls = drivers.second_half(walls, sums.wall_force, params.gravity, d.t, params.dt)
+    if clumps is not None:
+        clump_force = _clump_reaction(clumps, sums.F)
+        clumps = drivers.second_half(clumps, clump_force, params.gravity, d.t, params.dt)
+    return Bodies(walls, clumps, clump_force)
+
+
+def accelerations(model, params, state, k: Kinematics, sums: Sums):
+    """a = (F + m g)/(κ_m m), ω̇ = M/(κ_m I) (eqs. 2.33–2.35); blocked grains: 0."""
+    P = k.P
+    a = (sums.F + P.mass[:, None] * params.gravity) / k.m_in[:, None]
     free = ~P.blocked[:, None]
     a = jnp.where(free, a, 0.0)
-    if T is None:
-        dw = jnp.zeros_like(w)
+    if sums.T is None:
+        dw = jnp.zeros_like(k.w)
     else:
-        dw = jnp.where(free, T / (kappa * P.inertia)[:, None], 0.0)
-    return a, dw, pair_out, pstate, wall_force, wstate, dict(wall_torque=wall_torque, F=F,
-                                                             overlap=overlap)
+        dw = jnp.where(free, sums.T / (params.mass_factor * P.inertia)[:, None], 0.0)
+    return a, dw
+
+
+def kick(model, params, state, k: Kinematics, sums: Sums, b: Bodies | None = None) -> Kick:
+    """v(t+dt) = v(t+dt/2) + a dt/2, ω likewise (eqs. 2.36–2.37); clump members take their
+    clump's velocity."""
+    a, dw = accelerations(model, params, state, k, sums)
+    v = k.v + 0.5 * a * params.dt
+    w = k.w + 0.5 * dw * params.dt
+    if b is not None and b.clumps is not None:
+        _, v = _clump_members(b.clumps, k.x, v)
+    return Kick(a, dw, v, w)
+
+
+def checks(model, params, state, d: Drift, kk: Kick, sums: Sums) -> Checks:
+    """First step with non-finite positions or velocities; alarms [overlap > min radius,
+    a hop > R/2 in one step] (first steps)."""
+    finite = jnp.all(jnp.isfinite(d.x)) & jnp.all(jnp.isfinite(kk.v))
+    bad = jnp.where((state.bad_step < 0) & ~finite, state.step, state.bad_step)
+    alarm = state.alarm
+    if alarm is not None:
+        R = state.particles.radius
+        hop2 = jax.lax.stop_gradient(vdot(d.hop, d.hop) / (R * R))
+        flags = jnp.stack([sums.overlap > 1.0, jnp.max(hop2, initial=0.0) > 0.25])
+        alarm = jnp.where((alarm < 0) & flags, state.step, alarm)
+    return Checks(bad, alarm)
+
+
+def forces(model, params, state, k: Kinematics, pair_state):
+    """pair_geometry → pair_laws → scatter → wall_contacts at the kinematics k."""
+    geo = pair_geometry(model, params, state, k)
+    lw = pair_laws(model, params, state, geo, pair_state)
+    sums = scatter(model, params, state, k, geo, lw)
+    return lw, wall_contacts(model, params, state, k, sums)
+
+
+def pair_forces(model, params, P, m_in, v, w, nbrs, pair_state, with_overlap=False):
+    """Forces/moments of all candidate pairs. Returns (F (N, dim), T or None, pair_out,
+    new pair state) and, with ``with_overlap``, the largest overlap over the smaller radius
+    max(−D_n / min(R_i, R_j)) (0 without contact)."""
+    k = Kinematics(P.x, v, w, P, m_in, nbrs, None)
+    geo = pair_geometry(model, params, None, k)
+    lw = pair_laws(model, params, None, geo, pair_state)
+    sums = scatter(model, params, None, k, geo, lw)
+    pair_out = {"F_n": lw.out["F_n"], "force": lw.out["force"]}
+    if with_overlap:
+        return sums.F, sums.T, pair_out, lw.pair, sums.overlap
+    return sums.F, sums.T, pair_out, lw.pair
 
 
 def _clump_members(cl, x, v):
@@ -148,65 +349,41 @@ def _quat_step(q, w, dt):
 
 
 def step(model, params, state: SimState) -> SimState:
-    """One velocity-Verlet step (see module docstring)."""
-    dt = params.dt
-    P = state.particles
-    x = P.x + P.v * dt + 0.5 * P.a * dt * dt
-    hop = x - P.x  # this step's displacement (for the tunnelling check)
-    v_half = P.v + 0.5 * P.a * dt
-    w_half = P.w + 0.5 * P.dw * dt
-    q = P.q
-    if model.orientation and q is not None:
-        q = _quat_step(q, w_half, dt)
-    y = dt - state.t_err  # Kahan summation of the clock
-    t_new = state.t + y
-    clumps = state.clumps
-    if clumps is not None:
-        clumps = drivers.first_half(clumps, t_new, dt)
-        x, v_half = _clump_members(clumps, x, v_half)
-    x = model.space.wrap(x)
-    walls = state.walls
-    if model.n_walls:
-        walls = drivers.first_half(walls, t_new, dt)
-    nbrs, pstate, rebuilt, released = neighbor.update(model, state.nbrs, x, state.pair,
-                                                      state.since_rebuild, P.radius)
-    st = dataclasses.replace(state, nbrs=nbrs, pair=pstate, walls=walls,
-                             particles=dataclasses.replace(P, q=q))
-    a, dw, pair_out, new_pstate, wall_force, wstate, extra = accelerations(model, params, st, x,
-                                                                           v_half, w_half)
-    lstate = state.liquid
-    if model.liquid is not None:
-        lm = model.liquid
-        lstate = dict(lstate, reserve=lstate["reserve"] + released)
-        redistribute = rebuilt if lm.every is None else (state.step + 1) % lm.every == 0
-        new_pstate, lstate = liquid.update(lm, model.space, x, P.radius, nbrs.idx, pstate,
-                                           new_pstate, lstate, redistribute)
-    pstate = new_pstate
-    v = v_half + 0.5 * a * dt
-    w = w_half + 0.5 * dw * dt
-    if model.n_walls:
-        walls = drivers.second_half(walls, wall_force, params.gravity, t_new, dt)
-    clump_force = state.clump_force
-    if clumps is not None:
-        clump_force = _clump_reaction(clumps, extra["F"])
-        clumps = drivers.second_half(clumps, clump_force, params.gravity, t_new, dt)
-        _, v = _clump_members(clumps, x, v)
-    finite = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(v))
-    bad = jnp.where((state.bad_step < 0) & ~finite, state.step, state.bad_step)
-    alarm = state.alarm
-    if alarm is not None:  # [overlap > min radius, a hop > R/2 in one step]: first steps
-        hop2 = jax.lax.stop_gradient(vdot(hop, hop) / (P.radius * P.radius))
-        flags = jnp.stack([extra["overlap"] > 1.0, jnp.max(hop2, initial=0.0) > 0.25])
-        alarm = jnp.where((alarm < 0) & flags, state.step, alarm)
-    P = dataclasses.replace(P, x=x, v=v, w=w, a=a, dw=dw, q=q)
-    t = t_new
+    """One velocity-Verlet step (see module docstring), stage by stage."""
+    d = drift(model, params, state)
+    lst = update_list(model, params, state, d)
+    k = kinematics(model, params, dataclasses.replace(state.particles, q=d.q), d.x, d.v, d.w,
+                   lst.nbrs, d.walls)
+    st = dataclasses.replace(state, nbrs=lst.nbrs, pair=lst.pair, walls=d.walls)
+    geo = pair_geometry(model, params, st, k)
+    lw = pair_laws(model, params, st, geo, lst.pair)
+    sums = scatter(model, params, st, k, geo, lw)
+    sums = wall_contacts(model, params, st, k, sums)
+    b = bodies(model, params, st, d, sums)
+    kk = kick(model, params, st, k, sums, b)
+    chk = checks(model, params, state, d, kk, sums)
+    pair, lstate = _liquid_exchange(model, state, d, lst, lw.pair)
+    P = dataclasses.replace(state.particles, x=d.x, v=kk.v, w=kk.w, a=kk.a, dw=kk.dw, q=d.q)
     return SimState(
-        particles=P, walls=walls, nbrs=nbrs, pair=pstate, wall_pair=wstate, pair_out=pair_out,
-        wall_force=wall_force, t=t, t_err=(t - state.t) - y, step=state.step + 1,
-        since_rebuild=jnp.where(rebuilt, 0, state.since_rebuild + 1),
-        n_rebuilds=state.n_rebuilds + rebuilt.astype(jnp.int32), bad_step=bad, liquid=lstate,
-        wall_torque=extra["wall_torque"], clumps=clumps, clump_force=clump_force, alarm=alarm,
+        particles=P, walls=b.walls, nbrs=lst.nbrs, pair=pair, wall_pair=sums.wall_pair,
+        pair_out={"F_n": lw.out["F_n"], "force": lw.out["force"]},
+        wall_force=sums.wall_force, t=d.t, t_err=(d.t - state.t) - d.y, step=state.step + 1,
+        since_rebuild=jnp.where(lst.rebuilt, 0, state.since_rebuild + 1),
+        n_rebuilds=state.n_rebuilds + lst.rebuilt.astype(jnp.int32), bad_step=chk.bad_step,
+        liquid=lstate, wall_torque=sums.wall_torque, clumps=b.clumps,
+        clump_force=b.clump_force, alarm=chk.alarm,
     )
+
+
+def _liquid_exchange(model, state, d: Drift, lst: ListUpdate, new_pair):
+    """Liquid models (liquid.py): the bridges' volumes after this step's ruptures."""
+    if model.liquid is None:
+        return new_pair, state.liquid
+    lm = model.liquid
+    lstate = dict(state.liquid, reserve=state.liquid["reserve"] + lst.released)
+    redistribute = lst.rebuilt if lm.every is None else (state.step + 1) % lm.every == 0
+    return liquid.update(lm, model.space, d.x, state.particles.radius, lst.nbrs.idx, lst.pair,
+                         new_pair, lstate, redistribute)
 
 
 def rollout(model, params, state, n_frames: int, steps_per_frame: int, observe=None):
@@ -323,7 +500,11 @@ def init_state(model, params, particles, walls, capacity_multiplier=None,
 def refresh_accelerations(model, params, state):
     """Recompute a, ω̇ (and pair outputs) at the current positions without moving."""
     P = state.particles
-    a, dw, pair_out, _, wall_force, _, extra = accelerations(model, params, state, P.x, P.v, P.w)
+    k = kinematics(model, params, P, P.x, P.v, P.w, state.nbrs, state.walls)
+    lw, sums = forces(model, params, state, k, state.pair)
+    a, dw = accelerations(model, params, state, k, sums)
+    pair_out = {"F_n": lw.out["F_n"], "force": lw.out["force"]}
+    wall_force, extra = sums.wall_force, dict(wall_torque=sums.wall_torque, F=sums.F)
     P = dataclasses.replace(P, a=a, dw=dw)
     walls, clumps, clump_force = state.walls, state.clumps, state.clump_force
     if model.n_walls:
