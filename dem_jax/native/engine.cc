@@ -700,7 +700,7 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
   // drift of grains [b0, b0 + nb) to x(t+dt), v(t+dt/2), w(t+dt/2) (eqs. 2.30-2.32), hop
   // check (> R/2), periodic wrap, record packing, and the list check (moved > skin/2 since
   // the last build); XO: scratch of 3 nb
-  auto advance = [&](int b0, int nb, T* __restrict XO, int& hp, int& mv) {
+  auto drift = [&](int b0, int nb, T* __restrict XO, int& hp, int& mv) {
     T* X = x + 3 * size_t(b0);
     drift_block(3 * nb, X, v + 3 * size_t(b0), a + 3 * size_t(b0), w + 3 * size_t(b0),
                 dw + 3 * size_t(b0), vh.data() + 3 * size_t(b0), wh.data() + 3 * size_t(b0), XO,
@@ -730,8 +730,9 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
       mv |= ((d0 * d0 + d1 * d1) + d2 * d2) > half_skin2;
     }
   };
-  // end of a step (one thread): wall loads, integrity and finiteness flags, step counter
-  auto finish_step = [&]() {
+  // checks, end of a step (one thread): wall loads summed in block order, integrity and
+  // finiteness flags, step counter
+  auto checks = [&]() {
     for (int wI = 0; wI < W; ++wI)
       for (int k = 0; k < 6; ++k) {
         T acc = T(0);
@@ -750,28 +751,9 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
       if (nf) bad = step - 1;
     }
   };
-  int P = off[N];
-  // One team of threads for the whole call (a fork per step cost ~0.06 ms on 2 cores).
-  // Per step: one thread does the serial part (clock, walls, list check and rebuild), then
-  // each thread its block of pairs, a barrier, its block of grains, a barrier.
-#pragma omp parallel num_threads(nt)
-  {
-  const int tid = omp_get_thread_num();
-  for (int64_t it = 0; it < n_steps; ++it) {
-    const bool last = it == n_steps - 1;
-    if (it == 0) {  // the first drift (later ones are fused into the previous grain loop)
-      int hp = 0, mv = 0;
-#pragma omp for schedule(static) nowait
-      for (int blk = 0; blk < nblk; ++blk)
-        advance(blk * GB, std::min(N - blk * GB, GB), xo_th[tid].data(), hp, mv);
-      hop_th[tid] = hp;
-      mv_th[tid] = mv;
-#pragma omp barrier
-    }
-#pragma omp single
-    {
-    if (it > 0) finish_step();
-    // 1. clock, walls
+  // drift, serial share (one thread): the clock (Kahan sum), the walls' first half (a
+  // 'velocity' axis moves, a 'fixed' one keeps v = 0), the hop flag of this step's drift
+  auto drift_serial = [&]() {
     T y = dt - t_err;
     T t_new = t + y;
     t_err = (t_new - t) - y;
@@ -781,17 +763,17 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
         if (s.wmove[3 * wI + k]) wpoint[3 * wI + k] = wpoint[3 * wI + k] + wvel[3 * wI + k] * dt;
         else wvel[3 * wI + k] = T(0);
       }
-    bool moved = false;  // a grain moved more than skin/2 since the last build
     int hop = 0;
-    for (int th = 0; th < nt; ++th) {
-      moved = moved || mv_th[th];
-      hop |= hop_th[th];
-    }
+    for (int th = 0; th < nt; ++th) hop |= hop_th[th];
     if (hop && hop_step < 0) hop_step = step;
-    // 2. neighbour list (thesis §2.3.7.1)
+  };
+  // update_list (thesis §2.3.7.1): rebuild when a grain moved more than skin/2 since the last
+  // build (or every n_regen steps), the pair state carried by pair key; overflow stops
+  auto update_list = [&]() {
+    bool moved = false;  // a grain moved more than skin/2 since the last build
+    for (int th = 0; th < nt; ++th) moved = moved || mv_th[th];
     bool rebuild = moved;
     if (s.n_regen > 0) rebuild = rebuild || since + 1 >= s.n_regen;
-    DJ_TIC(tr);
     if (rebuild && !build_list(s, x, noff, njj)) {
       overflow = 1;
     } else if (rebuild) {
@@ -821,11 +803,45 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
     } else {
       since += 1;
     }
+  };
+  int P = off[N];
+  // One team of threads for the whole call (a fork per step cost ~0.06 ms on 2 cores).
+  // One step, the stages of dem_jax/integrate.py step() in the same order:
+  //   drift          per grain block: drift() (fused into the previous step's grain loop but
+  //                  for the first step); one thread: drift_serial() (clock, walls)
+  //   update_list    one thread: update_list()
+  //   pair_geometry, pair_laws   each thread its block of pairs: the candidate test, then
+  //                  pair_kernel() (geometry and laws of a tile, vectorised)
+  //   scatter        onto per-thread sums (then a barrier; reduced per grain block)
+  //   wall_contacts  per grain block: wall_flags() test, then the exact law
+  //   bodies         (the walls' drivers act in drift_serial: fixed or constant velocity)
+  //   kick           per grain block: kick_block() (then the next step's drift())
+  //   checks         one thread: checks() at the start of the next step or the end
+#pragma omp parallel num_threads(nt)
+  {
+  const int tid = omp_get_thread_num();
+  for (int64_t it = 0; it < n_steps; ++it) {
+    const bool last = it == n_steps - 1;
+    if (it == 0) {  // the first drift (later ones are fused into the previous grain loop)
+      int hp = 0, mv = 0;
+#pragma omp for schedule(static) nowait
+      for (int blk = 0; blk < nblk; ++blk)
+        drift(blk * GB, std::min(N - blk * GB, GB), xo_th[tid].data(), hp, mv);
+      hop_th[tid] = hp;
+      mv_th[tid] = mv;
+#pragma omp barrier
+    }
+#pragma omp single
+    {
+    if (it > 0) checks();
+    drift_serial();
+    DJ_TIC(tr);
+    update_list();
     DJ_TOC(6, tr);
     P = off[N];
     }  // (single: implicit barrier)
     if (overflow) break;
-    // 3. pair forces; per-thread accumulators, reduced in a fixed order
+    // pair_geometry, pair_laws, scatter; per-thread accumulators, reduced in a fixed order
     {
       T* FT = FTth.data() + size_t(tid) * FS * N;
       std::fill(FT, FT + FS * N, T(0));
@@ -929,7 +945,7 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
       ov_th[tid] = ovl;
 #pragma omp barrier
       DJ_TOC(4, tp);
-      // 4. reduce, walls, accelerations (eqs. 2.33-2.37)
+      // scatter (reduction of the per-thread sums), wall_contacts, kick (eqs. 2.33-2.37)
       int nf = 0, hp = 0;
       T ovw = T(0);
       // grains in blocks, shared out as the threads come free (the walls make some blocks
@@ -1045,7 +1061,7 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
           nf |= kick_block(nb, acc, ms, in_, bl, tq, g0_, g1_, g2_, kap, X, VH, WH, A, DW, V, Wv,
                            dtl);
           DJ_TOC(13, tp);
-          if (!last) advance(b0, nb, XO, hp, mv);
+          if (!last) drift(b0, nb, XO, hp, mv);
           DJ_TOC(14, tp);
         }
       }
@@ -1058,7 +1074,7 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
 #pragma omp barrier
   }
   }  // (parallel)
-  if (!overflow && n_steps > 0) finish_step();
+  if (!overflow && n_steps > 0) checks();
 
 #ifdef DJ_PROF
   {
