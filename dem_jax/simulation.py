@@ -362,7 +362,7 @@ class Simulation:
         model = build(V_range)
         dt_c = critical_time_step(laws, params, particles, v_max=v_max)
         if dt_fraction is None:
-            dt_fraction = 0.02 if laws.normal in ("hertz", "jkr_simplified") else 0.05
+            dt_fraction = laws.dt_fraction
         dt = dt_fraction * dt_c if dt is None else dt
         if not float(dt) > 0:
             raise ValueError(f"dt must be > 0 (s), got {dt}")
