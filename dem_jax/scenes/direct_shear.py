@@ -417,8 +417,8 @@ def summarize(cfg, results, out) -> dict:
                            [r["c_se"] for r in fitted], fmt="o-", label="c (fit)")
             ax[1].plot([100 * r["w"] for r in fitted], [r["c_th"] for r in fitted], "s--",
                        label="c_th (eq. 3.27)")
+            ax[1].legend(fontsize=7)
         ax[1].set(xlabel="w [%]", ylabel="c [Pa]", title="cohesion")
-        ax[1].legend(fontsize=7)
         fig.tight_layout()
         fig.savefig(os.path.join(out, "yield_loci.png"), dpi=110)
         plt.close(fig)
