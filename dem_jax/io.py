@@ -103,12 +103,18 @@ class TrajectoryWriter:
         units: ``{name: unit string}`` for names not in (or overriding) :data:`UNITS`.
         groups: ``{"group/path": {name: array}}`` written once (units looked up by name,
             ``units["group/path/name"]`` first).
+        growable: ``{name: fill value}`` of frame fields whose shape may grow between frames
+            (the per-pair fields, whose width is the neighbour list's capacity): their
+            datasets are resizable on every axis; earlier rows and narrower frames are
+            padded with the fill value (stored as the dataset's ``fill`` attribute), so no
+            frame is lost when the list is re-allocated during a run.
     """
 
     def __init__(self, path, attrs: dict | None = None, static: dict | None = None,
                  compression: str | None = None, float_dtype=None, units: dict | None = None,
-                 groups: dict | None = None):
+                 groups: dict | None = None, growable: dict | None = None):
         self.path = os.fspath(path)
+        self.growable = dict(growable or {})
         self.compression = compression
         self.units = {**UNITS, **(units or {})}
         self.float_dtype = None if float_dtype is None else np.dtype(float_dtype)
@@ -155,11 +161,18 @@ class TrajectoryWriter:
         self._shapes = {}
         for key, value in frame.items():
             rows = int(np.clip(2**20 // max(value.nbytes, 1), 1, 1024))
+            grow = key in self.growable
+            kw = {}
+            if grow:
+                kw["fillvalue"] = np.asarray(self.growable[key]).astype(value.dtype)
             ds = self._frames.create_dataset(
-                key, shape=(0, *value.shape), maxshape=(None, *value.shape),
+                key, shape=(0, *value.shape),
+                maxshape=(None, *((None,) * value.ndim if grow else value.shape)),
                 dtype=value.dtype, chunks=(rows, *value.shape) if value.size else True,
-                compression=self.compression)
+                compression=self.compression, **kw)
             ds.attrs["units"] = self._unit(key)
+            if grow:
+                ds.attrs["fill"] = self.growable[key]
             self._shapes[key] = value.shape
 
     def append(self, frame: dict) -> None:
@@ -175,9 +188,19 @@ class TrajectoryWriter:
             raise ValueError(f"frame keys changed: missing {sorted(missing)}, "
                              f"unexpected {sorted(extra)}")
         for key, value in data.items():
-            if value.shape != self._shapes[key]:
+            have = self._shapes[key]
+            if value.shape == have:
+                continue
+            if key not in self.growable or value.ndim != len(have):
                 raise ValueError(f"frame key {key!r}: shape {value.shape} differs from "
-                                 f"first frame shape {self._shapes[key]}")
+                                 f"first frame shape {have}")
+            new = tuple(max(a, b) for a, b in zip(value.shape, have))
+            if new != have:  # widen the dataset; earlier rows get the fill value
+                self._frames[key].resize((self.n_frames, *new))
+                self._shapes[key] = new
+            if value.shape != new:
+                data[key] = np.pad(value, [(0, b - a) for a, b in zip(value.shape, new)],
+                                   constant_values=self.growable[key])
         n = self.n_frames
         for key, value in data.items():
             ds = self._frames[key]
@@ -713,8 +736,11 @@ def simulation_trajectory_writer(path, model, params, state, every, attrs=None):
     groups = {"params/species": dict(params.species), "params/walls": dict(params.walls),
               "params": {"dt": params.dt, "gravity": params.gravity,
                          "mass_factor": params.mass_factor}}
+    # per-pair fields grow with the list: empty slots are the list's own (index N, 0)
+    growable = {name: (int(P.n) if name == "pair_idx" else 0) for name in UNITS
+                if name.startswith("pair_")}
     return TrajectoryWriter(path, attrs=meta, static=static, float_dtype=np.asarray(P.x).dtype,
-                            units=units, groups=groups)
+                            units=units, groups=groups, growable=growable)
 
 
 def write_vtu_series(directory, stem: str, positions, radius, point_data: dict | None = None,

@@ -223,28 +223,6 @@ def _concat_frames(name, chunks, n):
     return np.concatenate(chunks)
 
 
-def writer_shapes(writer, name):
-    """Frame shape of ``name`` in an HDF5 trajectory writer (None before its first frame)."""
-    shapes = getattr(writer, "_shapes", None)
-    return None if not shapes or name not in shapes else shapes[name]
-
-
-def _check_writer_widths(writer, obs, n):
-    """The HDF5 frames of a per-pair field have the width of the first frame: a list grown
-    beyond it cannot be written in that layout; stop before the state advances."""
-    for f, v in obs.items():
-        want = writer_shapes(writer, f)
-        if v is None or want is None or not f.startswith("pair_"):
-            continue
-        if any(c > w for c, w in zip(v.shape[1:], want)):
-            raise ValueError(
-                f"output: the neighbour list grew to {v.shape[1:]} during the run, beyond the "
-                f"{tuple(want)} of the HDF5 field {f!r} (first frame); the frames written so "
-                "far are in the file and the simulation stopped before the lost chunk. Size "
-                "the list first (dj.prepare.reserve_neighbors, or a larger "
-                "capacity_multiplier), or record per-pair fields without output=")
-
-
 class Simulation:
     """A run: static :class:`Model`, traced :class:`Params` and the current state.
 
@@ -528,16 +506,12 @@ class Simulation:
                 if self.checks and new.alarm is not None:
                     _check_alarm(new, self.params)
                 obs = jax.tree_util.tree_map(lambda o: np.asarray(o)[:k], obs)
-                if writer is not None:
-                    _check_writer_widths(writer, obs, new.particles.n)
                 self.state = new
                 for f in fields:
                     out[f].append(obs[f])
                 for r in range(k):  # each frame is on disk before the next chunk runs
                     if writer is not None:
-                        writer.append({f: _pad_pairs(f, obs[f][r], new.particles.n,
-                                                     writer_shapes(writer, f))
-                                       for f in fields if obs[f] is not None})
+                        writer.append({f: obs[f][r] for f in fields if obs[f] is not None})
                     if vtu_writer is not None:
                         vtu_writer.write_observation({f: None if obs[f] is None else obs[f][r]
                                                       for f in dio.VTU_FIELDS}, new, self.params)

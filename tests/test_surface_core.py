@@ -96,17 +96,25 @@ def test_per_pair_frames_survive_a_list_reallocation_during_run():
     assert (r["pair_F_n"] > 0).any()  # the contacts were recorded
 
 
-def test_per_pair_hdf5_output_stops_cleanly_when_the_list_outgrows_it(tmp_path):
-    """Item 10, HDF5: a frame wider than the file's per-pair field is refused before the
-    state advances; the frames written so far stay in the file and match the state."""
+def test_per_pair_hdf5_output_grows_with_the_list(tmp_path):
+    """Item 10, HDF5: the per-pair datasets widen when the list is re-allocated during the
+    run; earlier frames are padded with empty slots (index N, 0); the file holds every frame
+    the run returns."""
     import h5py
     sim = _converging_cloud()
-    with pytest.raises(ValueError, match="neighbour list grew"):
-        sim.run(2000, every=10, fields=("t", "pair_idx"), progress=False, frames_per_chunk=20,
-                output=tmp_path / "pairs.h5")
+    N, C0 = sim.state.particles.n, sim.state.nbrs.idx.shape[1]
+    r = sim.run(2000, every=10, fields=("t", "pair_idx", "pair_F_n"), progress=False,
+                frames_per_chunk=20, output=tmp_path / "pairs.h5")
+    C = sim.state.nbrs.idx.shape[1]
+    assert sim.n_reallocations >= 1 and C > C0
     with h5py.File(tmp_path / "pairs.h5") as f:
-        t = f["frames/t"][: f.attrs["n_frames"]]
-    assert len(t) > 0 and float(sim.state.t) == pytest.approx(float(t[-1]))
+        n = f.attrs["n_frames"]
+        idx, F_n = f["frames/pair_idx"][:n], f["frames/pair_F_n"][:n]
+        assert f["frames/pair_idx"].attrs["fill"] == N
+    assert n == 200 and idx.shape == (200, 2, C)
+    np.testing.assert_array_equal(idx, r["pair_idx"])
+    np.testing.assert_array_equal(F_n, r["pair_F_n"])
+    assert np.all(idx[0, :, C0:] == N) and np.all(F_n[0, C0:] == 0)
 
 
 # --- 2. restart after the list has grown --------------------------------------------------
