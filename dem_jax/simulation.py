@@ -1,5 +1,6 @@
 """Host-side driver: chunks of jitted rollouts, overflow recovery, NaN detection, progress,
-HDF5/VTU output and checkpoints.
+HDF5/VTU output and checkpoints (what is recorded: :mod:`dem_jax.recording`; set-up and
+integrity checks: :mod:`dem_jax.checks`).
 
 Between chunks (never inside one) the driver
   * checks the neighbour-list overflow flag: on overflow the chunk is discarded, the list
@@ -13,7 +14,6 @@ Between chunks (never inside one) the driver
 from __future__ import annotations
 
 import dataclasses
-import functools
 import os
 import warnings
 
@@ -30,48 +30,10 @@ from .params import make_params
 from .space import Space, free
 from .state import Particles, PlaneWalls, no_walls
 from .timestep import check_time_step, critical_time_step
-
-FIELDS = {
-    "x": lambda s: s.particles.x,
-    "v": lambda s: s.particles.v,
-    "w": lambda s: s.particles.w,
-    "a": lambda s: s.particles.a,
-    "q": lambda s: s.particles.q,
-    "t": lambda s: s.t,
-    "wall_force": lambda s: s.wall_force,
-    "wall_point": lambda s: s.walls.point,
-    "wall_velocity": lambda s: s.walls.velocity,
-    "wall_torque": lambda s: s.wall_torque,
-    "clump_point": lambda s: None if s.clumps is None else s.clumps.point,
-    "clump_force": lambda s: s.clump_force,
-    "pair_idx": lambda s: s.nbrs.idx,
-    "pair_force": lambda s: s.pair_out["force"],
-    "pair_F_n": lambda s: s.pair_out["F_n"],
-    "pair_bonded": lambda s: s.pair.get("bonded"),
-    "pair_V": lambda s: s.pair.get("V"),
-    "pair_joint": lambda s: s.pair.get("joint"),  # 1.0: intact solid joint
-    "reserve": lambda s: s.liquid.get("reserve"),
-    "liquid_total": lambda s: _liquid_total(s),
-}
-
-
-def _liquid_total(s):
-    from .liquid import total
-    return total(s) if s.liquid else None
-DEFAULT_FIELDS = ("t", "x", "v", "w", "wall_force")
-
-
-@functools.lru_cache(maxsize=None)
-def observer(fields: tuple):
-    """A hashable observe function returning {name: value} for names of :data:`FIELDS`."""
-    bad = [f for f in fields if f not in FIELDS]
-    if bad:
-        raise ValueError(f"unknown output fields {bad}; accepted: {sorted(FIELDS)}")
-
-    def observe(s):
-        return {f: FIELDS[f](s) for f in fields}
-
-    return observe
+from .checks import IntegrityError, as_int as _as_int, check_alarm as _check_alarm  # noqa: F401 (re-export)
+from .checks import check_geometry as _check_geometry, check_overwrite as _check_overwrite
+from .checks import param_changes as _param_changes
+from .recording import DEFAULT_FIELDS, FIELDS, _concat_frames, observer  # noqa: F401 (re-export)
 
 
 def interaction_range(laws, species, bridge_volume=None, R_max=None) -> float:
@@ -88,27 +50,6 @@ def interaction_range(laws, species, bridge_volume=None, R_max=None) -> float:
 ENGINES = ("auto", "jax", "native")
 
 
-class IntegrityError(RuntimeError):
-    """The run left the range where the contact model means anything (finite values, but
-    wrong physics): grains interpenetrating beyond a radius, or moving so far in one step
-    that contacts can be missed."""
-
-
-def _check_alarm(state, params):
-    ov, hop = (int(a) for a in np.asarray(state.alarm))
-    dt = float(params.dt)
-    if ov >= 0 and (hop < 0 or ov < hop):  # the earliest of the two
-        raise IntegrityError(
-            f"a grain overlapped another grain or a wall by more than the smaller radius at "
-            f"step {ov}: the time "
-            f"step (dt = {dt:.3g} s) is too large for the stiffness or the impact speed, or "
-            "the initial overlaps are too large; reduce dt (dj.critical_time_step) "
-            "(set sim.checks = False to run on regardless)")
-    if hop >= 0:
-        raise IntegrityError(
-            f"a grain moved more than half its radius in one step at step {hop} (dt = "
-            f"{dt:.3g} s): contacts can be missed (grains passing through each other or "
-            "through walls); reduce dt (set sim.checks = False to run on regardless)")
 _WARNED = []
 
 
@@ -119,108 +60,6 @@ def _as_dtype(tree, dtype):
             return jnp.asarray(a, dtype)
         return a
     return jax.tree_util.tree_map(cast, tree)
-
-
-def _check_geometry(model, state, max_overlap):
-    """Set-up checks: grains inside the domain (non-periodic axes), no grain–grain or
-    grain–wall overlap beyond ``max_overlap`` × the smaller radius (a grain behind a wall,
-    below a floor or outside a box overlaps it by more than its radius)."""
-    P = state.particles
-    x, R = np.asarray(P.x, np.float64), np.asarray(P.radius, np.float64)
-    sp = model.space
-    lo, hi, L = np.asarray(sp.lo), np.asarray(sp.hi), np.asarray(sp.hi) - np.asarray(sp.lo)
-    free_ax = ~np.asarray(sp.periodic)
-    out = np.nonzero(np.any(free_ax & ((x < lo) | (x > hi)), axis=1))[0]
-    if out.size:
-        raise ValueError(f"particles {out[:10].tolist()}{' ...' if out.size > 10 else ''} lie "
-                         f"outside the domain space = [{list(sp.lo)}, {list(sp.hi)}] (m) on a "
-                         "non-periodic axis")
-    if max_overlap is None:
-        return
-    f = float(max_overlap)
-    if not 0 < f < np.inf:
-        raise ValueError(f"max_overlap must be in (0, inf) (fraction of the smaller radius) or "
-                         f"None, got {max_overlap}")
-
-    def image(d):  # minimum image on the periodic axes
-        return np.where(free_ax, d, d - L * np.round(d / L))
-
-    nb, mult = state.nbrs, model.capacity_multiplier
-    for _ in range(10):  # jax-md may under-size the cell list of a first allocation
-        if not neighbor.overflowed(nb):
-            break
-        mult *= 2.0
-        nb = neighbor.allocate(model, P.x, mult)
-    i, j = np.asarray(nb.idx)
-    keep = (i < P.n) & (j < P.n)
-    i, j = i[keep], j[keep]
-    if i.size:
-        D = np.linalg.norm(image(x[i] - x[j]), axis=1) - R[i] - R[j]
-        ratio = -D / np.minimum(R[i], R[j])
-        bad = np.nonzero(ratio > f)[0]
-        if bad.size:
-            pairs = [(int(i[k]), int(j[k])) for k in bad[np.argsort(-ratio[bad])][:10]]
-            raise ValueError(
-                f"initial overlaps beyond max_overlap = {f} x the smaller radius: {bad.size} "
-                f"pairs, e.g. particles {pairs} (largest {ratio[bad].max():.3g} x R); separate "
-                "them (or pass max_overlap=None to skip this check)")
-    W = state.walls
-    if not W.n:
-        return
-    if all(k == "plane" for k in W.kinds):
-        p, n = np.asarray(W.point, np.float64), np.asarray(W.normal, np.float64)
-        D = np.einsum("iwd,wd->iw", image(x[:, None, :] - p[None]), n) - R[:, None]
-    else:
-        from .walls import distances
-        D = np.asarray(distances(W, P.x, P.radius, sp)[0], np.float64)
-    ratio = -D / R[:, None]
-    for w in range(W.n):
-        bad = np.nonzero(ratio[:, w] > f)[0]
-        if bad.size:
-            raise ValueError(
-                f"particles {bad[:10].tolist()}{' ...' if bad.size > 10 else ''} lie behind "
-                f"wall {w} (kind {W.kinds[w]!r}, point {np.asarray(W.point[w]).tolist()}, "
-                f"normal {np.asarray(W.normal[w]).tolist()}) or overlap it by more than "
-                f"max_overlap = {f} x their radius (largest {ratio[bad, w].max():.3g} x R): "
-                "place the grains inside their walls (or pass max_overlap=None)")
-
-
-def _as_int(value, name, minimum=None):
-    """``value`` as an int; ValueError when it is not a whole number (100.7 steps)."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name} must be an integer, got {value!r}")
-    v = float(value)
-    if not np.isfinite(v) or v != int(v):
-        raise ValueError(f"{name} must be an integer, got {value!r}")
-    if minimum is not None and v < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(v)
-
-
-def _pair_fill(name, n):
-    """Value of an empty slot of a per-pair field: the list's own sentinel index N for
-    ``pair_idx``, 0 otherwise."""
-    return n if name == "pair_idx" else 0
-
-
-def _pad_pairs(name, a, n, shape):
-    """Pad the per-pair field ``a`` (a frame or a block of frames) with empty slots up to
-    ``shape`` (the capacity of the neighbour list only grows during a run)."""
-    if not name.startswith("pair_") or shape is None or a.shape == tuple(shape):
-        return a
-    pad = [(0, int(t) - int(c)) for c, t in zip(a.shape, shape)]
-    return np.pad(a, pad, constant_values=_pair_fill(name, n))
-
-
-def _concat_frames(name, chunks, n):
-    """Frames of the chunks of one run as one array; per-pair fields recorded before and
-    after a list re-allocation are padded to the largest capacity with empty slots."""
-    if not chunks or chunks[0] is None:
-        return None
-    if name.startswith("pair_"):
-        shape = np.max([c.shape for c in chunks], axis=0)
-        chunks = [_pad_pairs(name, c, n, (c.shape[0], *shape[1:])) for c in chunks]
-    return np.concatenate(chunks)
 
 
 class Simulation:
@@ -598,26 +437,3 @@ class Simulation:
                                  max_occupancy=C)
         return dataclasses.replace(state, nbrs=nb, pair=resize(".pair", state.pair),
                                    pair_out=resize(".pair_out", state.pair_out))
-
-
-def _check_overwrite(path, overwrite):
-    if path is not None and not overwrite and os.path.exists(os.fspath(path)):
-        raise FileExistsError(f"{os.fspath(path)} exists; pass overwrite=True to replace it")
-
-
-def _param_changes(old, new):
-    """'group name: old -> new' for the parameters that differ between two Params."""
-    out = []
-    for group in ("species", "walls"):
-        a, b = getattr(old, group), getattr(new, group)
-        for k in sorted(set(a) | set(b)):
-            va, vb = a.get(k), b.get(k)
-            if va is None or vb is None or np.shape(va) != np.shape(vb) or not np.array_equal(
-                    np.asarray(va), np.asarray(vb)):
-                fmt = lambda v: None if v is None else np.asarray(v).tolist()
-                out.append(f"{group} {k}: {fmt(va)} -> {fmt(vb)}")
-    for k in ("dt", "gravity", "mass_factor"):
-        va, vb = getattr(old, k, None), getattr(new, k, None)
-        if va is not None and vb is not None and not np.array_equal(np.asarray(va), np.asarray(vb)):
-            out.append(f"{k}: {np.asarray(va).tolist()} -> {np.asarray(vb).tolist()}")
-    return out
