@@ -21,3 +21,37 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if getattr(item, "originalname", item.name) in SLOW_ELSEWHERE.get(item.path.name, ()):
             item.add_marker(pytest.mark.slow)
+
+
+# Every XLA:CPU executable keeps memory mappings while JAX's caches hold it; a suite of
+# ~1000 tests compiling hundreds of distinct scenes (the contract test alone compiles one
+# step per law combination and precision, ~300 mappings each) reaches the kernel's
+# vm.max_map_count (65530 by default) and the next compilation segfaults. Drop the caches
+# when a test leaves the process above a safe share of that limit (costs recompiling
+# what later tests reuse, only then).
+def _map_count():
+    try:
+        with open("/proc/self/maps", "rb") as f:
+            return sum(1 for _ in f)
+    except OSError:  # not Linux
+        return 0
+
+
+def _map_limit():
+    try:
+        with open("/proc/sys/vm/max_map_count") as f:
+            return int(f.read())
+    except (OSError, ValueError):
+        return 65530
+
+
+_MAPS_HIGH = int(0.5 * _map_limit())
+
+
+@pytest.fixture(autouse=True)
+def _bounded_memory_mappings():
+    yield
+    if _map_count() > _MAPS_HIGH:
+        import gc
+        jax.clear_caches()
+        gc.collect()
