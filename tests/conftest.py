@@ -16,10 +16,26 @@ SLOW_ELSEWHERE = {
 }
 
 
+# The contract test (tests/test_contract.py) compiles one JAX step per law combination,
+# geometry and precision (265 cases, ~8 min): the fast tier keeps one combination in eight
+# on the 'mixed' geometry (both precisions) and its whole runs; `make test` runs them all.
+FAST_CONTRACT_STRIDE = 8
+
+
+def _contract_slow(item):
+    cs = getattr(item, "callspec", None)
+    if item.path.name != "test_contract.py" or cs is None or "combo" not in cs.params:
+        return False
+    import test_contract
+    k = test_contract.COMBOS.index(cs.params["combo"])
+    return cs.params.get("geometry") != "mixed" or k % FAST_CONTRACT_STRIDE != 0
+
+
 @pytest.hookimpl(tryfirst=True)  # before -m deselects
 def pytest_collection_modifyitems(config, items):
     for item in items:
-        if getattr(item, "originalname", item.name) in SLOW_ELSEWHERE.get(item.path.name, ()):
+        if (getattr(item, "originalname", item.name) in SLOW_ELSEWHERE.get(item.path.name, ())
+                or _contract_slow(item)):
             item.add_marker(pytest.mark.slow)
 
 
