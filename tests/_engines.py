@@ -30,3 +30,23 @@ def used(sim, engine):
     """Assert that ``sim.run`` really uses ``engine`` (no silent fall-back); returns sim."""
     assert sim.engine_used() == engine, f"{engine} engine requested, {sim.engine_used()} used"
     return sim
+
+
+def with_dilute_list(sim):
+    """``sim`` with a neighbour list allocated (multiplier 1) for the grains spread to twice
+    their distance from the centre: too small for the real configuration, so the first
+    rebuild overflows (overflow-recovery tests). Pair state and outputs start empty."""
+    import dataclasses
+
+    import jax.numpy as jnp
+    import numpy as np
+
+    from dem_jax import neighbor
+    st = sim.state
+    x = st.particles.x
+    nb = neighbor.allocate(sim.model, x.mean(0) + 2.0 * (x - x.mean(0)), capacity_multiplier=1.0)
+    C = nb.idx.shape[1]
+    assert C < int(np.sum(np.asarray(st.nbrs.idx[0]) < st.particles.n))
+    zeros = lambda d: {k: jnp.zeros((C,) + v.shape[1:], v.dtype) for k, v in d.items()}
+    sim.state = dataclasses.replace(st, nbrs=nb, pair=zeros(st.pair), pair_out=zeros(st.pair_out))
+    return C

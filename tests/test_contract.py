@@ -384,20 +384,11 @@ def test_run_native_vs_jax(case, dtype):
 def test_run_overflow_native_vs_jax(dtype):
     """engine: native against jax; a list too small for the first rebuild overflows, the
     chunk is redone with a larger one (Simulation.run), nothing is lost."""
-    from dem_jax import neighbor
+    from _engines import with_dilute_list
     out = []
     for engine in ("jax", "native"):
         s = _run_scene(("linear", "clipped", "spring_slider", "uniform"), "box", dtype, engine)
-        st = s.state
-        x = st.particles.x
-        spread = x.mean(0) + 2.0 * (x - x.mean(0))
-        nb = neighbor.allocate(s.model, spread, capacity_multiplier=1.0)
-        C = nb.idx.shape[1]
-        assert C < int(np.sum(np.asarray(st.nbrs.idx[0]) < st.particles.n))
-        s.state = dataclasses.replace(
-            st, nbrs=nb, pair={k: jnp.zeros((C,) + v.shape[1:], v.dtype)
-                               for k, v in st.pair.items()},
-            pair_out={k: jnp.zeros((C,) + v.shape[1:], v.dtype) for k, v in st.pair_out.items()})
+        C = with_dilute_list(s)
         s.run(400, every=200, progress=False)
         assert s.n_reallocations >= 1 and s.state.nbrs.idx.shape[1] > C
         out.append(s)

@@ -160,20 +160,12 @@ def test_native_cohesion_matches_jax(law, params):
 def test_native_overflow_recovered():
     """A list allocated for a dilute configuration overflows at the first rebuild: the chunk
     is redone with a larger list, as with the JAX engine, and nothing is lost."""
-    from dem_jax import neighbor
+    from _engines import with_dilute_list
     laws = dj.InteractionModel("linear", dj.Damping(), tangential="spring_slider")
     out = []
     for engine in ("jax", "native"):
         s = _scene(laws, engine=engine)
-        st = s.state
-        x = st.particles.x
-        spread = x.mean(0) + 2.0 * (x - x.mean(0))
-        nb = neighbor.allocate(s.model, spread, capacity_multiplier=1.0)
-        C = nb.idx.shape[1]
-        assert C < int(np.sum(np.asarray(st.nbrs.idx[0]) < st.particles.n))
-        s.state = dataclasses.replace(
-            st, nbrs=nb, pair={"xi": jnp.zeros((C, 3), x.dtype)},
-            pair_out={k: jnp.zeros((C,) + v.shape[1:], v.dtype) for k, v in st.pair_out.items()})
+        C = with_dilute_list(s)
         s.run(400, every=200, progress=False)
         assert s.n_reallocations >= 1 and s.state.nbrs.idx.shape[1] > C
         out.append(s)
