@@ -33,7 +33,7 @@ from . import drivers, liquid, neighbor
 from .laws.geometry import pair_geometry as _pair_geometry
 from .laws.geometry import vdot
 from .params import pair_params
-from .state import SimState
+from .state import SimState, float_dtypes
 from .walls import wall_forces
 
 
@@ -468,6 +468,15 @@ def init_state(model, params, particles, walls, capacity_multiplier=None,
             raise ValueError(f"species[{name!r}] has {v.shape[0]} entries but species index "
                              f"{n_species - 1} is used")
     dtype = particles.x.dtype
+    bad = float_dtypes(params, dtype, "params")
+    if bad:  # float64 params would promote a float32 step (x64 enabled)
+        raise ValueError(f"params must be in the particles' precision {dtype.name} "
+                         f"(make_params(..., dtype=particles.x.dtype)); got {', '.join(bad[:5])}")
+    # walls and clumps follow the grains' precision (float32 grains with x64 enabled)
+    cast = lambda a: (jnp.asarray(a, dtype) if hasattr(a, "dtype")
+                      and jnp.issubdtype(a.dtype, jnp.floating) else a)
+    walls = jax.tree_util.tree_map(cast, walls)
+    clumps = None if clumps is None else jax.tree_util.tree_map(cast, clumps)
     nbrs = neighbor.allocate(model, particles.x, capacity_multiplier)
     _check_coincident(model, particles, nbrs)
     C = nbrs.idx.shape[1]

@@ -28,7 +28,7 @@ from .laws.model import InteractionModel
 from .model import Model
 from .params import make_params
 from .space import Space, free
-from .state import Particles, PlaneWalls, no_walls
+from .state import Particles, PlaneWalls, float_dtypes, no_walls
 from .timestep import check_time_step, critical_time_step
 
 FIELDS = {
@@ -468,6 +468,11 @@ class Simulation:
         if n_steps < 1 or every < 1 or n_steps % every:
             raise ValueError(f"n_steps ({n_steps}) must be a positive multiple of every ({every})")
         fields = tuple(fields)
+        dtype = self.state.particles.x.dtype  # one precision: a mixed one fails in the scan
+        bad = float_dtypes(self.params, dtype, "params") + float_dtypes(self.state, dtype, "state")
+        if bad:
+            raise ValueError(f"every floating-point leaf of sim.params and sim.state must be in "
+                             f"the particles' precision {dtype.name}; got {', '.join(bad[:5])}")
         # the ParaView series needs its own fields whatever the caller records
         observed = fields + tuple(f for f in dio.VTU_FIELDS if vtu is not None and f not in fields)
         observe = observer(observed)

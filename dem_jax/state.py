@@ -274,8 +274,11 @@ def make_particles(positions, radius, density=None, mass=None, velocity=None,
     length ``disk_length`` [m] (thesis convention: unit-length cylinders, m = ρπR²L,
     I = mR²/2); in 3D spheres (m = ρ 4πR³/3, I = 2mR²/5).
     ``orientation``: optional (N, 4) quaternions; pass ``True`` for identity quaternions.
+    ``dtype``: the run's precision; by default float32 for float32 ``positions`` (also with
+    x64 enabled), else JAX's default float.
     """
-    dtype = dtype or jnp.zeros(()).dtype
+    dtype = dtype or (jnp.float32 if getattr(positions, "dtype", None) == np.float32
+                      else jnp.zeros(()).dtype)
     x = np.asarray(positions, dtype=float)
     if x.ndim != 2 or x.shape[1] not in (2, 3):
         raise ValueError(f"positions must have shape (N, 2) or (N, 3), got {x.shape}")
@@ -376,6 +379,13 @@ def box_walls(lo, hi, open_top=True, dtype=None):
         if not (open_top and ax == 1):
             pts.append(hi.copy()); nrm.append(-e)
     return plane_walls(np.array(pts), np.array(nrm), dtype=dtype)
+
+
+def float_dtypes(tree, dtype, name):
+    """Names of the floating-point leaves of ``tree`` not in ``dtype`` (prefixed ``name``)."""
+    return [name + jax.tree_util.keystr(k) + f" ({a.dtype})"
+            for k, a in jax.tree_util.tree_flatten_with_path(tree)[0]
+            if hasattr(a, "dtype") and jnp.issubdtype(a.dtype, jnp.floating) and a.dtype != dtype]
 
 
 def no_walls(dim, dtype=None):
