@@ -10,9 +10,11 @@ compared by key (i, j): the kernel returns its list sorted by row.
 Tolerance of a field: max |native - jax| <= tol * max |jax| (the field's scale), tol 1e-9 in
 float64 and 2e-4 in float32 for one step (the force sums are taken in another order and
 libm's exp/log/pow/cbrt differ from XLA's in the last bit; in float32 a pair's force is a
-difference of two nearly equal distances, D_n = |dr| - R_i - R_j); whole runs 1e-7 in
-float64 (every field) and, native float32 against the JAX engine in float64, positions
-within 1e-3 of a diameter (rounding differences grow through hundreds of contacts).
+difference of two nearly equal distances, D_n = |dr| - R_i - R_j); whole runs (600 steps) 1e-7 in
+float64 and 1e-3 in float32, every field, against the JAX engine in the same precision
+(rounding differences grow through hundreds of contacts: measured at most 9e-5, in a, over
+the five RUNS scenes; the JAX engine's float32 run differs from its float64 run by up to
+1e-2 in a and the wall forces, so a float64 reference could not resolve this).
 
 A new native feature is not done until it is in this test: ``COMBOS`` follows what
 ``native.unsupported`` admits (checked by test_combos_are_what_the_kernel_admits).
@@ -45,7 +47,7 @@ COMBOS = list(itertools.product(NORMAL, DAMPING, TANGENTIAL, COHESION))
 GEOMETRIES = ("mixed", "box", "free", "periodic")
 DTYPES = {"float64": jnp.float64, "float32": jnp.float32}
 TOL_STEP = {"float64": 1e-9, "float32": 2e-4}
-TOL_RUN = {"float64": 1e-7}
+TOL_RUN = {"float64": 1e-7, "float32": 1e-3}
 FULL = os.environ.get("DEM_JAX_CONTRACT_FULL") == "1"  # every geometry for every combination
 
 SPECIES = dict(K_n=[1e4, 2e4], alpha_n=0.2, mu=[0.5, 0.3], K_t=[3e3, 5e3], E=[1e8, 2e8],
@@ -321,15 +323,17 @@ def _run_scene(combo, geometry, dtype, engine):
                ).get(combo[3])
     sim = _scene(laws, periodic=periodic, species2=True, seed=1, engine=engine,
                  dtype=DTYPES[dtype], cohesion=coh)
-    # the walls (and their loads) and the parameters in the grains' precision too: float64
-    # ones would promote the JAX engine's float32 step to float64
-    rdt = sim.state.particles.x.dtype
-    cast = lambda a: a.astype(rdt) if jnp.issubdtype(a.dtype, jnp.floating) else a
-    sim.state = dataclasses.replace(sim.state, walls=jax.tree_util.tree_map(cast, sim.state.walls),
-                                    wall_force=cast(sim.state.wall_force),
-                                    wall_torque=cast(sim.state.wall_torque))
-    sim.params = jax.tree_util.tree_map(cast, sim.params)
+    # the walls (float64 by default under x64), their loads and the parameters follow the
+    # grains' precision (Simulation.create): nothing promotes the JAX engine's float32 step
+    assert set(_floats(sim).values()) == {jnp.dtype(DTYPES[dtype])}
     return sim
+
+
+def _floats(sim):
+    """Dtype of every floating-point leaf of sim.state and sim.params, by path."""
+    tree = {"state": sim.state, "params": sim.params}
+    return {jax.tree_util.keystr(k): a.dtype for k, a in
+            jax.tree_util.tree_flatten_with_path(tree)[0] if jnp.issubdtype(a.dtype, jnp.floating)}
 
 
 def _compare_runs(a, b, tol):
@@ -358,22 +362,16 @@ def _compare_runs(a, b, tol):
 def test_run_native_vs_jax(case, dtype):
     """engine: native against jax, 600 steps in three chunks through Simulation.run."""
     _, combo, geometry = case
-    # float32: against the JAX engine in float64 (the JAX engine's float32 runs of this
-    # scene promote to float64 somewhere in Simulation.run: not resolved here)
-    a = _run_scene(combo, geometry, "float64", "jax")
+    a = _run_scene(combo, geometry, dtype, "jax")
     b = _run_scene(combo, geometry, dtype, "native")
     assert a.engine_used() == "jax" and b.engine_used() == "native"
+    dtypes = _floats(a)
     seen = []
     for _ in range(3):
         a.run(200, every=200, progress=False)
         b.run(200, every=200, progress=False)
-        if dtype == "float64":
-            _compare_runs(a, b, TOL_RUN[dtype])
-        else:  # positions within 0.1 % of a diameter, the same steps and flags
-            xa, xb = np.asarray(a.state.particles.x), np.asarray(b.state.particles.x, float)
-            assert np.max(np.abs(xa - xb)) < 1e-3 * D
-            for f in ("step", "bad_step"):
-                assert int(getattr(a.state, f)) == int(getattr(b.state, f)), f
+        assert _floats(a) == dtypes and _floats(b) == dtypes  # no leaf changed precision
+        _compare_runs(a, b, TOL_RUN[dtype])
         if "bonded" in b.state.pair:
             seen.append({k for k, v in _by_key(b.state.nbrs.idx, b.state.pair["bonded"],
                                                b.state.particles.n).items() if v > 0})
@@ -389,8 +387,7 @@ def test_run_overflow_native_vs_jax(dtype):
     from dem_jax import neighbor
     out = []
     for engine in ("jax", "native"):
-        s = _run_scene(("linear", "clipped", "spring_slider", "uniform"), "box",
-                       dtype if engine == "native" else "float64", engine)
+        s = _run_scene(("linear", "clipped", "spring_slider", "uniform"), "box", dtype, engine)
         st = s.state
         x = st.particles.x
         spread = x.mean(0) + 2.0 * (x - x.mean(0))
@@ -404,8 +401,5 @@ def test_run_overflow_native_vs_jax(dtype):
         s.run(400, every=200, progress=False)
         assert s.n_reallocations >= 1 and s.state.nbrs.idx.shape[1] > C
         out.append(s)
-    if dtype == "float64":
-        _compare_runs(*out, TOL_RUN[dtype])
-    else:
-        xa, xb = (np.asarray(o.state.particles.x, float) for o in out)
-        assert np.max(np.abs(xa - xb)) < 1e-3 * D
+    assert _floats(out[0]) == _floats(out[1])
+    _compare_runs(*out, TOL_RUN[dtype])
