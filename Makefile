@@ -3,6 +3,9 @@
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
+# the suite runs in one process per core (pytest-xdist), a test file per process (its
+# module fixtures compile once); `make test PYTEST_PAR=` runs it in one process
+PYTEST_PAR ?= -n auto --dist loadfile
 
 .PHONY: demo test test-fast impact bench clean
 
@@ -16,10 +19,10 @@ demo: $(VENV)/.installed
 	$(BIN)/dem-jax deposit --n 3000 --out out/deposit
 
 test: $(VENV)/.installed
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q $(PYTEST_PAR)
 
 test-fast: $(VENV)/.installed
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(BIN)/python -m pytest -q -m "not slow" $(PYTEST_PAR)
 
 impact: $(VENV)/.installed
 	$(BIN)/dem-jax impact out/impact

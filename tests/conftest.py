@@ -37,6 +37,16 @@ def pytest_collection_modifyitems(config, items):
         if (getattr(item, "originalname", item.name) in SLOW_ELSEWHERE.get(item.path.name, ())
                 or _contract_slow(item)):
             item.add_marker(pytest.mark.slow)
+    # longest files first, so that `make test`'s parallel workers (one file each at a time,
+    # pytest-xdist --dist loadfile) do not end on one long file; order within a file kept
+    rank = {name: k for k, name in enumerate(LONG_FILES)}
+    order = {id(it): k for k, it in enumerate(items)}
+    items.sort(key=lambda it: (rank.get(it.path.name, len(rank)), order[id(it)]))
+
+
+# the files that take longest in `make test` (minutes each), longest first
+LONG_FILES = ("test_contract.py", "test_native.py", "test_direct_shear.py", "test_physics.py",
+              "test_joints.py", "test_wet_scenes.py", "test_calibration_sweep.py")
 
 
 # Every XLA:CPU executable keeps memory mappings while JAX's caches hold it; a suite of
