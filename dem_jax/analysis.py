@@ -1,5 +1,6 @@
 """Post-processing of states: contacts, coordination, compacity, kinetic energy, classes of
-interactions (z^{c+}, z^{c−}, z^−), liquid coordination Z_L, cohesion index η, force PDFs;
+interactions (z^{c+}, z^{c−}, z^−), liquid coordination Z_L, cohesion index η, force PDFs
+and their fit (App B eq. 6), the share of gap bridges, steady-state means with their scatter;
 for the direct shear tests (§3.2–3.3): stress tensor (eq. 3.15), wall stresses, fabric
 tensor (eq. 3.8) and α_DPM, Mohr–Coulomb fit, theoretical cohesion (eqs. 3.25–3.27) and
 the partial coordinations over a run (App B fig. 11).
@@ -246,6 +247,124 @@ def force_pdf(state, bins=50, normalize="mean"):
         density = counts / (n_in * np.diff(edges)) if n_in else np.zeros(len(counts))
         out[name] = ForcePDF(0.5 * (edges[1:] + edges[:-1]), density, edges, m, int(f.size))
     return out
+
+
+def gap_bridge_fraction(state, model=None) -> float:
+    """Share of the liquid bridges that hold across a gap (D_n ≥ 0) [–] (App B fig. 11:
+    always below 15 % in the low-stress shear). Bridges are the listed pairs with an active
+    ``bonded`` status and, when the pair state has a volume, V > 0 (as
+    :func:`liquid_coordination`); minimum image through ``model``'s periodic space. NaN
+    without bridges (or without a cohesion status)."""
+    if "bonded" not in state.pair:
+        return float("nan")
+    _, _, D_n, _, col = _listed_pairs(state, model)
+    b = np.asarray(state.pair["bonded"])[col] > 0
+    if "V" in state.pair:
+        b &= np.asarray(state.pair["V"])[col] > 0
+    nb = int(b.sum())
+    return float(np.count_nonzero(b & (D_n >= 0)) / nb) if nb else float("nan")
+
+
+@dataclasses.dataclass(frozen=True)
+class ForcePDFFit:
+    """The three parts of the normal-force PDF of App B eq. 6 (thesis eq. 3.14, fig. 3.34),
+    fitted on the joint density P(f) of f = F_n / ⟨F_n^+⟩ over all interactions
+    (∫P df = 1, ⟨F_n^+⟩ the mean compressive force):
+
+    tensile, −f0 < f < 0: P = γ (f + f0) + P0 (gamma, P0; f0 = the largest tensile |f|);
+    weak compressive, f_lo < f < 1: P ∝ f^−α (alpha);
+    strong compressive, f > 1: P ∝ exp(−β f) (beta);
+    f_max: the largest f (thesis: ≈ 15). NaN where a part has fewer than 3 non-empty bins.
+    Thesis values (σ = 300 Pa, w = 2 %): α ≈ 0.4, β ≈ 0.16, γ ≈ 0.15.
+    """
+
+    alpha: float
+    beta: float
+    gamma: float
+    P0: float
+    f0: float
+    f_max: float
+    count: int
+
+
+def _weighted_line(x, y, n):
+    """Slope and intercept of y(x) weighted by √n (Poisson counts); NaN with < 3 points."""
+    ok = n > 0
+    if ok.sum() < 3:
+        return float("nan"), float("nan")
+    slope, icpt = np.polyfit(x[ok], y[ok], 1, w=np.sqrt(n[ok]))
+    return float(slope), float(icpt)
+
+
+def fit_force_pdf(source, bins=12, f_lo=0.1, f_hi=None) -> ForcePDFFit:
+    """Fit the PDF shape of App B eq. 6 (see :class:`ForcePDFFit`) to the normal forces of
+    ``source``: a SimState (its listed grain–grain pairs' ``F_n`` [N]) or an array of
+    normal forces [N] (> 0 repulsive). ``bins`` per part: log-spaced on [f_lo, 1] for the
+    power law (fit of log P on log f), linear on [1, f_hi] (default the largest f) for the
+    exponential (log P on f), linear on [−f0, 0] for the tensile line (P on f); each bin
+    weighted by the square root of its count."""
+    if hasattr(source, "pair_out"):
+        F = _listed_pairs(source)[3]
+    else:
+        F = np.asarray(source, float).ravel()
+    F = F[F != 0]
+    pos = F[F > 0]
+    nan = float("nan")
+    if pos.size == 0:
+        return ForcePDFFit(nan, nan, nan, nan, 0.0, nan, int(F.size))
+    f = F / pos.mean()
+    N = f.size
+    f_max = float(f.max())
+
+    def density(edges):
+        n, _ = np.histogram(f, bins=edges)
+        return n, n / (N * np.diff(edges)), 0.5 * (edges[1:] + edges[:-1])
+
+    alpha = beta = gamma = P0 = nan
+    if f_max > f_lo:
+        e = np.geomspace(f_lo, min(1.0, f_max), bins + 1)
+        n, P, c = density(e)
+        ok = P > 0
+        slope, _ = _weighted_line(np.log(np.sqrt(e[1:] * e[:-1]))[ok], np.log(P[ok]), n[ok])
+        alpha = -slope
+    top = f_max if f_hi is None else float(f_hi)
+    if top > 1.0:
+        n, P, c = density(np.linspace(1.0, top, bins + 1))
+        ok = P > 0
+        slope, _ = _weighted_line(c[ok], np.log(P[ok]), n[ok])
+        beta = -slope
+    neg = f[f < 0]
+    f0 = float(-neg.min()) if neg.size else 0.0
+    if neg.size:
+        n, P, c = density(np.linspace(-f0, 0.0, bins + 1))
+        gamma, icpt = _weighted_line(c, P, n)
+        P0 = icpt - gamma * f0 if np.isfinite(gamma) else nan  # P at f = −f0
+    return ForcePDFFit(float(alpha), float(beta), float(gamma), float(P0), f0, f_max, int(N))
+
+
+@dataclasses.dataclass(frozen=True)
+class SteadyMean:
+    """Mean of a steady-state series and its scatter over consecutive windows: the series is
+    cut into ``blocks`` equal consecutive windows; scatter = the standard deviation (ddof 1)
+    of the window means (what a run of one window's length would scatter by), se =
+    scatter/√blocks (the standard error of the mean, for correlated frames)."""
+
+    mean: float
+    scatter: float
+    se: float
+    blocks: int
+
+
+def steady_mean(y, blocks=4) -> SteadyMean:
+    """:class:`SteadyMean` of the 1-D series ``y`` (e.g. the steady-state τ of a shear run)
+    over ``blocks`` consecutive windows (fewer when y is shorter; NaN scatter below 2)."""
+    y = np.asarray(y, float).ravel()
+    if y.size == 0:
+        raise ValueError("steady_mean needs at least one value")
+    k = int(min(max(int(blocks), 1), y.size))
+    means = np.array([b.mean() for b in np.array_split(y, k)])
+    sc = float(means.std(ddof=1)) if k >= 2 else float("nan")
+    return SteadyMean(float(y.mean()), sc, sc / np.sqrt(k), k)
 
 
 # --- theoretical cohesion (thesis §3.3.3, eqs. 3.22–3.27, table 3.5; App B eqs. 11–13) --

@@ -86,6 +86,8 @@ SCHEMA = {
         "driven": Key(str, "upper", "which half moves", choices=("upper", "lower")),
         "settle": Key(float, 0.02, "rest under the normal load before shear", "s", lo=0),
         "frames": Key(int, 100, "recorded frames over the shear", lo=2),
+        "half_velocity_check": Key(bool, False, "repeat the run at half the velocity "
+                                   "(quasi-static evidence)"),
     },
     "output": {
         "engine": Key(str, "auto", "engine", choices=("auto", "jax", "native")),
@@ -96,8 +98,10 @@ SCHEMA = {
 }
 
 
-def _texture_key(cfg) -> str:
+def _texture_key(cfg, extra=None) -> str:
     keys = {t: cfg[t] for t in ("sample", "cell", "contact")}
+    if extra:
+        keys["extra"] = extra
     return hashlib.sha256(json.dumps(keys, sort_keys=True).encode()).hexdigest()[:12]
 
 
@@ -109,22 +113,28 @@ def laws(wet: bool):
                             cohesion="capillary_liquid" if wet else None)
 
 
-def prepare_texture(cfg, cache_dir=None, progress=True) -> dict:
+def prepare_texture(cfg, cache_dir=None, progress=True, psd=None, load=None) -> dict:
     """The dry texture of step 1: dict(x, R, floor, lid, radius [m], phi, time_s), cached in
-    ``cache_dir`` (an .npz keyed by the sample, cell and contact tables)."""
+    ``cache_dir`` (an .npz keyed by the sample, cell and contact tables, ``psd`` and
+    ``load``). ``psd``: a :class:`~dem_jax.prepare.SizeDistribution` (default the preset
+    ``sample.psd``); ``load``: the consolidation pressure [Pa] (default
+    ``sample.consolidation``)."""
     from .. import prepare
+    s, c, k = cfg["sample"], cfg["cell"], cfg["contact"]
+    psd = s["psd"] if psd is None else psd
+    load = s["consolidation"] if load is None else float(load)
     path = None
     if cache_dir is not None:
-        path = os.path.join(cache_dir, f"texture_{_texture_key(cfg)}.npz")
+        extra = dict(psd=repr(psd), load=load)
+        path = os.path.join(cache_dir, f"texture_{_texture_key(cfg, extra)}.npz")
         if os.path.exists(path):
             d = np.load(path)
             return {k: (d[k] if d[k].ndim else float(d[k])) for k in d.files}
-    s, c, k = cfg["sample"], cfg["cell"], cfg["contact"]
     Rc = 0.5 * c["diameter"]
     t0 = time.perf_counter()
     smp = prepare.prepare_sample(
-        s["n"], s["psd"], prepare.Cylinder(radius=Rc), s["phi"],
-        load=s["consolidation"] * np.pi * Rc**2, density=s["density"], laws=laws(False),
+        s["n"], psd, prepare.Cylinder(radius=Rc), s["phi"],
+        load=load * np.pi * Rc**2, density=s["density"], laws=laws(False),
         species=dict(K_n=k["K_n"], alpha_n=k["alpha_n"], mu=k["mu"], K_t=k["K_t"]),
         wall_params=dict(mu=k["mu_wall"]), dt=k["dt"] or None, dt_fraction=k["dt_fraction"],
         mass_factor=k["mass_factor"], seed=s["seed"], compaction=dict(mu_min=0.0),
@@ -142,9 +152,16 @@ def prepare_texture(cfg, cache_dir=None, progress=True) -> dict:
     return tex
 
 
-def build(cfg, tex):
+def build(cfg, tex, model=None, species=None, wall_params=None, gravity=None, wet_kw=None,
+          K_n_factor=1.0):
     """The shear Simulation on texture ``tex`` and its geometry: (sim, info) with info the
-    wall indices (lower, upper, floor, lid), section S [m²], shear-plane height, ⟨D⟩."""
+    wall indices (lower, upper, floor, lid), section S [m²], shear-plane height, ⟨D⟩.
+
+    Defaults from the scene file (table 3.4 laws, :func:`laws`); a scene built on this one
+    (:mod:`dem_jax.scenes.casagrande`) passes its own ``model`` (InteractionModel),
+    ``species`` / ``wall_params`` tables, ``gravity`` (dim,) [m/s²] and ``wet_kw`` (the
+    liquid keywords of :meth:`~dem_jax.Simulation.create`; {} for a dry run). The lid's
+    mass is n^(2/3) × the mean grain mass × κ_m (its inertia scaled like the grains')."""
     from .. import drivers, liquid as dliq
     from ..integrate import refresh_accelerations
     from ..simulation import Simulation
@@ -163,50 +180,82 @@ def build(cfg, tex):
     LOWER, UPPER, FLOOR, LID = 0, 1, 2, 3
     v = sh["velocity"]
     moving = [UPPER, LID] if sh["driven"] == "upper" else [LOWER, FLOOR]
+    P = make_particles(x, R, density=s["density"])
+    m_lid = (float(P.n) ** (2.0 / 3.0) * float(np.mean(np.asarray(P.mass)))
+             * k["mass_factor"])
     for w in range(4):
         walls = drivers.drive(walls, w, x=drivers.velocity(v) if w in moving else "fixed",
                               y="fixed", z="fixed")
-    walls = drivers.drive(walls, LID, y=drivers.force(0.0))
-    P = make_particles(x, R, density=s["density"])
-    walls = drivers.default_masses(walls, P)
+    walls = drivers.drive(walls, LID, y=drivers.force(0.0), mass=m_lid)
     S = float(np.pi * Rc**2)
-    m_lid = float(np.asarray(walls.mass)[LID])
-    wet = lq["w"] > 0
-    kw = {}
-    if wet:
-        kw = dict(liquid=dliq.Liquid(lq["model"]), water_content=lq["w"],
-                  bridge_density=lq["bridge_density"], seed=s["seed"])
-    species = dict(K_n=k["K_n"], alpha_n=k["alpha_n"], mu=k["mu"], K_t=k["K_t"])
-    if wet:
-        species.update(theta=lq["theta"], gamma=lq["gamma"], D_form=0.0)
-    sim = Simulation.create(P, laws=laws(wet), species=species, walls=walls,
-                            wall_params=dict(mu=k["mu_wall"]), dt=k["dt"] or None,
+    if wet_kw is None:
+        wet = lq["w"] > 0
+        wet_kw = {}
+        if wet:
+            wet_kw = dict(liquid=dliq.Liquid(lq["model"]), water_content=lq["w"],
+                          bridge_density=lq["bridge_density"], seed=s["seed"])
+    else:
+        wet = bool(wet_kw)
+    if species is None:
+        species = dict(K_n=k["K_n"] * K_n_factor, alpha_n=k["alpha_n"], mu=k["mu"],
+                       K_t=k["K_t"])
+        if wet:
+            species.update(theta=lq["theta"], gamma=lq["gamma"], D_form=0.0)
+    g = np.array([0.0, -9.81, 0.0]) if gravity is None else np.asarray(gravity, float)
+    sim = Simulation.create(P, laws=laws(wet) if model is None else model, species=species,
+                            walls=walls,
+                            wall_params=dict(mu=k["mu_wall"]) if wall_params is None
+                            else wall_params, dt=k["dt"] or None, gravity=g,
                             dt_fraction=k["dt_fraction"], mass_factor=k["mass_factor"],
-                            engine=cfg["output"]["engine"], **kw)
+                            engine=cfg["output"]["engine"], **wet_kw)
     d_mean = 2.0 * float(np.mean(R))
     info = dict(lower=LOWER, upper=UPPER, floor=FLOOR, lid=LID, section=S, y_shear=y_s,
                 d_mean=d_mean, m_lid=m_lid, solid_mass=float(np.sum(np.asarray(P.mass))),
-                V_s=float(np.sum(4.0 / 3.0 * np.pi * R**3)), driven=moving[0])
+                V_s=float(np.sum(4.0 / 3.0 * np.pi * R**3)), driven=moving[0],
+                g=float(-g[1]))
     sim.state = refresh_accelerations(sim.model, sim.params,
                                       set_load(sim.state, info, sh["sigma"]))
     return sim, info
 
 
+#: per-frame series of a run: name -> (unit, description); the HDF5 datasets of shear.h5
+SERIES = {
+    "dl": ("m", "shear displacement δℓ of the driven half"),
+    "tau": ("Pa", "τ = T/S, T the X force of the grains on the upper half"),
+    "sigma": ("Pa", "N/S at the lid, from the grains' force on it"),
+    "dh": ("m", "lid displacement since the start of shear (Δh > 0: dilation)"),
+    "phi": ("-", "compacity V_s / (S h) (eq. 3.7)"),
+    "Z_L": ("-", "liquid bridges per grain"),
+    "eta": ("-", "cohesion index (eq. 3.9)"),
+    "z_c_plus": ("-", "compressive contacts per grain z^{c+}"),
+    "z_c_minus": ("-", "tensile contacts per grain z^{c-}"),
+    "z_minus": ("-", "tensile gap interactions per grain z^-"),
+    "alpha_dpm": ("deg", "major principal direction of the contact fabric in the XY plane, "
+                         "from +X towards +Y (eq. 3.8, fig. 3.17)"),
+    "gap_fraction": ("-", "share of the bridges at a gap D_n >= 0 (App B fig. 11)"),
+}
+
+
 @dataclasses.dataclass
 class ShearResult:
-    """Time series of one shear run (arrays over frames) and its summary."""
+    """Time series of one shear run (arrays over frames, :data:`SERIES`) and its summary;
+    ``pdf``: the normal-force PDF of the final state (:func:`dem_jax.analysis.force_pdf`,
+    normalised by the mean compressive force) and its fit (App B eq. 6)."""
 
-    dl: np.ndarray          # shear displacement δℓ [m]
-    tau: np.ndarray         # T/S [Pa]
-    sigma: np.ndarray       # N/S at the lid, from the grains' force on it [Pa]
-    dh: np.ndarray          # lid displacement since the start of shear [m]
-    phi: np.ndarray         # compacity S h (eq. 3.7)
-    Z_L: np.ndarray         # bridges per grain
-    eta: np.ndarray         # cohesion index (eq. 3.9)
+    dl: np.ndarray
+    tau: np.ndarray
+    sigma: np.ndarray
+    dh: np.ndarray
+    phi: np.ndarray
+    Z_L: np.ndarray
+    eta: np.ndarray
     z_c_plus: np.ndarray
     z_c_minus: np.ndarray
     z_minus: np.ndarray
+    alpha_dpm: np.ndarray
+    gap_fraction: np.ndarray
     summary: dict
+    pdf: dict = dataclasses.field(default_factory=dict)
 
 
 def schedule(cfg, info, dt):
@@ -236,12 +285,19 @@ def release(state, vx):
 def set_load(state, info, sigma):
     """The state with the lid's applied force giving σ [Pa] at the lid: F = σ S − m_lid g."""
     import dataclasses as dc
-    F = sigma * info["section"] - info["m_lid"] * 9.81
+    g = info.get("g", 9.81)
+    F = sigma * info["section"] - info["m_lid"] * g
     if not F > 0:
         raise ValueError(f"shear.sigma = {sigma} Pa is below the lid's own weight "
-                         f"({info['m_lid'] * 9.81 / info['section']:.3g} Pa)")
+                         f"({info['m_lid'] * g / info['section']:.3g} Pa)")
     W = state.walls
     return dc.replace(state, walls=dc.replace(W, drive=W.drive.at[..., info["lid"], 1, 0].set(-F)))
+
+
+def inertial_number(velocity, h, d_mean, density, sigma, mass_factor=1.0):
+    """I = γ̇ ⟨D⟩ √(κ_m ρ_s / σ) with γ̇ = v / h (h the sample height) [–]; κ_m enters as the
+    inertia is κ_m times the true one (§2.3.6.3). I ≲ 1e-3 is quasi-static."""
+    return velocity / h * d_mean * np.sqrt(mass_factor * density / sigma)
 
 
 def shear(sim, info, cfg, progress=True) -> ShearResult:
@@ -280,7 +336,9 @@ def shear(sim, info, cfg, progress=True) -> ShearResult:
             rows.append((wp[info["driven"], 0] - x0, -T / S if upper_driven else T / S,
                          wf[info["lid"], 1] / S, wp[info["lid"], 1] - y0,
                          info["V_s"] / (S * h), analysis.liquid_coordination(st),
-                         analysis.cohesion_index(st), cls.z_c_plus, cls.z_c_minus, cls.z_minus))
+                         analysis.cohesion_index(st), cls.z_c_plus, cls.z_c_minus, cls.z_minus,
+                         analysis.principal_direction(analysis.fabric_tensor(st, sim.model)),
+                         analysis.gap_bridge_fraction(st, sim.model)))
             if bar is not None:
                 bar.update(every)
                 bar.set_postfix(dl_D=f"{rows[-1][0] / d_mean:.2f}", tau=f"{rows[-1][1]:.1f}")
@@ -293,69 +351,136 @@ def shear(sim, info, cfg, progress=True) -> ShearResult:
     if steady.sum() < 2:
         raise ValueError(f"shear.window = {sh['window']} mean diameters leaves fewer than 2 "
                          f"frames in the steady window (distance {sh['distance']})")
+    st_tau = analysis.steady_mean(tau[steady])
     h = float(np.asarray(sim.state.walls.point)[info["lid"], 1] - floor)
-    I = sh["velocity"] / h * d_mean * np.sqrt(cfg["sample"]["density"] / sh["sigma"])
-    above = info["solid_mass"] * 9.81 / S * (h - (info["y_shear"] - floor)) / h
+    I = inertial_number(sh["velocity"], h, d_mean, cfg["sample"]["density"], sh["sigma"],
+                        cfg["contact"]["mass_factor"])
+    above = info["solid_mass"] * info.get("g", 9.81) / S * (h - (info["y_shear"] - floor)) / h
+    pdf = analysis.force_pdf(sim.state, bins=40, normalize="compressive")
+    fit = analysis.fit_force_pdf(sim.state)
+    gap = a[steady, 11]
     summary = dict(
         sigma=sh["sigma"], w=cfg["liquid"]["w"], tau_steady=float(tau[steady].mean()),
         tau_std=float(tau[steady].std()), tau_sem=float(tau[steady].std()
                                                         / np.sqrt(steady.sum())),
+        tau_scatter=st_tau.scatter, tau_se_blocks=st_tau.se,
         sigma_measured=float(a[steady, 2].mean()), dh_final=float(a[-1, 3]),
-        Z_L=float(a[steady, 5].mean()), Z_L_initial=float(a[0, 5]),
-        eta=float(a[steady, 6].mean()), z_minus=float(a[steady, 9].mean()),
-        inertial_number=float(I), sigma_weight=float(above), d_mean=d_mean,
-        steps=int(n_frames * every), dt=dt, engine=sim.engine_used(),
+        phi_final=float(a[-1, 4]), Z_L=float(a[steady, 5].mean()), Z_L_initial=float(a[0, 5]),
+        eta=float(a[steady, 6].mean()), z_c_plus=float(a[steady, 7].mean()),
+        z_c_minus=float(a[steady, 8].mean()), z_minus=float(a[steady, 9].mean()),
+        alpha_initial=float(a[0, 10]), alpha_steady=float(a[steady, 10].mean()),
+        gap_fraction=float(np.nanmean(gap)) if np.isfinite(gap).any() else float("nan"),
+        pdf_alpha=fit.alpha, pdf_beta=fit.beta, pdf_gamma=fit.gamma, pdf_f_max=fit.f_max,
+        velocity=sh["velocity"], inertial_number=float(I), sigma_weight=float(above),
+        d_mean=d_mean, steps=int(n_frames * every), dt=dt, engine=sim.engine_used(),
         tau_peak=float(tau.max()))
-    return ShearResult(*(a[:, k] for k in range(10)), summary=summary)
+    return ShearResult(*(a[:, k] for k in range(a.shape[1])), summary=summary,
+                       pdf=dict(pdf, fit=fit))
 
 
-def run_config(cfg, out, progress=True) -> dict:
-    """One shear run of a validated scene config into ``out``; returns its summary."""
-    from .. import io as dio
+def run_shear(cfg, tex, build_fn=None, progress=True):
+    """Build (``build_fn(cfg, tex)``, default :func:`build`) and shear one run; with
+    ``shear.half_velocity_check``, the same run again at half the shear velocity on the same
+    texture: the summary then gives ``tau_steady_half_v``, ``tau_change`` = |τ(v) − τ(v/2)|
+    [Pa], ``tau_scatter`` (the larger window-to-window scatter of the two runs, see
+    :func:`dem_jax.analysis.steady_mean`) and ``quasi_static`` = change < scatter.
+    Returns (sim, res)."""
+    build_fn = build if build_fn is None else build_fn
+    sim, info = build_fn(cfg, tex)
+    res = shear(sim, info, cfg, progress=progress)
+    if cfg["shear"]["half_velocity_check"]:
+        slow = json.loads(json.dumps(cfg))
+        slow["shear"]["velocity"] = 0.5 * cfg["shear"]["velocity"]
+        sim2, info2 = build_fn(slow, tex)
+        r2 = shear(sim2, info2, slow, progress=progress)
+        s1, s2 = res.summary, r2.summary
+        change = abs(s1["tau_steady"] - s2["tau_steady"])
+        scatter = max(s1["tau_scatter"], s2["tau_scatter"])
+        s1.update(tau_steady_half_v=s2["tau_steady"], tau_scatter_half_v=s2["tau_scatter"],
+                  inertial_number_half_v=s2["inertial_number"], tau_change=change,
+                  tau_scatter_max=scatter, quasi_static=bool(change < scatter),
+                  steps_half_v=s2["steps"])
+    return sim, res
+
+
+def run_config(cfg, out, progress=True, tex=None, build_fn=None) -> dict:
+    """One shear run of a validated scene config into ``out``; returns its summary.
+    ``tex``/``build_fn``: a texture and build function of a scene built on this one."""
     progress = progress and cfg["output"]["progress"]
     t0 = time.perf_counter()
-    tex = prepare_texture(cfg, cache_dir=os.path.dirname(os.path.abspath(out)), progress=progress)
-    sim, info = build(cfg, tex)
-    res = shear(sim, info, cfg, progress=progress)
+    if tex is None:
+        tex = prepare_texture(cfg, cache_dir=os.path.dirname(os.path.abspath(out)),
+                              progress=progress)
+    sim, res = run_shear(cfg, tex, build_fn, progress=progress)
     wall = time.perf_counter() - t0
+    n_steps = res.summary["steps"] + res.summary.get("steps_half_v", 0)
     res.summary.update(wall_s=wall, n=int(sim.state.particles.n),
-                       particle_steps_per_s=sim.state.particles.n * res.summary["steps"]
-                       / max(wall, 1e-9), texture_phi=tex["phi"])
-    os.makedirs(out, exist_ok=True)
+                       particle_steps_per_s=sim.state.particles.n * n_steps / max(wall, 1e-9),
+                       texture_phi=tex["phi"])
+    write_run(cfg, sim, res, out)
+    return res.summary
+
+
+def write_run(cfg, sim, res: ShearResult, out):
+    """``shear.h5`` (the :data:`SERIES` against δℓ and δℓ/⟨D⟩, units as attributes, the
+    summary and config as file attributes, the final force PDF in group ``force_pdf``),
+    ``final.vtu`` and ``shear.png`` as the output table asks."""
+    from .. import io as dio
     import h5py
+    os.makedirs(out, exist_ok=True)
     with h5py.File(os.path.join(out, "shear.h5"), "w") as f:
-        for name in ("dl", "tau", "sigma", "dh", "phi", "Z_L", "eta", "z_c_plus", "z_c_minus",
-                     "z_minus"):
+        for name, (unit, doc) in SERIES.items():
             f.create_dataset(name, data=getattr(res, name))
-        units = dict(dl="m", tau="Pa", sigma="Pa", dh="m", phi="-", Z_L="-", eta="-",
-                     z_c_plus="-", z_c_minus="-", z_minus="-")
-        for name, u in units.items():
-            f[name].attrs["unit"] = u
+            f[name].attrs["unit"] = unit
+            f[name].attrs["doc"] = doc
+        f.create_dataset("dl_over_D", data=res.dl / res.summary["d_mean"])
+        f["dl_over_D"].attrs["unit"] = "-"
         for k, v in res.summary.items():
             f.attrs[k] = v
         f.attrs["config"] = json.dumps(cfg)
+        g = f.create_group("force_pdf")
+        g.attrs["normalisation"] = "F_n / <F_n^+> (mean compressive normal force)"
+        for cls in ("compressive", "tensile"):
+            pd = res.pdf.get(cls)
+            if pd is not None:
+                g.create_dataset(f"{cls}_centres", data=pd.centres)
+                g.create_dataset(f"{cls}_density", data=pd.density)
+                g.attrs[f"{cls}_count"] = pd.count
+        fit = res.pdf.get("fit")
+        if fit is not None:
+            for k, v in dataclasses.asdict(fit).items():
+                g.attrs[k] = v
     if cfg["output"]["vtu"]:
         P = sim.state.particles
         dio.write_vtu(os.path.join(out, "final"), np.asarray(P.x), np.asarray(P.radius),
                       point_data={"v": np.asarray(P.v)})
     if cfg["output"]["plots"]:
         plot_run(res, os.path.join(out, "shear.png"))
-    return res.summary
 
 
 def plot_run(res: ShearResult, path):
-    """τ and Δh against δℓ/⟨D⟩ (fig. 3.35)."""
+    """τ, Δh and α_DPM against δℓ/⟨D⟩ (figs. 3.13, 3.15, 3.17, 3.35) and the final
+    normal-force PDF (fig. 3.34)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     d = res.summary["d_mean"]
-    fig, ax = plt.subplots(1, 2, figsize=(9, 3.5))
+    fig, ax = plt.subplots(1, 4, figsize=(15, 3.5))
     ax[0].plot(res.dl / d, res.tau)
     ax[0].axhline(res.summary["tau_steady"], ls="--", c="k", lw=0.8)
     ax[0].set(xlabel="δℓ / ⟨D⟩", ylabel="τ [Pa]",
               title=f"σ = {res.summary['sigma']:g} Pa, w = {res.summary['w']:g}")
     ax[1].plot(res.dl / d, res.dh * 1e3)
     ax[1].set(xlabel="δℓ / ⟨D⟩", ylabel="Δh [mm]")
+    ax[2].plot(res.dl / d, res.alpha_dpm)
+    ax[2].set(xlabel="δℓ / ⟨D⟩", ylabel="α_DPM [°]", ylim=(0, 180))
+    for cls in ("tensile", "compressive"):
+        pd = res.pdf.get(cls)
+        if pd is not None and pd.count:
+            ax[3].semilogy(pd.centres, np.where(pd.density > 0, pd.density, np.nan), ".-",
+                           label=cls)
+    ax[3].set(xlabel="F_n / ⟨F_n^+⟩", ylabel="P (per class)", title="final force PDF")
+    ax[3].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
