@@ -296,13 +296,14 @@ def _weighted_line(x, y, n):
     return float(slope), float(icpt)
 
 
-def fit_force_pdf(source, bins=12, f_lo=0.1, f_hi=None) -> ForcePDFFit:
+def fit_force_pdf(source, bins=12, f_lo=0.1, f_hi=None, mean=None) -> ForcePDFFit:
     """Fit the PDF shape of App B eq. 6 (see :class:`ForcePDFFit`) to the normal forces of
     ``source``: a SimState (its listed grain–grain pairs' ``F_n`` [N]) or an array of
     normal forces [N] (> 0 repulsive). ``bins`` per part: log-spaced on [f_lo, 1] for the
     power law (fit of log P on log f), linear on [1, f_hi] (default the largest f) for the
     exponential (log P on f), linear on [−f0, 0] for the tensile line (P on f); each bin
-    weighted by the square root of its count."""
+    weighted by the square root of its count. ``mean`` [N]: the force unit (default
+    ⟨F_n^+⟩, as the thesis)."""
     if hasattr(source, "pair_out"):
         F = _listed_pairs(source)[3]
     else:
@@ -312,7 +313,7 @@ def fit_force_pdf(source, bins=12, f_lo=0.1, f_hi=None) -> ForcePDFFit:
     nan = float("nan")
     if pos.size == 0:
         return ForcePDFFit(nan, nan, nan, nan, 0.0, nan, int(F.size))
-    f = F / pos.mean()
+    f = F / (pos.mean() if mean is None else float(mean))
     N = f.size
     f_max = float(f.max())
 

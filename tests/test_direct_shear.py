@@ -8,12 +8,16 @@ import h5py
 import numpy as np
 import pytest
 
+from dem_jax import analysis as an
 from dem_jax import config
 from dem_jax.config import ConfigError
 from dem_jax.scenes import direct_shear as ds
+from test_analysis import chain_state
 
 
-@pytest.mark.parametrize("name", ["low_stress_shear.toml", "low_stress_shear_quick.toml"])
+@pytest.mark.parametrize("name", ["low_stress_shear.toml", "low_stress_shear_quick.toml",
+                                  "low_stress_shear_half_bridges.toml",
+                                  "low_stress_shear_quasistatic.toml"])
 def test_shipped_configs_validate(name):
     assert name in config.shipped()
     cfg = config.load(name)
@@ -24,6 +28,12 @@ def test_shipped_configs_validate(name):
         assert cfg["contact"] == dict(K_n=1e3, alpha_n=0.8, mu=0.4, mu_wall=0.0, K_t=1.0,
                                       dt=1e-6, dt_fraction=0.05, mass_factor=1.0)
         assert sorted({r["liquid"]["w"] for _, r in runs})[1] == pytest.approx(0.001)
+    if name == "low_stress_shear_half_bridges.toml":  # fig. 3.40: w = 1 %, 300 Pa, RES+
+        assert [(r["liquid"]["w"], r["shear"]["sigma"], r["liquid"]["model"],
+                 r["liquid"]["bridge_density"]) for _, r in runs] == \
+            [(0.01, 300.0, "RES+", 0.5), (0.01, 300.0, "RES+", 1.0)]
+        assert cfg["sample"]["n"] == 7307 and cfg["contact"]["K_n"] == 1e3
+    assert cfg["shear"]["half_velocity_check"] == (name == "low_stress_shear_quasistatic.toml")
 
 
 def test_config_errors_name_the_key(tmp_path):
@@ -86,3 +96,106 @@ def test_schedule_and_load():
     n_settle, every, frames = ds.schedule(cfg, info, 4e-6)
     assert n_settle == round(0.005 / 4e-6) and frames == 30
     assert every * frames * 4e-6 * 0.02 == pytest.approx(1.5 * 1.65e-3, rel=0.05)
+
+
+# --- analyses of the shear outputs on exact inputs -----------------------------------
+
+
+def test_gap_bridge_fraction_is_exact():
+    """The chain of test_analysis: bridges (bonded, V > 0) on pairs 0, 1 (contacts) and
+    2 (gap); pair 4 is bonded but dry, pair 3 has no bond: 1 of 3 bridges at a gap."""
+    _, st = chain_state()
+    assert an.gap_bridge_fraction(st) == pytest.approx(1 / 3)
+    import dataclasses
+    assert np.isnan(an.gap_bridge_fraction(dataclasses.replace(st, pair={})))
+
+
+def _draw_eq6(n, alpha, beta, a, P0, f0, seed=0):
+    """Forces f = F/⟨F+⟩ from the piecewise density of App B eq. 6: P = a (f + f0) + P0 on
+    (−f0, 0), ∝ f^−α on (f_c, 1), ∝ e^{−βf} on (1, 12) (weights of the two compressive
+    parts making P continuous at f = 1), drawn by inverse transform."""
+    rng = np.random.default_rng(seed)
+    f_c = 1e-3
+    w_t = a * f0**2 / 2 + P0 * f0           # mass of the tensile part
+    # compressive: A f^−α on (f_c, 1), A e^{β} e^{−βf} on (1, 12) (continuous at 1)
+    m_w = (1 - f_c ** (1 - alpha)) / (1 - alpha)
+    m_s = (1 - np.exp(-11 * beta)) / beta
+    A = (1 - w_t) / (m_w + m_s)
+    n_t, n_w = int(n * w_t), int(n * A * m_w)
+    u = rng.random(n_t)  # tensile: CDF of P0 + a x on (0, f0), x = f + f0
+    x = (-P0 + np.sqrt(P0**2 + 2 * a * u * w_t)) / a
+    u = rng.random(n_w)
+    weak = (f_c ** (1 - alpha) + u * (1 - f_c ** (1 - alpha))) ** (1 / (1 - alpha))
+    u = rng.random(n - n_t - n_w)
+    strong = 1 - np.log(1 - u * (1 - np.exp(-11 * beta))) / beta
+    return np.concatenate([x - f0, weak, strong])
+
+
+def test_fit_force_pdf_recovers_eq_6():
+    """Forces drawn from the thesis shape (α = 0.4, β = 0.5, γ = 0.15): the fit
+    returns the three parameters within sampling error; shapes outside one part fail."""
+    alpha, beta, a, P0, f0 = 0.4, 0.5, 0.15, 0.2, 0.6
+    f = _draw_eq6(400_000, alpha, beta, a, P0, f0)
+    fit = an.fit_force_pdf(f * 2.5, bins=12, mean=2.5)  # forces in N, unit 2.5 N
+    assert fit.count == f.size and fit.f0 == pytest.approx(f0, rel=1e-3)
+    assert fit.alpha == pytest.approx(alpha, abs=0.03)
+    assert fit.beta == pytest.approx(beta, rel=0.05)
+    assert fit.gamma == pytest.approx(a, rel=0.1)
+    assert fit.P0 == pytest.approx(P0, rel=0.05)
+    assert fit.f_max == pytest.approx(f.max())
+    scale = np.mean(f[f > 0])  # default unit: the mean compressive force
+    fit = an.fit_force_pdf(f * 2.5)
+    assert fit.f0 == pytest.approx(-f.min() / scale) and fit.f_max == pytest.approx(f.max() / scale)
+    flat = an.fit_force_pdf(np.random.default_rng(1).uniform(0, 2, 100_000))
+    assert abs(flat.alpha) < 0.05 and abs(flat.beta) < 0.05 and np.isnan(flat.gamma)
+
+
+def test_steady_mean_windows():
+    y = np.array([1.0, 1.0, 3.0, 3.0, 2.0, 2.0, 6.0, 6.0])
+    m = an.steady_mean(y, blocks=4)
+    assert m.mean == 3.0 and m.blocks == 4
+    assert m.scatter == pytest.approx(np.std([1, 3, 2, 6], ddof=1))
+    assert m.se == pytest.approx(m.scatter / 2)
+    assert np.isnan(an.steady_mean([5.0]).scatter)
+    with pytest.raises(ValueError, match="at least one"):
+        an.steady_mean([])
+
+
+def test_inertial_number():
+    # I = (v/h) <D> sqrt(kappa rho / sigma)
+    assert ds.inertial_number(0.01, 0.02, 1.65e-3, 2500.0, 300.0) == pytest.approx(
+        0.5 * 1.65e-3 * np.sqrt(2500 / 300))
+    assert ds.inertial_number(5e-3, 0.03, 3e-3, 2500.0, 120e3, 150.0) == pytest.approx(
+        5e-3 / 0.03 * 3e-3 * np.sqrt(150 * 2500 / 120e3))
+
+
+def test_half_velocity_check_compares_with_the_scatter(monkeypatch):
+    """shear.half_velocity_check runs the same texture again at v/2 and states whether the
+    steady τ moved by less than the larger window-to-window scatter (no simulation: build
+    and shear are recorded stand-ins)."""
+    cfg = config.load("low_stress_shear_quick.toml", ["shear.half_velocity_check=true"])
+    built = []
+
+    def fake_shear(sim, info, c, progress=True):
+        v = c["shear"]["velocity"]
+        tau = {0.02: 100.0, 0.01: 104.0}[v]
+        return ds.ShearResult(*([np.zeros(2)] * 12), summary=dict(
+            tau_steady=tau, tau_scatter=5.0 if v == 0.02 else 3.0, inertial_number=v,
+            steps=10 if v == 0.02 else 20))
+
+    monkeypatch.setattr(ds, "shear", fake_shear)
+    _, res = ds.run_shear(cfg, {}, build_fn=lambda c, t: (built.append(c), None),
+                          progress=False)
+    assert [c["shear"]["velocity"] for c in built] == [0.02, 0.01]
+    s = res.summary
+    assert (s["tau_steady_half_v"], s["tau_change"], s["tau_scatter_max"]) == (104.0, 4.0, 5.0)
+    assert s["quasi_static"] is True and s["steps_half_v"] == 20
+    monkeypatch.setattr(ds, "shear", lambda *a, **k: dataclasses_replace_tau(fake_shear(*a)))
+    _, res = ds.run_shear(cfg, {}, build_fn=lambda c, t: (None, None), progress=False)
+    assert res.summary["tau_change"] == 14.0 and res.summary["quasi_static"] is False
+
+
+def dataclasses_replace_tau(r):
+    if r.summary["inertial_number"] == 0.01:
+        r.summary["tau_steady"] = 114.0
+    return r

@@ -20,11 +20,16 @@ file, with the default stated here):
    dry texture among the pairs within the rupture distance (eqs. 2.11, 3.2–3.3), with a
    fraction ``liquid.bridge_density`` of them bonded.
 4. *Shear*: the driven half moves at ``shear.velocity`` [m/s] over ``shear.distance`` × ⟨D⟩.
-   Recorded per frame: δℓ [m], τ = T/S (T the X force of the grains on the driven half, sign
-   such that τ > 0 resists the motion), σ, Δh (lid displacement), φ, Z_L, η, z^{c+},
-   z^{c−}, z^− (App B fig. 11) and the inertial number I = γ̇ ⟨D⟩ √(ρ_s/σ) with
-   γ̇ = v / h (h the sample height). The steady τ is the mean over δℓ ≥ ``shear.window`` ⟨D⟩
-   (the thesis reaches the steady state from δℓ ≈ ⟨D⟩, no peak).
+   Recorded per frame (:data:`SERIES`): δℓ [m], τ = T/S (T the X force of the grains on the
+   upper half, sign such that τ > 0 resists the motion), σ, Δh (lid displacement), φ, Z_L,
+   η, z^{c+}, z^{c−}, z^− (App B fig. 11), α_DPM (eq. 3.8, fig. 3.17) and the share of gap
+   bridges. The steady τ is the mean over δℓ ≥ ``shear.window`` ⟨D⟩ (the thesis reaches the
+   steady state from δℓ ≈ ⟨D⟩, no peak), with its scatter over 4 consecutive windows
+   (:func:`dem_jax.analysis.steady_mean`); the inertial number
+   I = γ̇ ⟨D⟩ √(κ_m ρ_s/σ), γ̇ = v / h (h the sample height), and the final normal-force PDF
+   with its fit (App B eq. 6, :func:`dem_jax.analysis.fit_force_pdf`) are in the summary.
+   ``shear.half_velocity_check`` repeats the run at v/2 on the same texture
+   (:func:`run_shear`: quasi-static when τ changes by less than the scatter).
 
 Stresses are those of the walls (τ = T/S, σ = N/S with S the constant section, as the thesis
 reports; no area correction). Weight of the grains above the shear plane: reported as
@@ -113,12 +118,14 @@ def laws(wet: bool):
                             cohesion="capillary_liquid" if wet else None)
 
 
-def prepare_texture(cfg, cache_dir=None, progress=True, psd=None, load=None) -> dict:
+def prepare_texture(cfg, cache_dir=None, progress=True, psd=None, load=None,
+                    deposit_time=0.4) -> dict:
     """The dry texture of step 1: dict(x, R, floor, lid, radius [m], phi, time_s), cached in
     ``cache_dir`` (an .npz keyed by the sample, cell and contact tables, ``psd`` and
     ``load``). ``psd``: a :class:`~dem_jax.prepare.SizeDistribution` (default the preset
     ``sample.psd``); ``load``: the consolidation pressure [Pa] (default
-    ``sample.consolidation``)."""
+    ``sample.consolidation``); ``deposit_time`` [s]: the longest gravity deposition
+    (:func:`~dem_jax.prepare.prepare_sample`)."""
     from .. import prepare
     s, c, k = cfg["sample"], cfg["cell"], cfg["contact"]
     psd = s["psd"] if psd is None else psd
@@ -126,6 +133,8 @@ def prepare_texture(cfg, cache_dir=None, progress=True, psd=None, load=None) -> 
     path = None
     if cache_dir is not None:
         extra = dict(psd=repr(psd), load=load)
+        if deposit_time != 0.4:
+            extra["deposit_time"] = deposit_time
         path = os.path.join(cache_dir, f"texture_{_texture_key(cfg, extra)}.npz")
         if os.path.exists(path):
             d = np.load(path)
@@ -138,7 +147,7 @@ def prepare_texture(cfg, cache_dir=None, progress=True, psd=None, load=None) -> 
         species=dict(K_n=k["K_n"], alpha_n=k["alpha_n"], mu=k["mu"], K_t=k["K_t"]),
         wall_params=dict(mu=k["mu_wall"]), dt=k["dt"] or None, dt_fraction=k["dt_fraction"],
         mass_factor=k["mass_factor"], seed=s["seed"], compaction=dict(mu_min=0.0),
-        progress=progress)
+        deposit_time=deposit_time, progress=progress)
     st = smp.sim.state
     lid = smp.compaction.lid
     tex = dict(x=np.asarray(st.particles.x, float), R=np.asarray(st.particles.radius, float),

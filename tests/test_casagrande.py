@@ -1,0 +1,129 @@
+"""The Casagrande direct shear scene (scene A, thesis §3.2) from its scene files. Engine: JAX
+(``output.engine = "jax"`` pinned: the native engine does not cover shear-box walls yet)."""
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+
+from dem_jax import config
+from dem_jax.config import ConfigError
+from dem_jax.scenes import casagrande as cg
+
+
+def test_shipped_configs_validate():
+    full = config.load("casagrande.toml")
+    assert full["scene"] == "casagrande" and full["sample"]["n"] == 3600
+    # table 3.1
+    assert {k: full["contact"][k] for k in ("K_n", "alpha_n", "mu", "mu_wall", "K_t", "dt",
+                                            "mass_factor")} == \
+        dict(K_n=1e6, alpha_n=0.2, mu=0.3, mu_wall=0.15, K_t=0.6e6, dt=1e-6, mass_factor=150.0)
+    assert full["shear"]["driven"] == "lower" and full["sample"]["phi"] == 0.605
+    assert [r["shear"]["sigma"] for _, r in config.runs(full)] == [50e3, 86e3, 120e3, 155e3]
+    assert cg.consolidation(config.runs(full)[0][1]) == 50e3  # compressed under its test's σ
+    laws = config.load("casagrande_laws.toml")
+    assert [r["law"]["case"] for _, r in config.runs(laws)] == list(cg.CASES)
+    assert laws["shear"]["sigma"] == 120e3 and laws["liquid"]["w"] == 0.0235
+    assert laws["law"]["soft_factor"] == 0.01
+    quick = config.load("casagrande_quick.toml")
+    assert quick["sample"]["n"] < 1000 and len(config.runs(quick)) == 3
+
+
+def test_config_errors_name_the_key():
+    with pytest.raises(ConfigError, match=r"law\.case: expected one of 'CTC2', 'CTC1'"):
+        config.load("casagrande_quick.toml", ["law.case=CTC3"])
+    with pytest.raises(ConfigError, match=r"contact\.nu: expected a number >= -1 and < 0\.5"):
+        config.load("casagrande_quick.toml", ["contact.nu=0.5"])
+    with pytest.raises(ConfigError, match=r"sample\.d_std: expected a number >= 0 \[m\]"):
+        config.load("casagrande_quick.toml", ["sample.d_std=-1e-5"])
+    with pytest.raises(ConfigError, match=r"unknown key 'law\.cas' \(did you mean 'case'\?\)"):
+        config.load("casagrande_quick.toml", ["law.cas=CTC1"])
+
+
+def lattice_texture(d=3e-3, radius=6e-3, layers=4):
+    """Beads of diameter d touching on a cubic lattice inside a cylinder (a texture as
+    prepare_texture returns, without the preparation)."""
+    a = d
+    g = np.arange(-3, 4) * a
+    X, Z = np.meshgrid(g, g)
+    inside = np.hypot(X, Z) < radius - 0.5 * d
+    pts = [np.stack([X[inside], np.full(inside.sum(), (k + 0.5) * a), Z[inside]], 1)
+           for k in range(layers)]
+    x = np.concatenate(pts)
+    R = np.full(len(x), 0.5 * d)
+    V_s = np.sum(4 / 3 * np.pi * R**3)
+    return dict(x=x, R=R, floor=0.0, lid=layers * a, radius=radius,
+                phi=V_s / (np.pi * radius**2 * layers * a), time_s=0.0)
+
+
+@pytest.mark.slow
+def test_law_cases_build_their_laws(monkeypatch):
+    """Each law.case hands the box its model and tables of table 3.1 (recorded, not built);
+    COH2/COH3 take the means of the RAY bridges that COH1 distributes on the same texture
+    (one real build): F° ≈ κ√(R1R2) (κ = 0.4 N/m, 1.5 mm beads: 6e-4 N), D° = ⟨V^{1/3}⟩;
+    the weight convention only changes gravity."""
+    tex = lattice_texture()
+    base = config.load("casagrande_quick.toml", ["output.engine=jax"])
+    means = cg.capillary_means(base, tex)  # a real COH1 build on the lattice
+    assert means["bridges"] > 0 and means["Z_L"] > 3.0
+    assert means["f0"] == pytest.approx(0.4 * 1.5e-3, rel=0.05)
+    assert 1e-4 < means["D0"] < 1e-3
+
+    calls = []
+    monkeypatch.setattr(cg, "capillary_means", lambda cfg, tex: dict(means))
+    monkeypatch.setattr(cg.ds, "build", lambda cfg, tex, **kw: calls.append((cfg, kw)))
+    for case in cg.CASES:
+        c = json.loads(json.dumps(base))
+        c["law"]["case"] = case
+        cg.build(cg.resolve(c, tex), tex)
+    got = {case: (cfg, kw) for case, (cfg, kw) in zip(cg.CASES, calls)}
+    assert [(kw["model"].normal, kw["model"].cohesion, kw["model"].tangential)
+            for _, kw in calls] == [
+        ("linear", None, "coulomb"), ("hertz", None, "coulomb"), ("linear", None, "coulomb"),
+        ("linear", "capillary_liquid", "coulomb"), ("linear", "affine", "coulomb"),
+        ("linear", "uniform", "coulomb")]
+    sp = {case: kw["species"] for case, (_, kw) in got.items()}
+    assert sp["CTC2"]["K_n"] == 1e6 and sp["CTC2_soft"]["K_n"] == pytest.approx(1e4)
+    assert "K_n" not in sp["CTC1"] and (sp["CTC1"]["E"], sp["CTC1"]["nu"]) == (62e9, 0.25)
+    assert got["CTC1"][1]["wall_params"] == dict(mu=0.15, E=200e9, nu=0.3)
+    for case in ("COH2", "COH3"):
+        assert (sp[case]["f0"], sp[case]["D_rupt"], sp[case]["D_form"]) == \
+            (means["f0"], means["D0"], 0.0)
+    assert got["COH1"][1]["wet_kw"]["water_content"] == 0.0235
+    assert got["COH1"][0]["liquid"]["w"] == 0.0235 and got["CTC2"][0]["liquid"]["w"] == 0.0
+    assert all(kw["wet_kw"] == {} for case, (_, kw) in got.items() if case != "COH1")
+    assert {sp[k]["mu"] for k in sp} == {0.3} and {sp[k]["K_t"] for k in sp} == {0.6e6}
+    assert got["CTC2"][1]["gravity"][1] == -9.81
+    heavy = config.load("casagrande_quick.toml", ["contact.weight_scaled=true"])
+    assert cg._gravity(heavy)[1] == pytest.approx(-9.81 * 150)
+    c = json.loads(json.dumps(base))
+    c["law"]["case"] = "COH3"
+    with pytest.raises(ValueError, match="liquid.f0 > 0 and liquid.D0 > 0"):
+        cg.build(c, tex)
+
+
+@pytest.mark.slow
+def test_quick_config_reduced(tmp_path):
+    """The shipped quick file at a reduced size (200 beads, 16 mm box, φ0 = 0.54, 0.5 ⟨D⟩
+    of shear, one σ): the box resists (τ > 0), the lid holds σ, and the contact fabric's
+    major direction rotates from the vertical loading towards lower angles (fig. 3.17:
+    80° → 40°; measured 93° → 57°)."""
+    cfg = config.load("casagrande_quick.toml", [
+        "sample.n=200", "cell.diameter=16e-3", "sample.phi=0.54", "sample.deposit_time=0.05",
+        "shear.distance=0.5", "shear.window=0.25", "shear.frames=10", "shear.settle=0.001",
+        "output.progress=false", "output.engine=jax"])
+    (_, run), *_ = config.runs(cfg)
+    run["shear"]["sigma"] = 120e3
+    out = tmp_path / "run"
+    r = cg.run_config(run, str(out), progress=False)
+    assert r["engine"] == "jax" and r["case"] == "CTC2" and r["consolidation"] == 120e3
+    assert r["tau_steady"] > 0.1 * r["sigma"]
+    assert abs(r["sigma_measured"] - 120e3) < 0.15 * 120e3
+    assert r["alpha_steady"] < r["alpha_initial"] - 10.0 and r["alpha_initial"] > 70.0
+    assert 0 < r["inertial_number"] < 0.05
+    with h5py.File(out / "shear.h5") as f:
+        assert f["alpha_dpm"].attrs["unit"] == "deg" and f["alpha_dpm"].shape == (10,)
+        assert f["dl_over_D"][-1] == pytest.approx(0.5, rel=0.1)
+        assert "compressive_density" in f["force_pdf"]
+    assert (out / "shear.png").exists() and (out / "final.vtu").exists()
