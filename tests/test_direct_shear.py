@@ -199,3 +199,10 @@ def dataclasses_replace_tau(r):
     if r.summary["inertial_number"] == 0.01:
         r.summary["tau_steady"] = 114.0
     return r
+
+
+def test_propagated_se_of_the_locus():
+    """Errors of c and tan φ from the τ errors: two points, exact (c = (σ2 τ1 − σ1 τ2)/Δσ)."""
+    c_se, t_se = ds.propagated_se([100.0, 300.0], [3.0, 4.0])
+    assert t_se == pytest.approx(np.hypot(3.0, 4.0) / 200.0)
+    assert c_se == pytest.approx(np.hypot(300 * 3.0, 100 * 4.0) / 200.0)

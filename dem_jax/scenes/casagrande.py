@@ -260,10 +260,12 @@ def summarize(cfg, results, out) -> dict:
                 if len(set(s.tolist())) < 2:
                     continue
                 fit = analysis.mohr_coulomb_fit(s, [r["tau_steady"] for r in sub])
+                c_se_tau, t_se_tau = ds.propagated_se(s, [r["tau_se_blocks"] for r in sub])
                 loci.append(dict(case=case, phi0=p0, sigma=s.tolist(),
                                  tau=[r["tau_steady"] for r in sub], c=fit.c, c_se=fit.c_se,
                                  tan_phi=fit.tan_phi, tan_phi_se=fit.tan_phi_se,
-                                 phi_deg=fit.phi_deg))
+                                 phi_deg=fit.phi_deg, c_se_tau=c_se_tau,
+                                 tan_phi_se_tau=t_se_tau))
     for sigma in sorted({r["sigma"] for r in results}):
         rs = [r for r in results if r["sigma"] == sigma]
         if len({(r.get("case"), r.get("phi0")) for r in rs}) < 2:
@@ -277,6 +279,7 @@ def summarize(cfg, results, out) -> dict:
                               tau_scatter=r["tau_scatter"], tau_change=d,
                               tau_change_rel=d / ref["tau_steady"],
                               within_scatter=bool(abs(d) <= sc), dh_final=r["dh_final"],
+                              alpha_before_shear=r.get("alpha_before_shear"),
                               alpha_initial=r["alpha_initial"],
                               alpha_steady=r["alpha_steady"], eta=r["eta"], Z_L=r["Z_L"],
                               inertial_number=r["inertial_number"]))
@@ -284,12 +287,15 @@ def summarize(cfg, results, out) -> dict:
     with open(os.path.join(out, "casagrande.json"), "w") as f:
         json.dump(summary, f, indent=1)
     cols = ("run", "case", "phi0", "sigma", "tau_steady", "tau_scatter", "tau_change_rel",
-            "within_scatter", "dh_final", "alpha_initial", "alpha_steady", "eta")
+            "within_scatter", "dh_final", "alpha_before_shear", "alpha_initial", "alpha_steady",
+            "eta")
     with open(os.path.join(out, "casagrande.csv"), "w") as f:
-        f.write("# yield loci: case,phi0,c_Pa,c_se_Pa,tan_phi,tan_phi_se\n")
+        f.write("# yield loci: case,phi0,c_Pa,c_se_Pa,tan_phi,tan_phi_se,c_se_tau_Pa,"
+                "tan_phi_se_tau (errors from the fit's residuals, then from each tau's)\n")
         for r in loci:
             f.write(f"# {r['case']},{r['phi0']:g},{r['c']:.6g},{r['c_se']:.6g},"
-                    f"{r['tan_phi']:.6g},{r['tan_phi_se']:.6g}\n")
+                    f"{r['tan_phi']:.6g},{r['tan_phi_se']:.6g},{r['c_se_tau']:.6g},"
+                    f"{r['tan_phi_se_tau']:.6g}\n")
         f.write(",".join(cols) + "\n")
         for r in (laws_ or [dict(r, tau_change_rel=float("nan"), within_scatter="")
                             for r in results]):

@@ -321,6 +321,7 @@ def shear(sim, info, cfg, progress=True) -> ShearResult:
         sim.state, vx = hold(sim.state)
         sim.run(n_settle, every=n_settle, fields=("t",), progress=False)
         sim.state = release(sim.state, vx)
+    alpha0 = analysis.principal_direction(analysis.fabric_tensor(sim.state, sim.model))
     x0 = float(np.asarray(sim.state.walls.point)[info["driven"], 0])
     y0 = float(np.asarray(sim.state.walls.point)[info["lid"], 1])
     floor = float(np.asarray(sim.state.walls.point)[info["floor"], 1])
@@ -377,7 +378,8 @@ def shear(sim, info, cfg, progress=True) -> ShearResult:
         phi_final=float(a[-1, 4]), Z_L=float(a[steady, 5].mean()), Z_L_initial=float(a[0, 5]),
         eta=float(a[steady, 6].mean()), z_c_plus=float(a[steady, 7].mean()),
         z_c_minus=float(a[steady, 8].mean()), z_minus=float(a[steady, 9].mean()),
-        alpha_initial=float(a[0, 10]), alpha_steady=float(a[steady, 10].mean()),
+        alpha_before_shear=float(alpha0), alpha_initial=float(a[0, 10]),
+        alpha_steady=float(a[steady, 10].mean()),
         gap_fraction=float(np.nanmean(gap)) if np.isfinite(gap).any() else float("nan"),
         pdf_alpha=fit.alpha, pdf_beta=fit.beta, pdf_gamma=fit.gamma, pdf_f_max=fit.f_max,
         velocity=sh["velocity"], inertial_number=float(I), sigma_weight=float(above),
@@ -495,6 +497,17 @@ def plot_run(res: ShearResult, path):
     plt.close(fig)
 
 
+def propagated_se(sigma, tau_se):
+    """Standard errors of (c, tan φ) of the unweighted least-squares line τ = c + σ tan φ
+    propagated from the standard errors ``tau_se`` [Pa] of each steady τ (independent):
+    with few points nearly on a line the residual-based errors of
+    :func:`dem_jax.analysis.mohr_coulomb_fit` understate the uncertainty."""
+    sigma, tau_se = np.asarray(sigma, float), np.asarray(tau_se, float)
+    A = np.linalg.pinv(np.stack([np.ones_like(sigma), sigma], 1))
+    cov = A @ np.diag(tau_se**2) @ A.T
+    return float(np.sqrt(cov[0, 0])), float(np.sqrt(cov[1, 1]))
+
+
 def summarize(cfg, results, out) -> dict:
     """Yield loci of a campaign: per water content the Mohr–Coulomb fit of the steady τ
     against σ (:func:`dem_jax.analysis.mohr_coulomb_fit`), c(w), tan φ(w), and the theoretical
@@ -516,8 +529,10 @@ def summarize(cfg, results, out) -> dict:
                    inertial_number=float(np.max([r["inertial_number"] for r in rs])))
         if len(set(sig.tolist())) >= 2:
             fit = analysis.mohr_coulomb_fit(sig, tau)
+            c_se_tau, t_se_tau = propagated_se(sig, [r.get("tau_se_blocks", np.nan)
+                                                     for r in rs])
             row.update(c=fit.c, c_se=fit.c_se, tan_phi=fit.tan_phi, tan_phi_se=fit.tan_phi_se,
-                       phi_deg=fit.phi_deg)
+                       phi_deg=fit.phi_deg, c_se_tau=c_se_tau, tan_phi_se_tau=t_se_tau)
             d_mean = float(np.mean([r["d_mean"] for r in rs]))
             phi_s = float(np.mean([r.get("texture_phi", cfg["sample"]["phi"]) for r in rs]))
             row["c_th"] = float(analysis.theoretical_cohesion(
@@ -527,10 +542,11 @@ def summarize(cfg, results, out) -> dict:
     with open(os.path.join(out, "yield_loci.json"), "w") as f:
         json.dump(summary, f, indent=1)
     with open(os.path.join(out, "yield_loci.csv"), "w") as f:
-        f.write("w,c_Pa,c_se_Pa,tan_phi,tan_phi_se,Z_L,c_th_Pa,eta\n")
+        f.write("w,c_Pa,c_se_Pa,tan_phi,tan_phi_se,c_se_tau_Pa,tan_phi_se_tau,Z_L,c_th_Pa,eta\n")
         for r in rows:
             f.write(",".join(f"{r.get(k, float('nan')):.6g}" for k in
-                             ("w", "c", "c_se", "tan_phi", "tan_phi_se", "Z_L", "c_th", "eta"))
+                             ("w", "c", "c_se", "tan_phi", "tan_phi_se", "c_se_tau",
+                              "tan_phi_se_tau", "Z_L", "c_th", "eta"))
                     + "\n")
     if cfg["output"]["plots"]:
         import matplotlib
