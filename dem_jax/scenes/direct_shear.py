@@ -427,7 +427,7 @@ def run_config(cfg, out, progress=True, tex=None, build_fn=None) -> dict:
     n_steps = res.summary["steps"] + res.summary.get("steps_half_v", 0)
     res.summary.update(wall_s=wall, n=int(sim.state.particles.n),
                        particle_steps_per_s=sim.state.particles.n * n_steps / max(wall, 1e-9),
-                       texture_phi=tex["phi"])
+                       texture_phi=tex["phi"], texture_s=float(tex.get("time_s", 0.0)))
     write_run(cfg, sim, res, out)
     return res.summary
 
