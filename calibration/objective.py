@@ -1,0 +1,356 @@
+"""A differentiable calibration objective from direct shear runs (thesis §3.3, Appendix B).
+
+One evaluation runs the shear test of a scene config (:mod:`dem_jax.scenes.direct_shear`) at
+every normal stress σ_k [Pa] of ``sigmas`` and one water content w, batched (``vmap``) in one
+jitted JAX-engine call, from one dry texture; every run is
+
+1. the liquid: V_ℓ = w m_s / ρ_ℓ (eq. 3.10) distributed by RAY on the texture (eqs. 3.2–3.3)
+   with bridge density p through :func:`dem_jax.liquid.distribute` at a bridge temperature
+   T > 0 — pair k gets the weight σ((p − u_k)/T), smooth in p (T → 0 is the discrete model);
+2. rest under the lid load σ_k with the driven half held (``shear.settle`` s);
+3. the *pre-peak* segment: ``pre_frames`` frames of ``pre_every`` steps at the start of shear;
+4. the shear: the scene's frames up to ``shear.distance`` ⟨D⟩.
+
+Observables (differentiable functions of the parameters):
+
+* τ_ss(σ_k) [Pa]: mean of τ = T/S over the frames with δℓ ≥ ``shear.window`` ⟨D⟩;
+* (c [Pa], tan φ): least-squares Mohr–Coulomb line τ_ss = c + σ tan φ over the σ_k
+  (closed form, differentiable; equals :func:`dem_jax.analysis.mohr_coulomb_fit`);
+* ``slope`` [Pa/m]: the least-squares slope of τ(δℓ) over the pre-peak frames, mean over σ_k.
+  In quasi-static shear c and tan φ barely depend on K_n (the steady state is set by friction
+  and the bridges, thesis §3.3.3); the pre-peak rise is the elastic response of the contact
+  network, dτ/dδℓ ∝ K_n/⟨D⟩ (the shear modulus of a granular packing scales with K_n/⟨D⟩),
+  so the slope is what identifies K_n (:mod:`calibration.identify` shows it);
+* ``dh`` [m]: the lid displacement at the end of the shear (dilatancy Δh), mean over σ_k.
+
+Parameters: in unconstrained coordinates u (:class:`calibration.transforms.Unconstrained`):
+log K_n, logit p, softplus μ by default. μ is the grain–grain friction (the walls keep
+``contact.mu_wall``); K_n is the normal stiffness of every contact, grain–grain and
+grain–wall (one material, table 3.4). The time step is fixed at the config's (set at the
+nominal K_n): keep K_n below ≈ (0.2 / ``dt_fraction``)² × nominal for a stable run.
+
+Gradients: forward mode (:meth:`ShearObjective.jacobian` with ``mode="fwd"``, ``jax.jacfwd``:
+one pass carrying k tangents, memory independent of the run length) or reverse mode
+(``mode="rev"``: ``jax.jacrev`` / ``jax.grad`` with every block of ``pre_every`` steps
+``jax.checkpoint``-ed: memory ∝ blocks × one state + one block's steps).
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from dem_jax import liquid as dliq
+from dem_jax.integrate import refresh_accelerations, step
+from dem_jax.scenes import direct_shear as ds
+
+from .sweep import stack_states
+from .transforms import Unconstrained
+
+PARAMETERS = ("mu", "bridge_density", "K_n", "K_t", "alpha_n")
+OBSERVABLES = ("c", "tan_phi", "slope", "dh")
+DEFAULT_TEMPERATURE = 0.05
+
+
+def mohr_coulomb_lsq(sigma, tau):
+    """Differentiable least-squares line τ = c + σ tan φ: (c [Pa], tan φ) from (K,) arrays."""
+    s = jnp.asarray(sigma)
+    sm, tm = jnp.mean(s), jnp.mean(tau)
+    tan_phi = jnp.sum((s - sm) * (tau - tm)) / jnp.sum((s - sm) ** 2)
+    return tm - tan_phi * sm, tan_phi
+
+
+def _slope(x, y):
+    xm, ym = jnp.mean(x), jnp.mean(y)
+    return jnp.sum((x - xm) * (y - ym)) / jnp.sum((x - xm) ** 2)
+
+
+class ShearObjective:
+    """The shear observables and a least-squares loss as functions of u ∈ R^k.
+
+    cfg: a validated direct-shear scene config (``liquid.w`` > 0 is the water content used;
+    ``liquid.bridge_density``, ``contact.K_n``, ``contact.mu`` are the values of the
+    parameters that are not calibrated); texture: from
+    :func:`dem_jax.scenes.direct_shear.prepare_texture`; sigmas: ≥ 2 normal stresses [Pa];
+    names: the calibrated parameters (a subset of :data:`PARAMETERS`, or an
+    :class:`~calibration.transforms.Unconstrained`); temperature: the bridge temperature T
+    (> 0 makes the bridge density differentiable; 0 is the discrete model, then
+    ``bridge_density`` cannot be calibrated); pre_frames, pre_every: the pre-peak segment;
+    observables: the entries of :meth:`vector` (from :data:`OBSERVABLES`); checkpoint:
+    checkpoint each frame in reverse mode.
+    """
+
+    def __init__(self, cfg, texture, sigmas, names=("mu", "bridge_density", "K_n"),
+                 temperature=DEFAULT_TEMPERATURE, pre_frames=6, pre_every=4,
+                 observables=("c", "tan_phi", "slope"), checkpoint=True):
+        sig = np.asarray(sigmas, float).ravel()
+        if sig.size < 2 or len(set(sig.tolist())) < 2 or not np.all(sig > 0):
+            raise ValueError(f"sigmas must hold >= 2 distinct normal stresses > 0 (Pa), got {sig}")
+        self.space = names if isinstance(names, Unconstrained) else Unconstrained.of(*names)
+        bad = [n for n in self.space.names if n not in PARAMETERS]
+        if bad:
+            raise ValueError(f"names: {bad} cannot be calibrated; accepted: {PARAMETERS}")
+        if not float(temperature) >= 0:
+            raise ValueError(f"temperature must be >= 0, got {temperature}")
+        if "bridge_density" in self.space.names and float(temperature) == 0:
+            raise ValueError("calibrating bridge_density needs temperature > 0 (the discrete "
+                             "choice of bridges, temperature = 0, is not differentiable)")
+        bad = [o for o in observables if o not in OBSERVABLES]
+        if bad or not observables:
+            raise ValueError(f"observables: {bad or 'none'}; accepted: {OBSERVABLES}")
+        if int(pre_frames) < 2 or int(pre_every) < 1:
+            raise ValueError(f"pre_frames must be >= 2 and pre_every >= 1, got {pre_frames}, "
+                             f"{pre_every}")
+        w = cfg["liquid"]["w"]
+        if not w > 0:
+            raise ValueError(f"liquid.w must be > 0 (a wet sample), got {w}")
+        c = copy.deepcopy(cfg)
+        c["output"]["engine"] = "jax"
+        sim, self.info = ds.build(c, texture)
+        self.cfg, self.texture, self.sigmas = c, texture, sig
+        self.model, self.params, self.base = sim.model, sim.params, sim.state
+        self.temperature = float(temperature)
+        self.pre_frames, self.pre_every = int(pre_frames), int(pre_every)
+        self.observables = tuple(observables)
+        self.checkpoint = bool(checkpoint)
+        self.dtype = self.base.particles.x.dtype
+        self.m_s = float(np.sum(np.asarray(self.base.particles.mass)))
+        self.V_total = float(dliq.volume_from_water_content(w, self.m_s))
+        dt = float(self.params.dt)
+        n_settle, every, self.n_frames = ds.schedule(c, self.info, dt)
+        b = self.pre_every  # the run is blocks of b steps: settle and frames rounded to them
+        nsb = max(1, int(np.ceil(n_settle / b)))
+        eb = max(1, int(round(every / b)))
+        self.n_settle, self.every = nsb * b, eb * b
+        self._n_settle_blocks = nsb
+        n_blocks = nsb + self.pre_frames + self.n_frames * eb
+        self._held = np.arange(n_blocks) < nsb
+        self._frames = np.concatenate([nsb + np.arange(self.pre_frames),
+                                       nsb + self.pre_frames - 1
+                                       + eb * np.arange(1, self.n_frames + 1)])
+        d = self.info["d_mean"]
+        v = c["shear"]["velocity"]
+        dl_end = v * dt * (self.pre_frames * self.pre_every
+                           + self.every * np.arange(1, self.n_frames + 1))
+        self.steady = dl_end >= c["shear"]["window"] * d
+        if self.steady.sum() < 1:
+            raise ValueError(f"shear.window = {c['shear']['window']} leaves no frame in the "
+                             f"steady window (shear.distance = {c['shear']['distance']})")
+        self.nominal = dict(mu=c["contact"]["mu"], K_n=c["contact"]["K_n"],
+                            K_t=c["contact"]["K_t"], alpha_n=c["contact"]["alpha_n"],
+                            bridge_density=c["liquid"]["bridge_density"])
+        self.steps = self.n_settle + self.pre_frames * self.pre_every + self.n_frames * self.every
+        self.n_simulations = 0  # runs done (one evaluation = len(sigmas) runs)
+        self._jit = {}
+
+    # ------------------------------------------------------------------ parameters
+    @property
+    def names(self):
+        return self.space.names
+
+    def u_of(self, values: dict):
+        """Unconstrained coordinates of physical values {name: θ} (missing names: nominal)."""
+        return self.space.to_unconstrained({n: values.get(n, self.nominal[n])
+                                            for n in self.names})
+
+    def theta(self, u) -> dict:
+        """{name: θ} of every parameter (calibrated ones from u, the others nominal)."""
+        th = {k: jnp.asarray(v, self.dtype) for k, v in self.nominal.items()}
+        th.update({k: jnp.asarray(v, self.dtype) for k, v in self.space.to_params(u).items()})
+        return th
+
+    def _params(self, th):
+        p = self.params
+        sp, wl = dict(p.species), dict(p.walls)
+        for k in ("K_n", "mu", "K_t", "alpha_n"):
+            if k in self.names:
+                sp[k] = jnp.broadcast_to(th[k], sp[k].shape).astype(sp[k].dtype)
+                if k != "mu" and k in wl:  # one material: the walls share K_n, K_t, α_n
+                    wl[k] = jnp.broadcast_to(th[k], wl[k].shape).astype(wl[k].dtype)
+        return dataclasses.replace(p, species=sp, walls=wl)
+
+    # ------------------------------------------------------------------ simulation
+    def _initial(self, th, params):
+        lq = self.cfg["liquid"]
+        p = th["bridge_density"] if "bridge_density" in self.names else lq["bridge_density"]
+        st = dliq.distribute(self.model, self.base, self.V_total, bridge_density=p,
+                             seed=self.cfg["sample"]["seed"], temperature=self.temperature,
+                             theta=lq["theta"])
+        runs = [ds.set_load(st, self.info, float(s)) for s in self.sigmas]
+        return jax.vmap(lambda s: refresh_accelerations(self.model, params, s))(
+            stack_states(runs))
+
+    def _observe_fn(self):
+        info, N = self.info, self.base.particles.n
+        lid, drv, up = info["lid"], info["driven"], info["upper"]
+
+        def observe(s):
+            idx = s.nbrs.idx
+            ok = idx[0] < N
+            x, R = s.particles.x, s.particles.radius
+            i, j = jnp.where(ok, idx[0], 0), jnp.where(ok, idx[1], 0)
+            D = jnp.linalg.norm(x[i] - x[j], axis=-1) - R[i] - R[j]
+            return dict(x=s.walls.point[drv, 0], T=s.wall_force[up, 0],
+                        y=s.walls.point[lid, 1],
+                        contacts=jnp.sum(ok & (D < 0)),
+                        bonds=jnp.sum(ok & (s.pair["bonded"] > 0) & (s.pair["V"] > 0)))
+
+        return observe
+
+    def _run_one(self, params, s):
+        """One run as ONE scan over blocks of ``pre_every`` steps (one compiled step body):
+        the settle blocks with the walls' X velocity zero (driven half held), then the
+        pre-peak and shear blocks; every block observed, the frames picked afterwards."""
+        model, b, observe = self.model, self.pre_every, self._observe_fn()
+        vx = s.walls.velocity[..., 0]
+
+        def block(c):
+            return jax.lax.scan(lambda q, _: (step(model, params, q), None), c, None,
+                                length=b)[0]
+
+        if self.checkpoint:
+            block = jax.checkpoint(block)
+
+        def outer(c, held):
+            W = c.walls
+            c = dataclasses.replace(c, walls=dataclasses.replace(
+                W, velocity=W.velocity.at[..., 0].set(jnp.where(held, 0.0, vx))))
+            c = block(c)
+            return c, observe(c)
+
+        s, obs = jax.lax.scan(outer, s, jnp.asarray(self._held))
+        return obs, s.nbrs.did_buffer_overflow
+
+    def evaluate(self, u) -> dict:
+        """All observables at u (traceable): c, tan_phi, slope, dh (scalars); tau_ss, slope_k,
+        dh_k (per σ); the time series tau, dl (σ, frames); events (contacts summed over
+        frames, bonds at the end; integers, for checking that a finite-difference step does
+        not cross a contact event); overflow (the pair list overflowed in some run)."""
+        th = self.theta(u)
+        params = self._params(th)
+        s0 = self._initial(th, params)
+        allobs, over = jax.vmap(functools.partial(self._run_one, params))(s0)
+        k0 = self._n_settle_blocks - 1  # the end of the rest, start of the shear
+        x0, y0 = allobs["x"][:, k0], allobs["y"][:, k0]
+        obs = jax.tree_util.tree_map(lambda a: a[:, self._frames], allobs)
+        S = self.info["section"]
+        upper_driven = self.info["driven"] == self.info["upper"]
+        tau = (-obs["T"] if upper_driven else obs["T"]) / S
+        dl = obs["x"] - x0[:, None]
+        P = self.pre_frames
+        slope_k = jax.vmap(_slope)(dl[:, :P], tau[:, :P])
+        st = np.concatenate([np.zeros(P, bool), self.steady])
+        tau_ss = jnp.sum(jnp.where(jnp.asarray(st), tau, 0.0), axis=1) / float(st.sum())
+        c, tan_phi = mohr_coulomb_lsq(jnp.asarray(self.sigmas, self.dtype), tau_ss)
+        dh_k = obs["y"][:, -1] - y0
+        return dict(c=c, tan_phi=tan_phi, slope=jnp.mean(slope_k), dh=jnp.mean(dh_k),
+                    tau_ss=tau_ss, slope_k=slope_k, dh_k=dh_k, tau=tau, dl=dl,
+                    events=jnp.stack([jnp.sum(obs["contacts"]), jnp.sum(obs["bonds"][:, -1])]),
+                    overflow=jnp.any(over))
+
+    def vector(self, u):
+        """The observables of ``self.observables`` at u, one vector (traceable)."""
+        e = self.evaluate(u)
+        return jnp.stack([e[k] for k in self.observables])
+
+    # ------------------------------------------------------------------ compiled entry points
+    def _compiled(self, key, make):
+        if key not in self._jit:
+            self._jit[key] = jax.jit(make())
+        return self._jit[key]
+
+    def _count(self, out):
+        self.n_simulations += len(self.sigmas)
+        if bool(out["overflow"]):
+            raise RuntimeError("the pair list overflowed during the objective's runs: raise "
+                               "the neighbour-list capacity of the scene (fewer grains per "
+                               "cell or a larger skin)")
+
+    def observe(self, u) -> dict:
+        """:meth:`evaluate` at u, compiled; numpy values."""
+        f = self._compiled("eval", lambda: self.evaluate)
+        out = f(jnp.asarray(u, self.dtype))
+        self._count(out)
+        return jax.tree_util.tree_map(np.asarray, out)
+
+    def observables_and_jacobian(self, u, mode="fwd"):
+        """(observable vector (m,), Jacobian d obs/d u (m, k)) at u, compiled.
+
+        mode ``"fwd"``: ``jax.jacfwd`` (k tangents, one pass); ``"rev"``: ``jax.jacrev``
+        (m cotangents, checkpointed frames)."""
+        if mode not in ("fwd", "rev"):
+            raise ValueError(f"mode must be 'fwd' or 'rev', got {mode!r}")
+
+        def make():
+            def f(q):
+                e = self.evaluate(q)
+                return jnp.stack([e[k] for k in self.observables]), e
+            jac = jax.jacfwd if mode == "fwd" else jax.jacrev
+
+            def g(q):
+                J, e = jac(f, has_aux=True)(q)
+                return jnp.stack([e[k] for k in self.observables]), J, e
+            return g
+
+        y, J, e = self._compiled(("jac", mode), make)(jnp.asarray(u, self.dtype))
+        self._count(e)
+        return np.asarray(y), np.asarray(J)
+
+    def loss_terms(self, y, target, scale=None):
+        """Residuals r_i = (y_i − target_i) / scale_i (scale: |target| by default)."""
+        t = jnp.asarray(target)
+        sc = jnp.abs(t) if scale is None else jnp.asarray(scale)
+        return (y - t) / sc
+
+    def loss(self, u, target, scale=None):
+        """L(u) = Σ_i ((y_i(u) − target_i) / scale_i)² (traceable)."""
+        r = self.loss_terms(self.vector(u), target, scale)
+        return jnp.sum(r ** 2)
+
+    def value_and_grad(self, u, target, scale=None, mode="fwd"):
+        """(L, dL/du, observables) at u, compiled. ``fwd``: the Jacobian by ``jax.jacfwd``
+        then dL/du = 2 Jᵀ r / scale; ``rev``: ``jax.value_and_grad`` (checkpointed)."""
+        t = np.asarray(target, float)
+        sc = np.abs(t) if scale is None else np.asarray(scale, float)
+        if mode == "fwd":
+            y, J = self.observables_and_jacobian(u, "fwd")
+            r = (y - t) / sc
+            return float(np.sum(r ** 2)), 2.0 * (J.T @ (r / sc)), y
+        if mode != "rev":
+            raise ValueError(f"mode must be 'fwd' or 'rev', got {mode!r}")
+
+        def make():
+            def f(q, tt, ss):
+                e = self.evaluate(q)
+                y = jnp.stack([e[k] for k in self.observables])
+                return jnp.sum(((y - tt) / ss) ** 2), (y, e["overflow"])
+            return jax.value_and_grad(f, has_aux=True)
+
+        (L, (y, over)), g = self._compiled("vg", make)(jnp.asarray(u, self.dtype),
+                                                        jnp.asarray(t, self.dtype),
+                                                        jnp.asarray(sc, self.dtype))
+        self._count(dict(overflow=over))
+        return float(L), np.asarray(g), np.asarray(y)
+
+
+def bridge_temperature_bias(model, state, V_total, bridge_density, temperature, seed=0,
+                            theta=0.0):
+    """Bias of the smooth bridge choice against the discrete one on ``state``: dict of the
+    discrete bridge count n_0 (T = 0), the total weight Σ w_k at T and the relative bias
+    Σw/n_0 − 1, and the derivative d Σw / dp (a discrete count has zero derivative)."""
+    def total(p, T):
+        st = dliq.distribute(model, state, V_total, bridge_density=p, seed=seed,
+                             temperature=T, theta=theta)
+        return jnp.sum(st.pair["weight"])
+    n0 = float(total(float(bridge_density), 0.0))
+    p = jnp.asarray(bridge_density, state.particles.x.dtype)
+    wT, dw = jax.value_and_grad(lambda q: total(q, temperature))(p)
+    n_el = len(dliq.eligible_pairs(model, state, V_total, theta)[0])
+    return dict(n_eligible=n_el, n_discrete=n0, weight_sum=float(wT),
+                relative_bias=float(wT) / n0 - 1.0 if n0 else float("nan"),
+                d_weight_dp=float(dw), expected_d=float(n_el))
