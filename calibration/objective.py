@@ -119,6 +119,17 @@ class ShearObjective:
         self.observables = tuple(observables)
         self.checkpoint = bool(checkpoint)
         self.dtype = self.base.particles.x.dtype
+        # the regularized Coulomb stick branch F_t = −K_t v_t is explicit in v: its tangent
+        # dynamics diverge when K_t dt / m_red ≥ 2 (the primal stays bounded by μ F_n, its
+        # derivatives do not); measured: 6.1 → Jacobian entries 1e44, 0.61 → fwd = rev
+        m = np.asarray(self.base.particles.mass) * float(self.params.mass_factor)
+        kt = float(np.max(np.asarray(self.params.species["K_t"])))
+        ratio = kt * float(self.params.dt) / (0.5 * float(m.min()))
+        if ratio > 1.0:
+            raise ValueError(f"contact.K_t = {kt} N.s/m gives K_t dt / m_red = {ratio:.3g} > 1 "
+                             "for the lightest pair: the tangential viscosity is explicitly "
+                             "unstable in the gradient; lower contact.K_t or contact.dt (or "
+                             "raise contact.mass_factor)")
         self.m_s = float(np.sum(np.asarray(self.base.particles.mass)))
         self.V_total = float(dliq.volume_from_water_content(w, self.m_s))
         dt = float(self.params.dt)

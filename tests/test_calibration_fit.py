@@ -1,0 +1,132 @@
+"""calibration.fit (optimisers, history, resume, non-finite stop) and calibration.identify
+(Jacobian SVD) on toy problems with known answers. No engine (pure optimisation; the real
+objective's identifiability is in test_calibration_grad.py, sharing its compiled Jacobian)."""
+
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import calibration
+from calibration.fit import NonFiniteError, fit, load_history
+from calibration.transforms import Unconstrained
+
+SPACE = Unconstrained.of("mu", "bridge_density", "K_n")
+TRUE = dict(mu=0.4, bridge_density=0.6, K_n=1e3)
+
+
+def toy_obs(u):
+    """A smooth stand-in for the shear observables: tan φ ~ μ, c ~ p, slope ~ K_n^0.8,
+    weakly coupled."""
+    th = SPACE.to_params(u)
+    return jnp.stack([0.1 + 0.9 * th["mu"] + 0.05 * th["bridge_density"],
+                      80.0 * th["bridge_density"] * (1 + 0.1 * th["mu"]),
+                      1e4 * (th["K_n"] / 1e3) ** 0.8 * (1 + 0.05 * th["bridge_density"])])
+
+
+TARGET = np.asarray(toy_obs(SPACE.to_unconstrained(TRUE)))
+U0 = np.asarray(SPACE.to_unconstrained(dict(mu=0.56, bridge_density=0.36, K_n=1.4e3)))
+
+
+def toy_loss(u):
+    return jnp.sum(((toy_obs(u) - TARGET) / TARGET) ** 2)
+
+
+_vg = jax.jit(jax.value_and_grad(toy_loss))
+_res = jax.jit(lambda u: ((toy_obs(u) - TARGET) / TARGET, jax.jacfwd(toy_obs)(u) / TARGET[:, None],
+                          toy_obs(u)))
+
+
+def fun(u):
+    L, g = _vg(jnp.asarray(u))
+    return L, g, toy_obs(jnp.asarray(u))
+
+
+def test_resume_after_interruption_equals_uninterrupted(tmp_path):
+    full = fit(fun, U0, method="adam", steps=12, lr=0.05, history=str(tmp_path / "a.npz"),
+               progress=False)
+
+    def kill(step, *a):
+        if step == 4:
+            raise KeyboardInterrupt
+
+    path = str(tmp_path / "b.npz")
+    with pytest.raises(KeyboardInterrupt):
+        fit(fun, U0, method="adam", steps=12, lr=0.05, history=path, callback=kill,
+            progress=False)
+    assert len(load_history(path)["loss"]) == 5  # steps 0..4 saved before the kill
+    resumed = fit(fun, U0, method="adam", steps=12, lr=0.05, history=path, progress=False)
+    np.testing.assert_array_equal(resumed.history["u"], full.history["u"])
+    np.testing.assert_array_equal(resumed.history["loss"], full.history["loss"])
+    np.testing.assert_array_equal(resumed.u, full.u)
+    assert resumed.steps == 12
+
+
+def test_non_finite_stops_with_message_and_keeps_history(tmp_path):
+    calls = []
+
+    def bad(u):
+        calls.append(1)
+        L, g, y = fun(u)
+        return (np.nan if len(calls) == 4 else L), g, y
+
+    path = str(tmp_path / "h.npz")
+    with pytest.raises(NonFiniteError, match="non-finite at step 3") as e:
+        fit(bad, U0, steps=10, lr=0.05, history=path, progress=False)
+    h = load_history(path)
+    assert len(h["loss"]) == 3 and np.all(np.isfinite(h["loss"]))
+    assert e.value.result.steps == 3 and os.path.exists(path + ".bad.npz")
+
+
+@pytest.mark.parametrize("method, steps", [("adam", 50), ("lbfgs", 50), ("gauss_newton", 12)])
+def test_methods_recover_the_toy_parameters(method, steps):
+    r = fit(fun, U0, method=method, steps=steps, lr={"adam": 0.1, "lbfgs": 0.5}.get(method, 1),
+            residuals=_res, to_theta=SPACE.to_params, tol=1e-12, progress=False)
+    for n, v in TRUE.items():
+        assert r.theta[n] == pytest.approx(v, rel=0.05), (method, r.theta)
+    if method == "gauss_newton":
+        assert r.reason == "tol" and r.steps < 12  # early stop at the tolerance
+
+
+def test_early_stop_on_stagnation():
+    r = fit(lambda u: (1.0, np.ones(3)), U0, steps=40, rtol=1e-3, patience=5, progress=False)
+    assert r.reason == "patience" and r.steps == 6
+
+
+def test_identifiability_of_a_known_linear_toy():
+    """y = A u with the first two parameters entering only through u0 + u1: rank 2, the
+    unidentified combination is (u0 − u1)/√2, the others pinned."""
+    A = np.array([[1.0, 1.0, 0.0], [2.0, 2.0, 0.0], [0.0, 0.0, 3.0], [1.0, 1.0, 1.0]])
+    rep = calibration.identifiability(A, ("a", "b", "c"), ("y0", "y1", "y2", "y3"))
+    assert rep.rank == 2 and rep.singular_values[-1] < 1e-12
+    np.testing.assert_allclose(np.abs(rep.V[-1]), [2 ** -0.5, 2 ** -0.5, 0.0], atol=1e-12)
+    assert rep.V[-1, 0] * rep.V[-1, 1] < 0
+    np.testing.assert_allclose(rep.singular_values ** 2, np.sort(np.linalg.eigvalsh(A.T @ A))[::-1],
+                               atol=1e-12)
+    assert "NOT identified" in rep.report()
+
+
+def test_identifiability_of_the_toy_observables():
+    J = np.asarray(jax.jacfwd(toy_obs)(jnp.asarray(U0)))
+    rep = calibration.identifiability(J, SPACE.names, ("tan_phi", "c", "slope"), TARGET)
+    assert rep.rank == 3
+    assert [rep.dominant(n)[0] for n in range(3)] != []
+    best = [SPACE.names[int(np.argmax(np.abs(rep.S[i])))] for i in range(3)]
+    assert best == ["mu", "bridge_density", "K_n"]
+
+
+def test_fit_and_identify_refuse_bad_input(tmp_path):
+    with pytest.raises(ValueError, match="method must be one of"):
+        fit(fun, U0, method="sgd")
+    with pytest.raises(ValueError, match="needs residuals"):
+        fit(fun, U0, method="gauss_newton")
+    with pytest.raises(ValueError, match="steps must be >= 1"):
+        fit(fun, U0, steps=0)
+    p = str(tmp_path / "h.npz")
+    fit(fun, U0, steps=2, history=p, progress=False)
+    with pytest.raises(ValueError, match="another shape or method"):
+        fit(fun, U0, steps=3, history=p, method="lbfgs", progress=False)
+    with pytest.raises(ValueError, match="must match"):
+        calibration.identifiability(np.ones((2, 3)), ("a", "b"), ("y0", "y1"))
