@@ -11,7 +11,7 @@ optax optimiser:
 * ``"gauss_newton"``: Levenberg–Marquardt steps u ← u − (JᵀJ + λ diag(JᵀJ))⁻¹ Jᵀ r for a
   least-squares loss L = Σ r_i² (needs ``residuals``; the forward-mode Jacobian of the
   observables gives J at the cost of one gradient), λ halved after a decrease, ×4 and the
-  step refused after an increase.
+  step refused after an increase, every step at most ``max_step`` in each u (trust region).
 
 After each step the history (step, u, θ, loss, gradient, observables, wall time, simulations;
 the optimiser's state) is written atomically to ``history`` (an .npz): a killed fit called
@@ -76,7 +76,7 @@ def load_history(path) -> dict:
 
 def fit(fun, u0, *, method="adam", steps=50, lr=0.1, history=None, resume=True,
         tol=0.0, rtol=0.0, patience=10, gtol=0.0, names=None, to_theta=None,
-        residuals=None, memory_size=5, damping=1e-3, progress=True, callback=None,
+        residuals=None, memory_size=5, damping=1e-2, max_step=0.25, progress=True, callback=None,
         count=None) -> FitResult:
     """Minimise ``fun(u) -> (loss, grad)`` or ``(loss, grad, y)`` from u0 (see the module
     docstring). names / to_theta: the parameter names and u -> {name: θ} for the display and
@@ -160,7 +160,7 @@ def fit(fun, u0, *, method="adam", steps=50, lr=0.1, history=None, resume=True,
                 hist[kk].append(v)
             # the next point
             if method == "gauss_newton":
-                u_next, opt_state = _lm_step(u, L, rj, opt_state)
+                u_next, opt_state = _lm_step(u, L, rj, opt_state, max_step)
             else:
                 upd, opt_state = update(g, opt_state, u)
                 u_next = np.asarray(optax.apply_updates(u, upd), float)
@@ -192,9 +192,10 @@ def fit(fun, u0, *, method="adam", steps=50, lr=0.1, history=None, resume=True,
     return _result(hist, names, theta_of, reason, history)
 
 
-def _lm_step(u, L, rj, state):
+def _lm_step(u, L, rj, state, max_step):
     """Levenberg–Marquardt: accept u if it lowers the best loss (λ / 2), else refuse it
-    (λ × 4); then δ solves (JᵀJ + λ diag JᵀJ) δ = −Jᵀ r at the best point."""
+    (λ × 4); then δ solves (JᵀJ + λ diag JᵀJ) δ = −Jᵀ r at the best point, shortened to
+    |δ|_∞ ≤ max_step (a trust region in u: the DEM map is only piecewise smooth)."""
     lam, Lb = float(state["lam"]), float(state["L_best"])
     r, J = rj
     if L < Lb:
@@ -205,6 +206,7 @@ def _lm_step(u, L, rj, state):
     A = state["J_best"].T @ state["J_best"]
     d = np.linalg.solve(A + float(state["lam"]) * np.diag(np.maximum(np.diag(A), 1e-300)),
                         -state["J_best"].T @ state["r_best"])
+    d = d * min(1.0, max_step / max(float(np.abs(d).max()), 1e-300))
     return np.asarray(state["u_best"], float) + d, state
 
 

@@ -82,12 +82,14 @@ class ShearObjective:
     (> 0 makes the bridge density differentiable; 0 is the discrete model, then
     ``bridge_density`` cannot be calibrated); pre_frames, pre_every: the pre-peak segment;
     observables: the entries of :meth:`vector` (from :data:`OBSERVABLES`); checkpoint:
-    checkpoint each frame in reverse mode.
+    checkpoint each block in reverse mode; seeds: bridge-selection seeds (default
+    ``sample.seed``): every σ is run once per seed (all in the one vmapped call) and the
+    per-σ observables are averaged over the seeds (variance reduction of a chaotic run).
     """
 
     def __init__(self, cfg, texture, sigmas, names=("mu", "bridge_density", "K_n"),
                  temperature=DEFAULT_TEMPERATURE, pre_frames=6, pre_every=4,
-                 observables=("c", "tan_phi", "slope"), checkpoint=True):
+                 observables=("c", "tan_phi", "slope"), checkpoint=True, seeds=None):
         sig = np.asarray(sigmas, float).ravel()
         if sig.size < 2 or len(set(sig.tolist())) < 2 or not np.all(sig > 0):
             raise ValueError(f"sigmas must hold >= 2 distinct normal stresses > 0 (Pa), got {sig}")
@@ -119,6 +121,10 @@ class ShearObjective:
         self.observables = tuple(observables)
         self.checkpoint = bool(checkpoint)
         self.dtype = self.base.particles.x.dtype
+        self.seeds = tuple(int(q) for q in (seeds if seeds is not None
+                                            else (c["sample"]["seed"],)))
+        if not self.seeds or min(self.seeds) < 0:
+            raise ValueError(f"seeds must be a non-empty list of integers >= 0, got {seeds}")
         # the regularized Coulomb stick branch F_t = −K_t v_t is explicit in v: its tangent
         # dynamics diverge when K_t dt / m_red ≥ 2 (the primal stays bounded by μ F_n, its
         # derivatives do not); measured: 6.1 → Jacobian entries 1e44, 0.61 → fwd = rev
@@ -189,10 +195,11 @@ class ShearObjective:
     def _initial(self, th, params):
         lq = self.cfg["liquid"]
         p = th["bridge_density"] if "bridge_density" in self.names else lq["bridge_density"]
-        st = dliq.distribute(self.model, self.base, self.V_total, bridge_density=p,
-                             seed=self.cfg["sample"]["seed"], temperature=self.temperature,
-                             theta=lq["theta"])
-        runs = [ds.set_load(st, self.info, float(s)) for s in self.sigmas]
+        runs = []
+        for seed in self.seeds:  # run r = seed index × len(sigmas) + σ index
+            st = dliq.distribute(self.model, self.base, self.V_total, bridge_density=p,
+                                 seed=seed, temperature=self.temperature, theta=lq["theta"])
+            runs += [ds.set_load(st, self.info, float(s)) for s in self.sigmas]
         return jax.vmap(lambda s: refresh_accelerations(self.model, params, s))(
             stack_states(runs))
 
@@ -239,7 +246,7 @@ class ShearObjective:
 
     def evaluate(self, u) -> dict:
         """All observables at u (traceable): c, tan_phi, slope, dh (scalars); tau_ss, slope_k,
-        dh_k (per σ); the time series tau, dl (σ, frames); events (contacts summed over
+        dh_k (per σ, means over the seeds); the time series tau, dl (seeds × σ, frames); events (contacts summed over
         frames, bonds at the end; integers, for checking that a finite-difference step does
         not cross a contact event); overflow (the pair list overflowed in some run)."""
         th = self.theta(u)
@@ -254,11 +261,14 @@ class ShearObjective:
         tau = (-obs["T"] if upper_driven else obs["T"]) / S
         dl = obs["x"] - x0[:, None]
         P = self.pre_frames
-        slope_k = jax.vmap(_slope)(dl[:, :P], tau[:, :P])
+        nS = len(self.sigmas)
+        seed_mean = lambda a: jnp.mean(a.reshape(len(self.seeds), nS), axis=0)
+        slope_k = seed_mean(jax.vmap(_slope)(dl[:, :P], tau[:, :P]))
         st = np.concatenate([np.zeros(P, bool), self.steady])
-        tau_ss = jnp.sum(jnp.where(jnp.asarray(st), tau, 0.0), axis=1) / float(st.sum())
+        tau_ss = seed_mean(jnp.sum(jnp.where(jnp.asarray(st), tau, 0.0), axis=1)
+                           / float(st.sum()))
         c, tan_phi = mohr_coulomb_lsq(jnp.asarray(self.sigmas, self.dtype), tau_ss)
-        dh_k = obs["y"][:, -1] - y0
+        dh_k = seed_mean(obs["y"][:, -1] - y0)
         return dict(c=c, tan_phi=tan_phi, slope=jnp.mean(slope_k), dh=jnp.mean(dh_k),
                     tau_ss=tau_ss, slope_k=slope_k, dh_k=dh_k, tau=tau, dl=dl,
                     events=jnp.stack([jnp.sum(obs["contacts"]), jnp.sum(obs["bonds"][:, -1])]),
@@ -276,7 +286,7 @@ class ShearObjective:
         return self._jit[key]
 
     def _count(self, out):
-        self.n_simulations += len(self.sigmas)
+        self.n_simulations += len(self.sigmas) * len(self.seeds)
         if bool(out["overflow"]):
             raise RuntimeError("the pair list overflowed during the objective's runs: raise "
                                "the neighbour-list capacity of the scene (fewer grains per "

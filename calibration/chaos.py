@@ -1,0 +1,80 @@
+"""How chaotic is the gradient of the steady shear stress? (issue 14, the chaos item.)
+
+One forward-mode pass (``jax.jacfwd`` of the whole τ(frame) series of every run) gives
+∂τ_f/∂u_k for every frame f; a window mean τ̄(f0, f1) = mean τ_f over [f0, f1) is linear in
+the series, so the gradient of τ̄ for every averaging window and horizon comes from that one
+pass. Runs differ by their bridge-selection seed (same texture, vmapped): the spread of
+∂τ̄/∂u over seeds is the gradient's variance. Beside it, the secant
+(τ̄(u + Δ) − τ̄(u − Δ)) / 2Δ at a finite Δ (default 0.05 in u, i.e. 5 % in K_n), averaged
+over the same seeds: the slope of the seed-averaged loss landscape that descent actually
+follows. The remedy measured: averaging over seeds (and over the window) — the relative
+spread of the seed-mean gradient falls as 1/√seeds where the per-seed gradients are
+independent; where the tangent has grown exponentially (long horizon), the per-seed
+derivative is dominated by the Lyapunov growth and the mean is not the secant.
+
+``python -m calibration.chaos [--size small] [--seeds 4] [--distance 0.3]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+
+
+def study(size="small", seeds=4, distance=None, param="K_n", delta=0.05, sigma=300.0):
+    import jax
+    import jax.numpy as jnp
+    from . import reduced
+    from .objective import ShearObjective
+
+    cfg = reduced.config(size)
+    if distance is not None:
+        cfg["shear"]["distance"] = float(distance)
+        cfg["shear"]["frames"] = max(4, int(round(distance / 0.02)))
+    tex = reduced.packed_texture(cfg)
+    # two σ are needed by the objective's Mohr–Coulomb fit; the study uses the first
+    obj = ShearObjective(cfg, tex, [sigma, 2 * sigma], seeds=tuple(range(seeds)))
+    u = jnp.asarray(obj.u_of({}))
+    k = obj.names.index(param)
+    P = obj.pre_frames
+
+    def series(q):
+        return obj.evaluate(q)["tau"][::2, P:]  # (seeds, frames) at sigma
+
+    tau, dtau = jax.jit(lambda q: jax.jvp(series, (q,), (jnp.eye(len(u))[k],)))(u)
+    e = jnp.eye(len(u))[k] * delta
+    f = jax.jit(series)
+    sec = (np.asarray(f(u + e)) - np.asarray(f(u - e))) / (2 * delta)
+    tau, dtau = np.asarray(tau), np.asarray(dtau)
+    F = tau.shape[1]
+    rows = []
+    for h in sorted({max(2, F // 4), max(2, F // 2), F}):
+        for w0 in sorted({0, h // 2}):
+            g = dtau[:, w0:h].mean(axis=1)          # per seed
+            s = sec[:, w0:h].mean(axis=1)
+            rows.append(dict(horizon_frames=h, window_from=w0, tau_mean=float(tau[:, w0:h].mean()),
+                             grad_per_seed=g.tolist(), grad_mean=float(g.mean()),
+                             grad_std=float(g.std(ddof=1)) if len(g) > 1 else 0.0,
+                             secant_mean=float(s.mean()),
+                             secant_std=float(s.std(ddof=1)) if len(s) > 1 else 0.0))
+    growth = np.abs(dtau).max(axis=0)
+    return dict(size=size, param=param, seeds=seeds, frames=F, steps_per_run=obj.steps,
+                delta_u=delta, tangent_max_per_frame=growth.tolist(), windows=rows)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description="gradient of the steady τ vs window and horizon")
+    ap.add_argument("--size", default="small", choices=("tiny", "small"))
+    ap.add_argument("--seeds", type=int, default=4)
+    ap.add_argument("--distance", type=float, default=None, help="shear distance [⟨D⟩]")
+    ap.add_argument("--param", default="K_n", choices=("mu", "bridge_density", "K_n"))
+    a = ap.parse_args(argv)
+    import jax
+    jax.config.update("jax_enable_x64", True)
+    print(json.dumps(study(a.size, a.seeds, a.distance, a.param), indent=1))
+
+
+if __name__ == "__main__":
+    main()
