@@ -1,12 +1,15 @@
-"""Batched direct-shear runs: every (water content, normal stress) of a yield-locus campaign in
-ONE jitted, ``vmap``ped call of the JAX engine, optionally sharded over ``jax.devices()``.
+"""Batched direct-shear runs: every (water content, normal stress, bridge seed) of a yield-locus
+campaign in ONE jitted, ``vmap``ped call of the JAX engine, optionally sharded over
+``jax.devices()``.
 
 The runs share one dry texture (the thesis's protocol, §3.3.2.1), one Model and one parameter
 set; what differs lives in the state, so the states are stacked along a leading batch axis:
 
 * the liquid: V_ℓ(w) = w m_s / ρ_ℓ (eq. 3.10) distributed on the texture by RAY (eqs. 3.2–3.3,
   :func:`dem_jax.liquid.distribute`); w = 0 is the dry run (no bridge; the Model carries the
-  capillary law, which then adds nothing);
+  capillary law, which then adds nothing); the seed picks which eligible pairs are bonded
+  when ``liquid.bridge_density`` < 1 (with 1 every eligible pair is, and the seed changes
+  nothing);
 * the lid force F = σ S − m_lid g.
 
 Each run follows :func:`dem_jax.scenes.direct_shear.shear`'s schedule (rest under the load with
@@ -42,18 +45,25 @@ def _unstack(tree, k):
 
 @dataclasses.dataclass
 class ShearSweep:
-    """Results of :func:`shear_sweep`, one row per run (water content w, normal stress σ).
+    """Results of :func:`shear_sweep`, one row per run (water content w, normal stress σ,
+    bridge seed), rows ordered w-major then σ then seed.
 
-    w, sigma (R,); dl, tau, Z_L, dh (R, frames) [m, Pa, –, m]; tau_steady (R,) [Pa] the mean
-    over δℓ ≥ window ⟨D⟩; loci: per water content the Mohr–Coulomb fit
-    (:class:`dem_jax.analysis.MohrCoulombFit`) of its runs; c, tan_phi, Z_L_mean (W,) over
-    ``water_contents``; n_devices used; capacity of the pair list."""
+    w, sigma, seed (R,); dl, tau, Z_L, eta, dh (R, frames) [m, Pa, –, –, m]: shear
+    displacement, τ = T/S, liquid coordination Z_L = 2 N_b / N, cohesion index
+    η = ⟨|F_n^−|⟩/⟨F_n^+⟩ (eq. 3.9, as :func:`dem_jax.analysis.cohesion_index`) and lid
+    displacement of each frame; tau_steady (R,) [Pa] the mean over δℓ ≥ window ⟨D⟩; loci:
+    per water content the Mohr–Coulomb fit (:class:`dem_jax.analysis.MohrCoulombFit`) of its
+    runs (all σ and seeds; None with a single σ); c [Pa], tan_phi, Z_L_mean, eta_mean (W,)
+    over ``water_contents`` (Z_L and η averaged over the steady frames of the w's runs);
+    n_devices used; capacity of the pair list."""
 
     w: np.ndarray
     sigma: np.ndarray
+    seed: np.ndarray
     dl: np.ndarray
     tau: np.ndarray
     Z_L: np.ndarray
+    eta: np.ndarray
     dh: np.ndarray
     tau_steady: np.ndarray
     water_contents: np.ndarray
@@ -61,6 +71,7 @@ class ShearSweep:
     c: np.ndarray
     tan_phi: np.ndarray
     Z_L_mean: np.ndarray
+    eta_mean: np.ndarray
     n_devices: int
     capacity: int
 
@@ -70,11 +81,26 @@ def _observe(info, N):
 
     def observe(s):
         idx = s.nbrs.idx
-        b = (idx[0] < N) & (s.pair["bonded"] > 0) & (s.pair["V"] > 0)
+        listed = idx[0] < N
+        b = listed & (s.pair["bonded"] > 0) & (s.pair["V"] > 0)
         return dict(x_drive=s.walls.point[drv, 0], T=s.wall_force[up, 0],
-                    y_lid=s.walls.point[lid, 1], Z_L=2.0 * jnp.sum(b) / N)
+                    y_lid=s.walls.point[lid, 1], Z_L=2.0 * jnp.sum(b) / N,
+                    eta=cohesion_index(s.pair_out["F_n"], listed))
 
     return observe
+
+
+def cohesion_index(F_n, listed):
+    """η = ⟨|F_n^−|⟩ / ⟨F_n^+⟩ (eq. 3.9) of the listed pairs, traceable: F_n (C,) [N] the
+    last normal force of each list column (> 0 repulsive), listed (C,) its validity. 0
+    without attractive forces, inf with attractive but no compressive ones (as
+    :func:`dem_jax.analysis.cohesion_index`)."""
+    neg = listed & (F_n < 0)
+    pos = listed & (F_n > 0)
+    n_neg, n_pos = jnp.sum(neg), jnp.sum(pos)
+    m_neg = jnp.sum(jnp.where(neg, -F_n, 0.0)) / jnp.maximum(n_neg, 1)
+    m_pos = jnp.sum(jnp.where(pos, F_n, 0.0)) / jnp.maximum(n_pos, 1)
+    return jnp.where(n_neg == 0, 0.0, jnp.where(n_pos == 0, jnp.inf, m_neg / m_pos))
 
 
 def _shard(tree, n_dev):
@@ -102,12 +128,15 @@ class Runner:
                                                                 float(self.params.dt))
         self.observe = _observe(self.info, self.base.particles.n)
 
-    def state(self, w, sigma):
+    def state(self, w, sigma, seed=None):
+        """The initial state at water content w, normal stress sigma [Pa] and bridge
+        selection seed (default the config's ``sample.seed``)."""
         lq = self.cfg["liquid"]
+        seed = self.cfg["sample"]["seed"] if seed is None else int(seed)
         st = dliq.distribute(self.model, self.base,
                              float(dliq.volume_from_water_content(w, self.m_s)),
-                             bridge_density=lq["bridge_density"],
-                             seed=self.cfg["sample"]["seed"], theta=lq["theta"])
+                             bridge_density=lq["bridge_density"], seed=seed,
+                             theta=lq["theta"])
         return refresh_accelerations(self.model, self.params,
                                      ds.set_load(st, self.info, float(sigma)))
 
@@ -133,10 +162,12 @@ class Runner:
 
 
 def shear_sweep(cfg, water_contents, sigmas, texture=None, devices=None, progress=False,
-                capacity_multiplier=1.5) -> ShearSweep:
+                capacity_multiplier=1.5, seeds=None) -> ShearSweep:
     """Run the direct shear test of scene config ``cfg`` (validated, see
     :data:`dem_jax.scenes.direct_shear.SCHEMA`) at every w in ``water_contents`` × σ [Pa] in
-    ``sigmas``, in one batched call; returns a :class:`ShearSweep`.
+    ``sigmas`` × bridge seed in ``seeds`` (default: the config's ``sample.seed``), in one
+    batched call; returns a :class:`ShearSweep`. The precision is the texture's (float32
+    positions give a float32 run).
 
     texture: a texture dict from :func:`~dem_jax.scenes.direct_shear.prepare_texture` (made
     from ``cfg`` when None). devices: number of devices to shard the batch over (default all
@@ -150,16 +181,20 @@ def shear_sweep(cfg, water_contents, sigmas, texture=None, devices=None, progres
         raise ValueError(f"water_contents must be in [0, 0.2] (pendular range), got {ws}")
     if not np.all(ss > 0):
         raise ValueError(f"sigmas must be > 0 (Pa), got {ss}")
+    seeds = [cfg["sample"]["seed"]] if seeds is None else list(np.ravel(seeds))
+    if not seeds or any(int(q) != q or q < 0 for q in seeds):
+        raise ValueError(f"seeds must be whole numbers >= 0, at least one, got {seeds}")
+    seeds = [int(q) for q in seeds]
     tex = texture if texture is not None else ds.prepare_texture(cfg, progress=progress)
     n_dev = len(jax.devices()) if devices is None else int(devices)
     if not 1 <= n_dev <= len(jax.devices()):
         raise ValueError(f"devices must be in [1, {len(jax.devices())}], got {devices}")
-    grid = [(w, s) for w in ws for s in ss]
+    grid = [(w, s, q) for w in ws for s in ss for q in seeds]
     runner = Runner(cfg, tex, max(ws.max(), 1e-6))
     info = runner.info
 
     while True:
-        states = [runner.state(w, s) for w, s in grid]
+        states = [runner.state(w, s, q) for w, s, q in grid]
         R = len(states)
         pad = (-R) % n_dev
         batch = stack_states(states + [states[-1]] * pad)
@@ -180,12 +215,12 @@ def shear_sweep(cfg, water_contents, sigmas, texture=None, devices=None, progres
     tau = (-obs["T"] if upper_driven else obs["T"]) / S
     steady = dl >= cfg["shear"]["window"] * d_mean
     tau_steady = np.array([tau[k][steady[k]].mean() for k in range(R)])
-    wcol = np.array([w for w, _ in grid])
-    scol = np.array([s for _, s in grid])
-    loci, cs, tans, zl = [], [], [], []
+    wcol, scol, qcol = (np.array(c) for c in zip(*grid))
+    loci, cs, tans, zl, et = [], [], [], [], []
     for w in ws:
         m = wcol == w
         zl.append(float(obs["Z_L"][m][:, steady[m][0]].mean()))
+        et.append(float(obs["eta"][m][:, steady[m][0]].mean()))
         if ss.size >= 2:
             fit = analysis.mohr_coulomb_fit(scol[m], tau_steady[m])
             loci.append(fit)
@@ -195,7 +230,8 @@ def shear_sweep(cfg, water_contents, sigmas, texture=None, devices=None, progres
             loci.append(None)
             cs.append(np.nan)
             tans.append(np.nan)
-    return ShearSweep(w=wcol, sigma=scol, dl=dl, tau=tau, Z_L=obs["Z_L"], dh=obs["y_lid"] - y0,
-                      tau_steady=tau_steady, water_contents=ws, loci=loci, c=np.array(cs),
-                      tan_phi=np.array(tans), Z_L_mean=np.array(zl), n_devices=n_dev,
+    return ShearSweep(w=wcol, sigma=scol, seed=qcol, dl=dl, tau=tau, Z_L=obs["Z_L"],
+                      eta=obs["eta"], dh=obs["y_lid"] - y0, tau_steady=tau_steady,
+                      water_contents=ws, loci=loci, c=np.array(cs), tan_phi=np.array(tans),
+                      Z_L_mean=np.array(zl), eta_mean=np.array(et), n_devices=n_dev,
                       capacity=neighbor.capacity(base.nbrs))
