@@ -111,6 +111,31 @@ def _shard(tree, n_dev):
     return jax.device_put(tree, sh)
 
 
+MODES = ("vmap", "map")
+
+
+def batched(one, mode="vmap", n_dev=1):
+    """The jitted batched form of ``one`` (a state -> outputs function) over a leading axis.
+
+    'vmap': every run of the batch steps in lockstep (``jax.vmap``); a conditional stage
+    (neighbour-list rebuild, liquid events and redistribution: ``lax.cond``) becomes a
+    select, so each run pays for both branches at every step. 'map': the runs follow one
+    another inside the call (``lax.map``; on several devices each device maps over its share,
+    ``jax.shard_map``), the conditions stay branches — faster on a CPU (see
+    benchmarks/sweep_batched.py)."""
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    if mode == "vmap":
+        return jax.jit(jax.vmap(one))
+    if n_dev == 1:
+        return jax.jit(lambda b: jax.lax.map(one, b))
+    from jax.sharding import Mesh, PartitionSpec
+    mesh = Mesh(np.array(jax.devices()[:n_dev]), ("batch",))
+    return jax.jit(jax.shard_map(lambda b: jax.lax.map(one, b), mesh=mesh,
+                                 in_specs=PartitionSpec("batch"),
+                                 out_specs=PartitionSpec("batch"), check_vma=False))
+
+
 class Runner:
     """One run of the batch as a pure function of its initial state, :meth:`one`
     (rest under the load with the driven half held, then shear, as
@@ -162,7 +187,7 @@ class Runner:
 
 
 def shear_sweep(cfg, water_contents, sigmas, texture=None, devices=None, progress=False,
-                capacity_multiplier=1.5, seeds=None) -> ShearSweep:
+                capacity_multiplier=1.5, seeds=None, mode="vmap") -> ShearSweep:
     """Run the direct shear test of scene config ``cfg`` (validated, see
     :data:`dem_jax.scenes.direct_shear.SCHEMA`) at every w in ``water_contents`` × σ [Pa] in
     ``sigmas`` × bridge seed in ``seeds`` (default: the config's ``sample.seed``), in one
@@ -172,7 +197,12 @@ def shear_sweep(cfg, water_contents, sigmas, texture=None, devices=None, progres
     texture: a texture dict from :func:`~dem_jax.scenes.direct_shear.prepare_texture` (made
     from ``cfg`` when None). devices: number of devices to shard the batch over (default all
     of ``jax.devices()``; the batch is padded with copies of its last run to a multiple).
+    mode: 'vmap' (default; the runs in lockstep) or 'map' (the runs one after the other in
+    the same call, conditional stages kept as branches), see :func:`batched`; both give the
+    same results.
     """
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
     ws = np.asarray(water_contents, float).ravel()
     ss = np.asarray(sigmas, float).ravel()
     if ws.size < 1 or ss.size < 1:
@@ -200,7 +230,7 @@ def shear_sweep(cfg, water_contents, sigmas, texture=None, devices=None, progres
         batch = stack_states(states + [states[-1]] * pad)
         if n_dev > 1:
             batch = _shard(batch, n_dev)
-        final, obs, y0 = jax.jit(jax.vmap(runner.one))(batch)
+        final, obs, y0 = batched(runner.one, mode, n_dev)(batch)
         if not bool(np.any(np.asarray(final.nbrs.did_buffer_overflow)[:R])):
             break
         capacity_multiplier *= 1.5  # the list overflowed in some run: more room, redo

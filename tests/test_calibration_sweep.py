@@ -155,16 +155,18 @@ def test_sweep_first_frame_matches_the_scene_run(case, batched):
 @pytest.mark.slow
 def test_sweep_float32(case, batched):
     """float32 grains give a float32 batched run (the user's default precision); its first
-    frame agrees with the float64 run."""
+    frame agrees with the float64 run. Run in mode='map' (lax.map over the batch), which the
+    float64 batch (vmap) checks too."""
     cfg, tex = case
     t32 = dict(tex, x=tex["x"].astype(np.float32), R=tex["R"].astype(np.float32))
-    a = shear_sweep(cfg, [0.01], [400.0], texture=t32, devices=1, seeds=[1])
+    a = shear_sweep(cfg, [0.01], [400.0], texture=t32, devices=1, seeds=[0, 1], mode="map")
     b = batched
-    k = int(np.nonzero((b.w == 0.01) & (b.sigma == 400.0) & (b.seed == 1))[0][0])
     assert a.tau.dtype == a.eta.dtype == np.float32 and b.tau.dtype == np.float64
-    np.testing.assert_allclose(a.tau[0, 0], b.tau[k, 0], rtol=1e-3)
-    np.testing.assert_allclose(a.eta[0, 0], b.eta[k, 0], rtol=1e-3)
-    np.testing.assert_array_equal(a.Z_L[0, 0], b.Z_L[k, 0])
+    for j, q in enumerate(a.seed):
+        k = int(np.nonzero((b.w == 0.01) & (b.sigma == 400.0) & (b.seed == q))[0][0])
+        np.testing.assert_allclose(a.tau[j, 0], b.tau[k, 0], rtol=1e-3)
+        np.testing.assert_allclose(a.eta[j, 0], b.eta[k, 0], rtol=1e-3)
+        np.testing.assert_array_equal(a.Z_L[j, 0], b.Z_L[k, 0])
 
 
 def test_sweep_bad_input(case):
@@ -175,6 +177,8 @@ def test_sweep_bad_input(case):
         shear_sweep(cfg, [0.0], [-1.0], texture=tex)
     with pytest.raises(ValueError, match="devices must be in"):
         shear_sweep(cfg, [0.0], [300.0], texture=tex, devices=99)
+    with pytest.raises(ValueError, match="mode must be one of"):
+        shear_sweep(cfg, [0.0], [300.0], texture=tex, mode="pmap")
     with pytest.raises(ValueError, match="seeds must be whole numbers"):
         shear_sweep(cfg, [0.0], [300.0], texture=tex, seeds=[-1])
 
@@ -196,9 +200,11 @@ def test_stack_states_shapes(case):
     assert b.particles.x.shape == (2,) + r.base.particles.x.shape
 
 
+
 @pytest.mark.slow
 def test_sweep_shards_over_two_devices(tmp_path):
-    """The batch split over 2 (forced host) devices gives the 1-device result."""
+    """The batch split over 2 (forced host) devices gives the 1-device result, in mode 'vmap'
+    (sharded vmap) and 'map' (shard_map of lax.map)."""
     code = textwrap.dedent(f"""
         import os, sys
         sys.path.insert(0, {os.path.dirname(__file__)!r})
@@ -216,6 +222,9 @@ def test_sweep_shards_over_two_devices(tmp_path):
         np.testing.assert_allclose(a.tau, b.tau, rtol=1e-9, atol=1e-9)
         np.testing.assert_allclose(a.eta, b.eta, rtol=1e-9, atol=1e-12)
         assert np.abs(a.tau).max() > 50.0
+        m = shear_sweep(cfg, [0.0, 0.01], [300.0], texture=tex, devices=2, mode="map")
+        np.testing.assert_allclose(m.tau, b.tau, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(m.eta, b.eta, rtol=1e-9, atol=1e-12)
         print("OK")
     """)
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
