@@ -62,6 +62,8 @@ SCHEMA = {
                        lo=0, open_lo=True),
         "mu_min": Key(float, 0.0, "lowest grain-grain μ of the compaction, if needed", lo=0),
         "deposit_time": Key(float, 0.4, "longest gravity deposition", "s", lo=0, open_lo=True),
+        "hold_time": Key(float, 0.05, "hold of the pre-load at the end of the preparation", "s",
+                         lo=0, open_lo=True),
         "seed": Key(int, 0, "seed of sizes, placement and bridge selection", lo=0),
     },
     "cell": {
@@ -148,7 +150,8 @@ def prepare_texture(cfg, cache_dir=None, progress=True) -> dict:
         load=s["preload"] * np.pi * Rc**2, density=s["density"], laws=laws(False),
         species=_species(k), wall_params=dict(mu=k["mu_wall"]), dt=k["dt"] or None,
         dt_fraction=k["dt_fraction"], mass_factor=k["mass_factor"], seed=s["seed"],
-        deposit_time=s["deposit_time"], compaction=dict(mu_min=min(s["mu_min"], k["mu"])),
+        deposit_time=s["deposit_time"], compaction=dict(mu_min=min(s["mu_min"], k["mu"]),
+                                                       hold_time=s["hold_time"]),
         progress=progress)
     st = smp.sim.state
     lid = smp.compaction.lid
@@ -360,8 +363,8 @@ def compress(sim, info, cfg, progress=True) -> CompressionResult:
     cp = cfg["compression"]
     dt = float(sim.params.dt)
     n_steps = int(np.ceil((cp["settle"] + cp["duration"]) / dt))
-    every = max(1, n_steps // cp["frames"])
-    n_frames = int(np.ceil(n_steps / every))
+    n_frames = cp["frames"]
+    every = max(1, int(np.ceil(n_steps / n_frames)))  # the last frame at or after the end
     S, h0, d_mean = info["section"], info["h0"], info["d_mean"]
     P0 = sim.state.particles
     x0 = np.asarray(P0.x, float)
