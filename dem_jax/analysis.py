@@ -784,3 +784,8 @@ def partial_coordinations(traj, radius, model=None) -> PartialCoordinations:
     known = frames and frames[0]["pair_bonded"] is not None
     return PartialCoordinations(a[:, 0], a[:, 1], a[:, 2], a[:, 3] if known else None,
                                 a[:, 4] if known else None)
+
+
+# polar diagrams of force directions, barrel profile, immobile zone (thesis §4.1, figs. 4.5, 4.7)
+from .scenes.compression import (BarrelProfile, PolarDiagram, barrel_profile,  # noqa: E402
+                                 force_directions, immobile_cone)
