@@ -53,7 +53,8 @@ from ..config import Key
 SCHEMA = {
     "sample": {
         "n": Key(int, 8000, "number of grains (§4.1.2.1: 8000)", lo=10),
-        "psd": Key(str, "table_4_1", "size distribution preset", choices=("table_4_1", "table_3_3")),
+        "psd": Key(str, "table_4_1", "size distribution preset",
+                   choices=("table_4_1", "table_3_3")),
         "density": Key(float, 2500.0, "grain density ρ_s* (table 4.2)", "kg/m^3", lo=0,
                        open_lo=True),
         "phi": Key(float, 0.62, "target compacity of the texture (eq. 3.7, §4.1.2.1)", lo=0.3,
