@@ -7,11 +7,12 @@ them with ``python -m`` does not import it twice.
 
 import importlib
 
-__all__ = ["capillary", "casagrande", "deposit", "direct_shear", "impact", "janssen", "wet"]
+__all__ = ["capillary", "casagrande", "compression", "deposit", "direct_shear", "hopper",
+           "impact", "janssen", "traffic", "wet"]
 
 #: scenes that run from a scene file (``dem-jax run CONFIG.toml``): each defines SCHEMA and
 #: run_config (see :mod:`dem_jax.config`)
-CONFIG_SCENES = ("direct_shear", "casagrande")
+CONFIG_SCENES = ("direct_shear", "casagrande", "compression", "hopper", "traffic")
 
 
 def __getattr__(name):
