@@ -1,0 +1,74 @@
+"""2D hopper discharge and angle of repose (thesis §4.2, ../shared/scenes.md E).
+
+1. The automatic repose-angle measurement (dem_jax.heap) on synthetic heaps of disks of
+   known slope (monodisperse and polydisperse 0.6–1.4 mm, with position noise): θ_R, the
+   mean of the two sides, within 1°; each side within 1.5° (the ~d roughness of the surface
+   over a 60 mm slope).
+"""
+
+import numpy as np
+import pytest
+
+from dem_jax import heap
+
+
+def synthetic_heap(theta_left, theta_right, d_min=0.6e-3, d_max=1.4e-3, noise=0.0, seed=0,
+                   width=0.14, trap=0.02, top=0.04):
+    """Disks on a jittered lattice (no overlaps) filling, beside a central trap of width
+    ``trap``, two residual slopes rising from the trap edges to the side walls at
+    ``theta_left`` / ``theta_right`` [deg] (the surface y = tan θ · distance from the trap
+    edge, capped at ``top``): every disk lies wholly under the surface. ``noise`` [m]: a
+    further random shift of each disk (may then overlap a neighbour or the surface)."""
+    rng = np.random.default_rng(seed)
+    a = d_max * 1.02
+    X, Y = np.meshgrid(np.arange(0.5 * a, width, a), np.arange(0.5 * a, top, a * np.sqrt(3) / 2))
+    X = X + (np.arange(X.shape[0])[:, None] % 2) * 0.5 * a
+    x = np.column_stack([X.ravel(), Y.ravel()])
+    R = 0.5 * rng.uniform(d_min, d_max, len(x))
+    slack = 0.5 * a - R
+    x = x + rng.uniform(-1, 1, x.shape) * slack[:, None] / np.sqrt(2)
+    e_l, e_r = 0.5 * (width - trap), 0.5 * (width + trap)
+    t_l, t_r = np.tan(np.radians(theta_left)), np.tan(np.radians(theta_right))
+    # disk wholly below the surface line: y + R / cos θ <= tan θ · distance
+    below_l = (x[:, 0] < e_l) & (x[:, 1] + R * np.sqrt(1 + t_l ** 2) <= t_l * (e_l - x[:, 0]))
+    below_r = (x[:, 0] > e_r) & (x[:, 1] + R * np.sqrt(1 + t_r ** 2) <= t_r * (x[:, 0] - e_r))
+    keep = (below_l | below_r) & (x[:, 1] + R <= top) & (x[:, 0] - R > 0) & (x[:, 0] + R < width)
+    x, R = x[keep], R[keep]
+    x = x + rng.normal(0.0, noise, x.shape)
+    return x, R, ((0.0, e_l), (e_r, width))
+
+
+@pytest.mark.parametrize("theta_l, theta_r, d_min, d_max, noise", [
+    (18.0, 18.0, 1.0e-3, 1.0e-3, 0.0),     # monodisperse, the thesis's dry angle
+    (35.0, 31.0, 0.6e-3, 1.4e-3, 0.0),     # polydisperse, two different slopes
+    (25.0, 28.0, 0.6e-3, 1.4e-3, 0.1e-3),  # polydisperse with 0.1 mm position noise
+    (12.0, 40.0, 0.6e-3, 1.4e-3, 0.05e-3),
+])
+def test_repose_angle_of_a_synthetic_heap_within_one_degree(theta_l, theta_r, d_min, d_max,
+                                                            noise):
+    for seed in range(5):
+        x, R, sides = synthetic_heap(theta_l, theta_r, d_min, d_max, noise, seed)
+        r = heap.repose_angle(x, R, sides)
+        left, right = r.sides
+        assert left.angle == pytest.approx(theta_l, abs=1.5)
+        assert right.angle == pytest.approx(theta_r, abs=1.5)
+        assert r.theta == pytest.approx(0.5 * (theta_l + theta_r), abs=1.0)
+        assert r.variability == pytest.approx(abs(theta_l - theta_r), abs=2.0)
+        assert left.slope < 0 < right.slope  # the residual slopes go down towards the trap
+
+
+def test_flat_layer_has_no_measurable_slope_and_cone_flanks():
+    # a flat bed: h_max - h_min below one diameter -> NaN (no measurable angle)
+    rng = np.random.default_rng(1)
+    x = np.column_stack([np.arange(0.5e-3, 0.1, 1e-3), np.full(100, 0.5e-3)])
+    r = heap.repose_angle(x, np.full(100, 0.5e-3), ((0.0, 0.05), (0.05, 0.1)))
+    assert np.isnan(r.theta) and np.isnan(r.sides[0].angle)
+    # a cone (the lower heap): split at its crest, both flanks measured
+    xs, Rs, _ = synthetic_heap(30.0, 30.0, seed=2, trap=1e-9)
+    xs[:, 0] = np.where(xs[:, 0] < 0.07, 0.07 - xs[:, 0], 0.21 - xs[:, 0])  # mirror: a peak
+    sides = heap.cone_sides(xs, Rs, 0.0, 0.14)
+    assert sides[0][1] == pytest.approx(0.07, abs=3e-3)
+    r = heap.repose_angle(xs, Rs, sides)
+    assert r.theta == pytest.approx(30.0, abs=1.0)
+    with pytest.raises(ValueError, match="fractions"):
+        heap.side_slope(r.xc, r.h, fractions=(0.8, 0.2))
