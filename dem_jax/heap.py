@@ -11,11 +11,12 @@ measured automatically, with one fixed rule and no hand-picked points:
 2. *Slope of one side* (:func:`side_slope`): on one side of a heap (an interval of columns,
    the heap going up or down across it), with h_min and h_max the lowest and highest
    surface heights there and H = h_max − h_min, the straight line h = a + b x is fitted by
-   least squares to the columns in the band h_min + f_lo H ≤ h ≤ h_min + f_hi H (default
-   f_lo = 0.2, f_hi = 0.8), then refitted (three times) to every column of the x-range
-   where the fitted line lies in that band: the toe (the lowest 20 % of the heap) and the
-   crest (the top 20 %) are left out. (The final selection is on x: one on h alone would
-   bias the slope towards 0, and single rough columns do not move the range.) The angle is atan|b| [deg]. Fewer than ``min_points`` columns in the
+   least squares to every column between the first and the last column whose height is in
+   the band h_min + f_lo H ≤ h ≤ h_min + f_hi H (default f_lo = 0.2, f_hi = 0.8), then
+   refitted (three times) to the columns of that extent where the fitted line lies in the
+   band: the toe (the lowest 20 % of the heap) and the crest (the top 20 %) are left out.
+   (The selection is on x: one on h alone would bias the slope towards 0.) A cliff gives
+   fewer than ``min_points`` columns in the band: not measurable. The angle is atan|b| [deg]. Fewer than ``min_points`` columns in the
    band, or H below ``min_height`` [m] (default one mean diameter): no measurable slope
    (NaN), as the thesis finds above η ≈ 0.25.
    On synthetic heaps of 0.6–1.4 mm disks with 60 mm long slopes (tests/test_hopper.py)
@@ -77,8 +78,10 @@ class Slope:
     n_points: int
 
 
-def side_slope(xc, h, fractions=(0.2, 0.8), min_points=4, min_height=0.0) -> Slope:
-    """Least-squares slope of the surface columns (xc, h) in the height band of rule 2."""
+def side_slope(xc, h, fractions=(0.2, 0.8), min_points=4, min_height=0.0, toe=None) -> Slope:
+    """Least-squares slope of the surface columns (xc, h) in the height band of rule 2.
+    ``toe`` [m]: the height of the heap's foot when it is known (the floor's top beside a
+    trap), used for h_min instead of the lowest column."""
     xc, h = np.asarray(xc, float), np.asarray(h, float)
     f_lo, f_hi = fractions
     if not 0 <= f_lo < f_hi <= 1:
@@ -87,18 +90,20 @@ def side_slope(xc, h, fractions=(0.2, 0.8), min_points=4, min_height=0.0) -> Slo
     nan = Slope(np.nan, np.nan, np.nan, np.nan, np.nan, 0)
     if ok.sum() < 2:
         return nan
-    h_min, h_max = h[ok].min(), h[ok].max()
+    h_min, h_max = (h[ok].min() if toe is None else float(toe)), h[ok].max()
     H = h_max - h_min
     lo, hi = h_min + f_lo * H, h_min + f_hi * H
-    band = ok & (h >= lo) & (h <= hi)
-    if H <= min_height or band.sum() < min_points:
-        return dataclasses.replace(nan, h_lo=lo, h_hi=hi, n_points=int(band.sum()))
+    inb = ok & (h >= lo) & (h <= hi)
+    if H <= min_height or inb.sum() < min_points:
+        return dataclasses.replace(nan, h_lo=lo, h_hi=hi, n_points=int(inb.sum()))
+    x_lo, x_hi = xc[inb].min(), xc[inb].max()
+    band = ok & (xc >= x_lo) & (xc <= x_hi)
     b, a = np.polyfit(xc[band], h[band], 1)
-    for _ in range(3):  # refit on the x-range where the fitted line is inside the band
+    for _ in range(3):  # refit where the fitted line is inside the band (within that extent)
         if b == 0:
             break
         x1, x2 = sorted(((lo - a) / b, (hi - a) / b))
-        sel = ok & (xc >= x1) & (xc <= x2)
+        sel = ok & (xc >= max(x1, x_lo)) & (xc <= min(x2, x_hi))
         if sel.sum() < min_points:
             break
         band = sel
@@ -120,10 +125,10 @@ class ReposeAngle:
 
 
 def repose_angle(x, R, sides, bin_width=None, fractions=(0.2, 0.8), min_points=4,
-                 min_height=None, base=np.nan) -> ReposeAngle:
+                 min_height=None, base=np.nan, toe=None) -> ReposeAngle:
     """Angle of repose from two sides of a heap (rule 3). ``sides``: two intervals
     ((x0, x1), (x2, x3)) [m], each holding one slope (e.g. the residual heaps left and right
-    of a trap). min_height default ⟨2R⟩."""
+    of a trap). min_height default ⟨2R⟩; ``toe``: see :func:`side_slope`."""
     x, R = _xr(x, R)
     if len(sides) != 2:
         raise ValueError(f"sides must hold two intervals ((x0, x1), (x2, x3)) (m), got {sides}")
@@ -132,7 +137,7 @@ def repose_angle(x, R, sides, bin_width=None, fractions=(0.2, 0.8), min_points=4
     fits, XC, HH = [], [], []
     for lo, hi in sides:
         xc, h = free_surface(x, R, lo, hi, bin_width, base)
-        fits.append(side_slope(xc, h, fractions, min_points, mh))
+        fits.append(side_slope(xc, h, fractions, min_points, mh, toe))
         XC.append(xc)
         HH.append(h)
     a1, a2 = fits[0].angle, fits[1].angle

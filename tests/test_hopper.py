@@ -4,6 +4,8 @@
    known slope (monodisperse and polydisperse 0.6–1.4 mm, with position noise): θ_R, the
    mean of the two sides, within 1°; each side within 1.5° (the ~d roughness of the surface
    over a 60 mm slope).
+2. The hopper scene, reduced: the grains pass the trap (T_g grows) and the wet heap's angle
+   exceeds the dry one's.
 """
 
 import numpy as np
@@ -72,3 +74,43 @@ def test_flat_layer_has_no_measurable_slope_and_cone_flanks():
     assert r.theta == pytest.approx(30.0, abs=1.0)
     with pytest.raises(ValueError, match="fractions"):
         heap.side_slope(r.xc, r.h, fractions=(0.8, 0.2))
+
+
+# 2. The scene (engine="jax": the native engine is 3D only), reduced from the shipped
+#    hopper_quick.toml: 250 disks twice the thesis's size (1.2–2.8 mm, so the capillary
+#    Bond number is 4x lower and a 9 d deep deposit already flows) in a 60 mm box with a
+#    25 mm trap, no attraction phase, 0.15 s of flow; dry against w = 0.5 %. The angles are
+#    those 0.15 s after opening (the flow has not quite stopped).
+
+QUICK = [("sample.n", 250), ("sample.d_min", 1.2e-3), ("sample.d_max", 2.8e-3),
+         ("box.floor_d", 2e-3), ("box.width", 0.06), ("box.trap", 0.025),
+         ("box.lower_height", 0.03), ("deposit.attraction_steps", 0),
+         ("deposit.max_time", 0.15), ("flow.duration", 0.15), ("flow.min_time", 0.05),
+         ("flow.stabilize", 0.005), ("output.engine", "jax"), ("output.vtu", False),
+         ("output.progress", False)]
+
+
+@pytest.fixture(scope="module")
+def hopper_runs(tmp_path_factory):
+    from dem_jax import config
+    out = tmp_path_factory.mktemp("hopper")
+    res = config.run("hopper_quick.toml", out=str(out), overrides=QUICK, progress=False)
+    return {r["w"]: r for r in res}, out
+
+
+@pytest.mark.slow
+def test_hopper_grains_pass_the_trap_and_the_wet_heap_is_steeper(hopper_runs):
+    import h5py
+    runs, out = hopper_runs
+    dry, wet = runs[0.0], runs[0.005]
+    assert dry["engine"] == "jax" and wet["engine"] == "jax"
+    with h5py.File(out / "w=0" / "hopper.h5") as f:
+        Tg, Q, v2 = f["T_g"][()], f["Q"][()], f["v2"][()]
+    assert Tg[0] < 0.05 < 0.2 < Tg[-1]          # the grains pass the trap: T_g grows
+    assert np.all(np.diff(Tg) >= 0)             # every passed grain stays below
+    assert Q.max() > 0 and v2.max() > 3 * v2[-1]   # a flow, slowing down
+    assert dry["eta_rest"] == 0.0 and wet["eta_rest"] > 0.1  # eq. 3.9: dry has no tension
+    assert wet["V_b"] > 0
+    assert np.isfinite(dry["theta_R"]) and np.isfinite(wet["theta_R"])
+    assert wet["theta_R"] > dry["theta_R"] + 5.0
+    assert (out / "repose.csv").exists()

@@ -7,11 +7,11 @@ them with ``python -m`` does not import it twice.
 
 import importlib
 
-__all__ = ["capillary", "deposit", "direct_shear", "impact", "janssen", "wet"]
+__all__ = ["capillary", "deposit", "direct_shear", "hopper", "impact", "janssen", "traffic", "wet"]
 
 #: scenes that run from a scene file (``dem-jax run CONFIG.toml``): each defines SCHEMA and
 #: run_config (see :mod:`dem_jax.config`)
-CONFIG_SCENES = ("direct_shear",)
+CONFIG_SCENES = ("direct_shear", "hopper", "traffic")
 
 
 def __getattr__(name):
