@@ -1,0 +1,57 @@
+"""2D trafficability under a track shoe (thesis §4.3, ../shared/scenes.md F), reduced from
+the shipped traffic_quick.toml (engine="jax": the native engine is 3D only): 100 soil disks
+6–12 mm (≈ 7 cm of soil) under the 1000 N shoe over 3 cm of travel, F° = 0 and 100 N
+(at this size and travel, F° = 20 N raises ⟨R_h⟩ by 30 N, within 1σ of its fluctuations;
+100 N, a strongly cemented soil, stands out of them)."""
+
+import numpy as np
+import pytest
+
+from dem_jax.scenes import traffic
+
+QUICK = [("soil.n", 100), ("soil.max_time", 0.5), ("shoe.travel", 0.03), ("shoe.steady", 0.01),
+         ("shoe.settle", 0.02), ("output.engine", "jax"), ("output.vtu", False),
+         ("output.progress", False)]
+
+
+@pytest.fixture(scope="module")
+def traffic_runs(tmp_path_factory):
+    from dem_jax import config
+    out = tmp_path_factory.mktemp("traffic")
+    res = config.run("traffic_quick.toml", out=str(out),
+                     overrides=QUICK + [("campaign", {"cohesion.f0": [0.0, 100.0]})],
+                     progress=False)
+    return {r["f0"]: r for r in res}, out
+
+
+@pytest.mark.slow
+def test_resistance_grows_with_cohesion(traffic_runs):
+    import h5py
+    runs, out = traffic_runs
+    dry, coh = runs[0.0], runs[100.0]
+    assert dry["engine"] == "jax"
+    # the shoe carries N: the soil pushes it up by N on average (weight included)
+    with h5py.File(out / "f0=0" / "traffic.h5") as f:
+        x, Rh, dh = f["travel"][()], f["R_h"][()], f["dh"][()]
+    assert x[-1] == pytest.approx(0.03, rel=0.05)
+    assert dry["R_h_mean"] > 0.1 * 1000.0       # friction under N = 1000 N resists
+    sem = np.hypot(dry["R_h_sem"], coh["R_h_sem"])
+    assert coh["R_h_mean"] > dry["R_h_mean"] + 2 * sem   # R_h grows with F°
+    assert dry["eta"] == 0.0 < coh["eta"]
+    assert np.all(np.isfinite(dh))
+    s = traffic.summarize(  # K and R_0 of eq. 4.3 from the two runs
+        {"output": {"plots": False}}, list(runs.values()), str(out))
+    row = s["series"][0]
+    assert row["K"] == pytest.approx((coh["R_h_mean"] - dry["R_h_mean"]) / 100.0)
+    assert row["R_0"] == pytest.approx(dry["R_h_mean"])
+
+
+def test_fit_K_and_validation():
+    K, R0 = traffic.fit_K([0, 1, 10, 20], [500 + 15 * f for f in (0, 1, 10, 20)])
+    assert K == pytest.approx(15.0) and R0 == pytest.approx(500.0)
+    with pytest.raises(ValueError, match="two different"):
+        traffic.fit_K([10, 10], [1, 2])
+    from dem_jax import config
+    with pytest.raises(config.ConfigError, match="shoe.velocity"):
+        config.load("traffic_quick.toml", [("shoe.velocity", -1.0)])
+    np.testing.assert_allclose(traffic.moving_average([0, 0, 3, 0, 0], 3), [0, 1, 1, 1, 0])
