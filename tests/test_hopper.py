@@ -114,3 +114,20 @@ def test_hopper_grains_pass_the_trap_and_the_wet_heap_is_steeper(hopper_runs):
     assert np.isfinite(dry["theta_R"]) and np.isfinite(wet["theta_R"])
     assert wet["theta_R"] > dry["theta_R"] + 5.0
     assert (out / "repose.csv").exists()
+
+
+def test_hopper_config_validation_and_geometry():
+    from dem_jax import config
+    from dem_jax.scenes import hopper
+    with pytest.raises(config.ConfigError, match="cohesion.w"):
+        config.load("hopper_quick.toml", [("cohesion.w", 0.5)])
+    cfg = config.load("hopper.toml")
+    assert cfg["sample"]["n"] == 5000 and cfg["box"]["width"] == 0.14
+    with pytest.raises(ValueError, match="box.trap"):
+        hopper.check(config.load("hopper.toml", [("box.trap", 0.139)]))
+    geo = hopper.geometry(cfg)
+    lo, hi = geo["gap"]
+    assert 0.02 <= hi - lo < 0.02 + 2e-3  # the clear gap between floor disks
+    assert geo["door"][0] < lo and geo["door"][1] > hi  # the door covers it
+    xf, r = hopper.floor_disks(cfg)
+    assert np.all(np.diff(xf[xf[:, 0] < lo, 0]) == pytest.approx(2 * r))
