@@ -45,6 +45,17 @@ COMBOS = list(itertools.product(NORMAL, DAMPING, TANGENTIAL, COHESION))
 # velocity and two fixed Z walls (every combination runs on it); 'box' = six walls, all axes
 # free; 'free' = no walls, free axes; 'periodic' = no walls, every axis periodic.
 GEOMETRIES = ("mixed", "box", "free", "periodic")
+# wall geometries (the kinds and drivers besides planes at fixed / constant velocity):
+# 'cylinder' = an inner cylinder wall of finite height round the grains (the bottom corners
+# on its surface, the top ones on its rim) moving along X ('after'), a fixed floor, a lid
+# under a 'ramp' force along Y and 'cyclic' along X; 'shear_box' = two shear-box halves
+# split just above the middle layer (its corner grains on the upper half's rim), the upper
+# one driven along X, a fixed floor, a lid under a constant force along Y and driven along X
+# with the upper half (the direct shear set-up). Each runs its WALL_COMBOS entry (every
+# combination with DEM_JAX_CONTRACT_FULL=1): the laws meet the walls on 'mixed' and 'box'.
+WALL_GEOMETRIES = ("cylinder", "shear_box")
+WALL_COMBOS = {"cylinder": [("hertz", "attractive", "spring_slider", "capillary")],
+               "shear_box": [("linear", "clipped", "coulomb", None)]}  # the direct shear laws
 DTYPES = {"float64": jnp.float64, "float32": jnp.float32}
 TOL_STEP = {"float64": 1e-9, "float32": 2e-4}
 TOL_RUN = {"float64": 1e-7, "float32": 1e-3}
@@ -72,6 +83,8 @@ def _cases():
         for g in GEOMETRIES[1:]:
             if FULL or k % 4 == GEOMETRIES.index(g):
                 out.append((g, c))
+    for g in WALL_GEOMETRIES:
+        out += [(g, c) for c in (COMBOS if FULL else WALL_COMBOS[g])]
     return out
 
 
@@ -109,7 +122,24 @@ def _base(geometry, dtype):
         walls = dj.box_walls(lo - 0.01 * D, hi, open_top=False)
     elif geometry == "periodic":
         space = dj.Space(3, (0.0, 0.0, 0.0), (L, L, L), (True, True, True))
-    if walls is not None:
+    elif geometry in WALL_GEOMETRIES:
+        c = 0.5 * L  # the axis (along Y) through the centre of the cube
+        planes = dj.plane_walls([[0, -0.01 * D, 0], [0, L, 0]], [[0, 1, 0], [0, -1, 0]])
+        if geometry == "cylinder":
+            walls = dj.cylinder_wall((c, -0.01 * D, c), (0, 1, 0), 1.85e-3, height=2.3e-3) + planes
+            walls = dj.drivers.drive(walls, 0, x=dj.drivers.after(0.05, 0.0), y="fixed", z="fixed")
+            walls = dj.drivers.drive(walls, 2, x=dj.drivers.cyclic(2e-5, 3e3, 0.4),
+                                     y=dj.drivers.ramp(-2e3, -0.05), z="fixed")
+        else:
+            y_s = c + 0.1e-3
+            walls = (dj.shear_box_half((c, y_s, c), 1.85e-3, up=False)
+                     + dj.shear_box_half((c, y_s, c), 1.85e-3, up=True) + planes)
+            for w in range(4):
+                walls = dj.drivers.drive(walls, w, x=dj.drivers.velocity(0.05) if w in (1, 3)
+                                         else "fixed", y="fixed", z="fixed")
+            walls = dj.drivers.drive(walls, 3, y=dj.drivers.force(-0.02))
+        walls = dj.drivers.drive(walls, 2 if geometry == "cylinder" else 3, mass=2e-5)
+    if walls is not None and geometry not in WALL_GEOMETRIES:
         top = int(np.argmin(np.asarray(walls.normal)[:, 1]))
         walls = dj.drivers.drive(walls, top, y=dj.drivers.velocity(-0.05))
     laws = _laws("linear", "clipped", "spring_slider", "uniform")  # D_form, D_rupt in range
@@ -191,7 +221,7 @@ def _jax_stages(model, params, state):
         wall_contacts=dict(F=sw.F, T=sw.T if sw.T is not None else zero,
                            wall_force=sw.wall_force, wall_torque=sw.wall_torque,
                            **{f"wall_{k}": v for k, v in sw.wall_pair.items()}),
-        bodies=dict(point=b.walls.point, velocity=b.walls.velocity),
+        bodies=dict(point=b.walls.point, velocity=b.walls.velocity, accel=b.walls.accel),
         kick=dict(a=kk.a, dw=kk.dw, v=kk.v, w=kk.w),
         checks=dict(bad_step=chk.bad_step, alarm=chk.alarm),
     )
@@ -214,7 +244,8 @@ def _native_stages(model, params, state):
         wall_contacts=dict(F=pr["total_sum"][:, :3], T=pr["total_sum"][:, 3:],
                            wall_force=new.wall_force, wall_torque=new.wall_torque,
                            **{f"wall_{k}": v for k, v in new.wall_pair.items()}),
-        bodies=dict(point=new.walls.point, velocity=new.walls.velocity),
+        bodies=dict(point=new.walls.point, velocity=new.walls.velocity,
+                    accel=new.walls.accel),
         kick=dict(a=new.particles.a, dw=new.particles.dw, v=new.particles.v,
                   w=new.particles.w),
         checks=dict(bad_step=new.bad_step, alarm=new.alarm),

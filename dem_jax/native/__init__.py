@@ -12,8 +12,9 @@ carries the pair history by pair key. It is a drop-in replacement of
 Covered: 3D; normal 'linear' | 'hertz'; damping (clipped or attractive) or none;
 tangential None | 'coulomb' | 'spring_slider'; cohesion None | 'uniform' | 'affine' |
 'capillary' (Soulié bridges of volume V_b, eqs. 2.9–2.11; grain–grain only, as in the JAX
-engine); no rolling, joints, liquid models, clumps or orientation; plane walls whose axes
-are 'fixed' or 'velocity'; any periodic axes. :func:`unsupported` names what keeps a scene
+engine); no rolling, joints, liquid models, clumps or orientation; walls of kinds 'plane',
+'cylinder' and 'shear_box' whose axes have any driver ('fixed', 'velocity', 'cyclic',
+'after', 'force', 'ramp'); any periodic axes. :func:`unsupported` names what keeps a scene
 on the JAX engine.
 
 The kernel is compiled on first use with the system C++ compiler (``$CXX``, default g++)
@@ -182,13 +183,13 @@ def unsupported(model, state) -> str | None:
     if state.clumps is not None:
         why.append("clumps")
     walls = state.walls
-    if walls.n:
-        kinds = set(walls.kinds or ("plane",))
-        if kinds != {"plane"}:
-            why.append(f"wall kinds {sorted(kinds - {'plane'})}")
+    if walls.n:  # the kinds and drivers the kernel has a code for (interface.py)
+        kinds = set(walls.kinds or ("plane",)) - set(interface.WALL_KINDS)
+        if kinds:
+            why.append(f"wall kinds {sorted(kinds)}")
         drv = {a for dr in walls.drivers for a in dr} if walls.drivers else set()
-        if drv - {"fixed", "velocity"}:
-            why.append(f"wall drivers {sorted(drv - {'fixed', 'velocity'})}")
+        if drv - set(interface.WALL_DRIVERS):
+            why.append(f"wall drivers {sorted(drv - set(interface.WALL_DRIVERS))}")
     return ", ".join(why) if why else None
 
 
@@ -291,8 +292,10 @@ def steps(model, params, state, n_steps: int, threads: int | None = None, probe=
     alarm = state.alarm if state.alarm is not None else jnp.full((2,), -1, i32)
     ints = jnp.concatenate([jnp.stack([state.step, state.since_rebuild, state.n_rebuilds,
                                        state.bad_step]).astype(i32), alarm.astype(i32)])
-    moves = np.array([[a == "velocity" for a in dr] for dr in walls.drivers], np.int32
-                     ).reshape(W, 3) if W else np.zeros((0, 3), np.int32)
+    drv = np.array([[interface.WALL_DRIVERS.index(a) for a in dr] for dr in walls.drivers],
+                   np.int32).reshape(W, 3) if W else np.zeros((0, 3), np.int32)
+    wkind = np.array([interface.WALL_KINDS.index(k) for k in (walls.kinds or ("plane",) * W)],
+                     np.int32)
     w = P.w if P.w.shape[1] == 3 else jnp.zeros((N, 3), dt_)
     dw = P.dw if P.dw.shape[1] == 3 else jnp.zeros((N, 3), dt_)
     f = lambda a: jnp.asarray(a).astype(dt_)  # every real input in the grains' precision
@@ -301,7 +304,9 @@ def steps(model, params, state, n_steps: int, threads: int | None = None, probe=
                blocked=P.blocked.astype(i32), idx=nbrs.idx.astype(i32),
                ref=f(nbrs.reference_position), xi=f(xi), wall_point=f(walls.point),
                wall_normal=f(walls.normal), wall_velocity=f(walls.velocity),
-               wall_moves=jnp.asarray(moves), wall_xi=f(wxi), pair_table=pp, wall_table=wp,
+               wall_driver=jnp.asarray(drv), wall_xi=f(wxi), wall_kind=jnp.asarray(wkind),
+               wall_size=f(walls.size), wall_origin=f(walls.origin), wall_accel=f(walls.accel),
+               wall_drive=f(walls.drive), wall_mass=f(walls.mass), pair_table=pp, wall_table=wp,
                scalars=sc, ints=ints, cohesion_table=cq, bond=bond)
     attrs = dict(n_steps=n_steps, normal=int(NORMAL_LAWS[laws.normal].native),
                  damping=0 if laws.damping is None else (2 if laws.damping.allow_attractive
@@ -326,8 +331,8 @@ def steps(model, params, state, n_steps: int, threads: int | None = None, probe=
     if P.w.shape[1] != 3:
         w_, dw_ = P.w, P.dw
     P = dataclasses.replace(P, x=x, v=v, w=w_, a=a, dw=dw_)
-    walls = (dataclasses.replace(walls, point=o["wall_point"], velocity=o["wall_velocity"])
-             if W else walls)
+    walls = (dataclasses.replace(walls, point=o["wall_point"], velocity=o["wall_velocity"],
+                                 accel=o["wall_accel"]) if W else walls)
     pair = dict(state.pair, xi=o["xi"]) if spring else dict(state.pair)
     if coh:
         pair["bonded"] = o["bond"][:, 0]

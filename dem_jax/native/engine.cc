@@ -3,9 +3,10 @@
 // Same physics, same evaluation order and the same state layout as the JAX engine
 // (dem_jax/integrate.py, laws/): normal linear | Hertz, viscous damping (clipped at zero or
 // attractive), tangential none | regularized Coulomb | spring-slider with history, cohesion
-// none | uniform | affine | Soulie capillary bridges of constant volume (grain-grain), plane
-// walls with fixed or constant-velocity axes, mono/multi-periodic axes, blocked grains,
-// mass factor kappa. The pair list is the JAX engine's (2, C) list (i < j, padded with N);
+// none | uniform | affine | Soulie capillary bridges of constant volume (grain-grain), walls
+// of kinds plane | cylinder | shear_box with per-axis drivers fixed | velocity | cyclic |
+// after | force | ramp (a force-driven wall moves under its load, dem_jax/drivers.py),
+// mono/multi-periodic axes, blocked grains, mass factor kappa. The pair list is the JAX engine's (2, C) list (i < j, padded with N);
 // it is rebuilt here with a cell list when a grain moved more than skin/2 since the last
 // build (or every n_regen steps) and the pair history follows its pair key. A list that
 // would exceed C pairs stops the run with the overflow flag set (the host re-allocates).
@@ -48,7 +49,12 @@ struct Scene {
   bool per[3];
   T dt, g[3], kappa, lo[3], L[3], skin, r_list;
   const T *radius, *mass, *inertia, *pp, *wp, *wnormal, *cq;
-  const int32_t *species, *blocked, *wmove;
+  const int32_t *species, *blocked;
+  // walls: kind (dj_io::WallKind), axisymmetric section, drivers per axis (dj_io::WallDriver)
+  // with their values (W, 3, 3), reference points at t = 0, masses
+  const int32_t *wkind, *wdrv;
+  const T *wsize, *wdrive, *worigin, *wmass;
+  bool all_plane, any_force;
 };
 
 template <typename T>
@@ -69,6 +75,133 @@ inline void cross3(const T* a, const T* b, T* c) {
   c[0] = a[1] * b[2] - a[2] * b[1];
   c[1] = a[2] * b[0] - a[0] * b[2];
   c[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+// --- walls: geometry of the kinds (walls/primitives.py) and drivers (drivers.py) ---------
+
+// Signed distance along one section coordinate to the nearer side of the slab [lo, hi]
+// (walls/primitives.py _slab): q = max(lo - u, u - hi), sg the outward sign (-1 on the lo
+// side). Bounds may be +-inf.
+template <typename T>
+inline void slab(T u, T lo, T hi, T& q, T& sg) {
+  const bool below = (lo - u) > (u - hi);
+  q = below ? lo - u : u - hi;
+  sg = below ? T(-1) : T(1);
+}
+
+// A unit vector normal to the unit axis a (primitives.py _perpendicular): a x e_k, k the
+// axis of the smallest |a_k| (the first one on ties), normalised.
+template <typename T>
+inline void perpendicular(const T* a, T* c) {
+  int k = 0;
+  for (int m = 1; m < 3; ++m)
+    if (std::abs(a[m]) < std::abs(a[k])) k = m;
+  T e[3] = {T(0), T(0), T(0)};
+  e[k] = T(1);
+  cross3(a, e, c);
+  const T nc = std::sqrt(dot3(c, c));
+  for (int m = 0; m < 3; ++m) c[m] = c[m] / nc;
+}
+
+// Stage wall_contacts, geometry of grain (x, R) against wall wI of reference point wp
+// (walls/primitives.py): returns D_n [m]; n the unit normal from the wall to the grain, dx
+// the grain's image minus the wall point.
+//   plane                 D_n = dx.n - R;
+//   cylinder, shear_box   D_n = d(rho, z) - R, d the signed distance to the solid's
+//                         meridian section size = (rho_min, rho_max, z_min, z_max) from its
+//                         faces and edge (section_box), z = dx.a, rho = |dx - z a|;
+//                         n = n_rho rho^ + n_z a.
+template <typename T>
+inline T wall_geometry(const Scene<T>& s, int wI, const T* x, T R, const T* wp, T* n, T* dx) {
+  displacement(s, x, wp, dx);
+  const T* a = s.wnormal + 3 * wI;
+  if (s.wkind[wI] == dj_io::WK_PLANE) {
+    for (int k = 0; k < 3; ++k) n[k] = a[k];
+    return dot3(dx, a) - R;
+  }
+  const T z = dot3(dx, a);
+  T r[3] = {dx[0] - z * a[0], dx[1] - z * a[1], dx[2] - z * a[2]}, rh[3];
+  const T sq = dot3(r, r);
+  const T rho = sq > T(0) ? std::sqrt(sq) : T(0);
+  if (rho > T(0))
+    for (int k = 0; k < 3; ++k) rh[k] = r[k] / rho;
+  else
+    perpendicular(a, rh);
+  const T* sz = s.wsize + 4 * wI;
+  T qu, su, qv, sv, d, nu, nv;
+  slab(rho, sz[0], sz[1], qu, su);
+  slab(z, sz[2], sz[3], qv, sv);
+  if (qu > T(0) && qv > T(0)) {  // the edge (a circular rim)
+    d = std::sqrt(qu * qu + qv * qv);
+    nu = (su * qu) / d;
+    nv = (sv * qv) / d;
+  } else if (qu >= qv) {  // face rho = const (ties: this one)
+    d = qu, nu = su, nv = T(0);
+  } else {  // face z = const
+    d = qv, nu = T(0), nv = sv;
+  }
+  for (int k = 0; k < 3; ++k) n[k] = nu * rh[k] + nv * a[k];
+  return d - R;
+}
+
+// Stage drift, the walls' share (drivers.first_half): position at t_new = t + dt and the
+// velocity used for this step's forces, per axis by its driver:
+//   fixed      v = 0;                       velocity  x += v dt;
+//   cyclic     (A, omega, phi): x = x0 + A (cos(omega t + phi) - cos phi),
+//              v = -A omega sin(omega t + phi);
+//   after      (v_a, t0): x = x0 + v_a (t - t0), v = v_a once t > t0, else x0, 0;
+//   force, ramp  x += v dt + a dt^2/2, v += a dt/2 (a of the last bodies stage).
+template <typename T>
+void walls_first_half(const Scene<T>& s, T* point, T* vel, const T* acc, T t_new) {
+  const T dt = s.dt;
+  for (int e = 0; e < 3 * s.W; ++e) {
+    const T* d = s.wdrive + 3 * e;
+    switch (s.wdrv[e]) {
+      case dj_io::WD_FIXED:
+        vel[e] = T(0);
+        break;
+      case dj_io::WD_VELOCITY:
+        point[e] = point[e] + vel[e] * dt;
+        break;
+      case dj_io::WD_CYCLIC: {
+        const T arg = d[1] * t_new + d[2];
+        point[e] = s.worigin[e] + d[0] * (std::cos(arg) - std::cos(d[2]));
+        vel[e] = (-d[0] * d[1]) * std::sin(arg);
+        break;
+      }
+      case dj_io::WD_AFTER: {
+        const bool on = t_new > d[1];
+        point[e] = s.worigin[e] + (on ? d[0] * (t_new - d[1]) : T(0));
+        vel[e] = on ? d[0] : T(0);
+        break;
+      }
+      default: {  // force, ramp
+        const T ha = T(0.5) * acc[e];
+        point[e] = (point[e] + vel[e] * dt) + (ha * dt) * dt;
+        vel[e] = vel[e] + ha * dt;
+      }
+    }
+  }
+}
+
+// Stage bodies (drivers.second_half): force-driven axes get a = (F(t) + reaction)/m + g
+// and v(t+dt) = v(t+dt/2) + a dt/2, F = F0 ('force') or min(R t, F_max) ('ramp'), reaction
+// the grains' load on the wall [N]; the other axes a = 0. Nothing without a force axis.
+template <typename T>
+void bodies(const Scene<T>& s, const T* reaction, T* vel, T* acc, T t_new) {
+  if (!s.any_force) return;
+  for (int e = 0; e < 3 * s.W; ++e) {
+    const int drv = s.wdrv[e];
+    if (drv != dj_io::WD_FORCE && drv != dj_io::WD_RAMP) {
+      acc[e] = T(0);
+      continue;
+    }
+    const T* d = s.wdrive + 3 * e;
+    const T F = drv == dj_io::WD_FORCE ? d[0] : std::min(d[0] * t_new, d[1]);
+    const T ae = (F + reaction[e]) / s.wmass[e / 3] + s.g[e % 3];
+    acc[e] = ae;
+    vel[e] = vel[e] + (T(0.5) * ae) * s.dt;
+  }
 }
 
 // One contact (pair or wall) in the fixed evaluation order of laws/model.py. Inputs: D_n,
@@ -545,7 +678,17 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
   s.species = inI(dj_io::IN_SPECIES);
   s.blocked = inI(dj_io::IN_BLOCKED);
   s.wnormal = inT(dj_io::IN_WALL_NORMAL);
-  s.wmove = inI(dj_io::IN_WALL_MOVES);
+  s.wkind = inI(dj_io::IN_WALL_KIND);
+  s.wdrv = inI(dj_io::IN_WALL_DRIVER);
+  s.wsize = inT(dj_io::IN_WALL_SIZE);
+  s.wdrive = inT(dj_io::IN_WALL_DRIVE);
+  s.worigin = inT(dj_io::IN_WALL_ORIGIN);
+  s.wmass = inT(dj_io::IN_WALL_MASS);
+  s.all_plane = true;
+  for (int wI = 0; wI < s.W; ++wI) s.all_plane = s.all_plane && s.wkind[wI] == dj_io::WK_PLANE;
+  s.any_force = false;
+  for (int e = 0; e < 3 * s.W; ++e)
+    s.any_force = s.any_force || s.wdrv[e] == dj_io::WD_FORCE || s.wdrv[e] == dj_io::WD_RAMP;
   s.pp = inT(dj_io::IN_PAIR_TABLE);
   s.wp = inT(dj_io::IN_WALL_TABLE);
   s.cq = inT(dj_io::IN_COHESION_TABLE);
@@ -564,6 +707,8 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
   std::memcpy(wpoint, inT(dj_io::IN_WALL_POINT), sizeof(T) * 3 * W);
   std::memcpy(wvel, inT(dj_io::IN_WALL_VELOCITY), sizeof(T) * 3 * W);
   std::memcpy(wxi, inT(dj_io::IN_WALL_XI), sizeof(T) * 3 * N * W);
+  T* wacc = outT(dj_io::OUT_WALL_ACCEL);
+  std::memcpy(wacc, inT(dj_io::IN_WALL_ACCEL), sizeof(T) * 3 * W);
   T *wforce = outT(dj_io::OUT_WALL_FORCE), *wtorque = outT(dj_io::OUT_WALL_TORQUE);
   T *pFn = outT(dj_io::OUT_PAIR_F_N), *pF = outT(dj_io::OUT_PAIR_FORCE);
   // probes: the last step's intermediate fields (contract test), empty unless asked
@@ -730,15 +875,18 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
       mv |= ((d0 * d0 + d1 * d1) + d2 * d2) > half_skin2;
     }
   };
-  // checks, end of a step (one thread): wall loads summed in block order, integrity and
-  // finiteness flags, step counter
-  auto checks = [&]() {
+  // wall_contacts, its serial end (one thread): the walls' loads summed in block order
+  // (deterministic whatever thread took which block)
+  auto wall_loads = [&]() {
     for (int wI = 0; wI < W; ++wI)
       for (int k = 0; k < 6; ++k) {
         T acc = T(0);
         for (int b = 0; b < nblk; ++b) acc += Wblk[size_t(b) * 6 * W + 6 * wI + k];
         (k < 3 ? wforce[3 * wI + k] : wtorque[3 * wI + k - 3]) = acc;
       }
+  };
+  // checks, end of a step (one thread): integrity and finiteness flags, step counter
+  auto checks = [&]() {
     if (ov_step < 0) {
       T ov = T(0);
       for (int th = 0; th < nt; ++th) ov = std::max(ov, ov_th[th]);
@@ -751,18 +899,14 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
       if (nf) bad = step - 1;
     }
   };
-  // drift, serial share (one thread): the clock (Kahan sum), the walls' first half (a
-  // 'velocity' axis moves, a 'fixed' one keeps v = 0), the hop flag of this step's drift
+  // drift, serial share (one thread): the clock (Kahan sum), the walls' drivers' first half
+  // (walls_first_half), the hop flag of this step's drift
   auto drift_serial = [&]() {
     T y = dt - t_err;
     T t_new = t + y;
     t_err = (t_new - t) - y;
     t = t_new;
-    for (int wI = 0; wI < W; ++wI)
-      for (int k = 0; k < 3; ++k) {
-        if (s.wmove[3 * wI + k]) wpoint[3 * wI + k] = wpoint[3 * wI + k] + wvel[3 * wI + k] * dt;
-        else wvel[3 * wI + k] = T(0);
-      }
+    walls_first_half(s, wpoint, wvel, wacc, t);
     int hop = 0;
     for (int th = 0; th < nt; ++th) hop |= hop_th[th];
     if (hop && hop_step < 0) hop_step = step;
@@ -814,9 +958,13 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
   //                  pair_kernel() (geometry and laws of a tile, vectorised)
   //   scatter        onto per-thread sums (then a barrier; reduced per grain block)
   //   wall_contacts  per grain block: wall_flags() test, then the exact law
-  //   bodies         (the walls' drivers act in drift_serial: fixed or constant velocity)
   //   kick           per grain block: kick_block() (then the next step's drift())
-  //   checks         one thread: checks() at the start of the next step or the end
+  //   bodies         one thread, after the grain loop: wall_loads() (the end of
+  //                  wall_contacts), then bodies() (force-driven walls' second half from
+  //                  those loads); the grains' kick reads neither, so it may run first
+  //   checks         one thread: checks()
+  // (wall_loads, bodies, checks run at the start of the next step's serial section, or at
+  // the end of the call)
 #pragma omp parallel num_threads(nt)
   {
   const int tid = omp_get_thread_num();
@@ -833,7 +981,11 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
     }
 #pragma omp single
     {
-    if (it > 0) checks();
+    if (it > 0) {
+      wall_loads();
+      bodies(s, wforce, wvel, wacc, t);
+      checks();
+    }
     drift_serial();
     DJ_TIC(tr);
     update_list();
@@ -978,8 +1130,18 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
         for (int wI = 0; wI < W; ++wI) {
           const T* n = s.wnormal + 3 * wI;
           const T* wp = wpoint + 3 * wI;
-          wall_flags(nb, x + 3 * size_t(b0), s.radius + b0, n[0], n[1], n[2], wp[0], wp[1],
-                     wp[2], pm[0], pm[1], pm[2], iL[0], iL[1], iL[2], wI < 32 ? wI : 31, fb);
+          if (s.wkind[wI] == dj_io::WK_PLANE) {
+            wall_flags(nb, x + 3 * size_t(b0), s.radius + b0, n[0], n[1], n[2], wp[0], wp[1],
+                       wp[2], pm[0], pm[1], pm[2], iL[0], iL[1], iL[2], wI < 32 ? wI : 31, fb);
+            continue;
+          }
+          const int bit = wI < 32 ? wI : 31;  // axisymmetric: the exact distance, a margin
+          for (int q = 0; q < nb; ++q) {
+            const T Rq = s.radius[b0 + q];
+            T nq[3], dq[3];
+            const T D_n = wall_geometry(s, wI, x + 3 * size_t(b0 + q), Rq, wp, nq, dq);
+            fb[q] |= uint32_t(D_n < T(1e-3) * Rq) << bit;
+          }
         }
         if (s.tangential == 2) {  // history of the walls a grain is away from: zero
           for (int q = 0; q < nb; ++q) {
@@ -1003,12 +1165,10 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
           const int q = wc[m], i = b0 + q;
           for (int wI = 0; wI < W; ++wI) {
             if (!((fb[q] >> (wI < 32 ? wI : 31)) & 1u)) continue;
-            const T* n = s.wnormal + 3 * wI;
             const T* wp = wpoint + 3 * wI;
             const T Ri = s.radius[i], mi = s.kappa * s.mass[i];
-            T dx[3];
-            displacement(s, x + 3 * i, wp, dx);
-            const T D_n = dot3(dx, n) - Ri;
+            T n[3], dx[3];
+            const T D_n = wall_geometry(s, wI, x + 3 * i, Ri, wp, n, dx);
             T* xw = wxi + 3 * (size_t(i) * W + wI);
             if (!(D_n < T(0))) {
               if (s.tangential == 2) xw[0] = xw[1] = xw[2] = T(0);
@@ -1030,9 +1190,12 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
               for (int k = 0; k < 3; ++k) acc[FS * q + 3 + k] += ti[k];
             }
             // reaction on the wall, and its moment about the wall point (contact at x - R n)
+            // (walls.forces: the plane-only scene takes the image of the contact point,
+            // the others dx - R n)
             T cpt[3] = {x[3 * i] + rn_i[0], x[3 * i + 1] + rn_i[1], x[3 * i + 2] + rn_i[2]},
-              arm[3], tw[3], mf[3] = {-f[0], -f[1], -f[2]};
-            displacement(s, cpt, wp, arm);
+              arm[3] = {dx[0] + rn_i[0], dx[1] + rn_i[1], dx[2] + rn_i[2]}, tw[3],
+              mf[3] = {-f[0], -f[1], -f[2]};
+            if (s.all_plane) displacement(s, cpt, wp, arm);
             cross3(arm, mf, tw);
             for (int k = 0; k < 3; ++k) {
               Wl[6 * wI + k] += mf[k];
@@ -1074,7 +1237,11 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
 #pragma omp barrier
   }
   }  // (parallel)
-  if (!overflow && n_steps > 0) checks();
+  if (!overflow && n_steps > 0) {
+    wall_loads();
+    bodies(s, wforce, wvel, wacc, t);
+    checks();
+  }
 
 #ifdef DJ_PROF
   {

@@ -36,6 +36,11 @@ INTS_OUT = (("step", 1), ("since_rebuild", 1), ("n_rebuilds", 1), ("bad_step", 1
             ("overflow", 1), ("overlap_step", 1), ("hop_step", 1))
 
 
+# codes of the wall kinds and axis drivers the kernel covers (state.WALL_KINDS, DRIVERS)
+WALL_KINDS = ("plane", "cylinder", "shear_box")
+WALL_DRIVERS = ("fixed", "velocity", "cyclic", "after", "force", "ramp")
+
+
 def _len(slots):
     return sum(n for _, n in slots)
 
@@ -57,8 +62,14 @@ INPUTS = (
     Field("wall_point", "T", ("W", 3)),
     Field("wall_normal", "T", ("W", 3)),
     Field("wall_velocity", "T", ("W", 3)),
-    Field("wall_moves", "I", ("W", 3), "1: the axis moves at its velocity"),
+    Field("wall_driver", "I", ("W", 3), "driver of each axis: WALL_DRIVERS code"),
     Field("wall_xi", "T", ("N", "W", 3), "grain-wall spring-slider history"),
+    Field("wall_kind", "I", ("W",), "WALL_KINDS code"),
+    Field("wall_size", "T", ("W", 4), "axisymmetric kinds: (rho_min, rho_max, z_min, z_max)"),
+    Field("wall_origin", "T", ("W", 3), "reference point at t = 0 (cyclic, after)"),
+    Field("wall_accel", "T", ("W", 3), "force-driven axes: acceleration"),
+    Field("wall_drive", "T", ("W", 3, 3), "driver values per axis (state.Walls.drive)"),
+    Field("wall_mass", "T", ("W",), "force-driven walls: mass"),
     Field("pair_table", "T", ("S", "S", 4), "[K_n | E*, alpha_n, mu, K_t]"),
     Field("wall_table", "T", ("S", "W", 4), "[K_n | E*, alpha_n, mu, K_t]"),
     Field("scalars", "T", (_len(SCALARS),), "slots SCALARS"),
@@ -79,6 +90,7 @@ OUTPUTS = (
     Field("wall_point", "T", ("W", 3)),
     Field("wall_velocity", "T", ("W", 3)),
     Field("wall_xi", "T", ("N", "W", 3)),
+    Field("wall_accel", "T", ("W", 3)),
     Field("wall_force", "T", ("W", 3), "load of the grains on each wall"),
     Field("wall_torque", "T", ("W", 3), "its moment about the wall point"),
     Field("pair_F_n", "T", ("C",), "last step, per listed pair"),
@@ -152,6 +164,10 @@ def _body() -> str:
         "// slots of the packed scalars and ints",
         _slot_enum("SC", SCALARS), _slot_enum("IV", INTS), _slot_enum("SO", SCALARS_OUT),
         _slot_enum("IO", INTS_OUT),
+        "enum WallKind { " + ", ".join(f"WK_{_cname(k)} = {c}" for c, k in enumerate(WALL_KINDS))
+        + " };",
+        "enum WallDriver { " + ", ".join(f"WD_{_cname(k)} = {c}"
+                                         for c, k in enumerate(WALL_DRIVERS)) + " };",
         f"#define DJ_ATTRS(X) {attrs}",
         "struct Attrs {\n#define DJ_FIELD(a) int64_t a;\n  DJ_ATTRS(DJ_FIELD)\n#undef DJ_FIELD\n};",
         "}  // namespace dj_io",
