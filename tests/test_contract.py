@@ -412,6 +412,25 @@ def test_run_native_vs_jax(case, dtype):
 
 
 @pytest.mark.parametrize("dtype", list(DTYPES))
+def test_run_walls_native_vs_jax(dtype):
+    """engine: native against jax, the shear cell of test_native_walls (two shear-box halves,
+    the upper one and the lid driven along X, the lid under a constant force along Y, list
+    rebuilds), 600 steps in two chunks: every grain and wall field, counters, pair state."""
+    from test_native_walls import compare, shear_cell
+    a, b = shear_cell("jax", DTYPES[dtype]), shear_cell("native", DTYPES[dtype])
+    assert a.engine_used() == "jax" and b.engine_used() == "native"
+    dtypes = _floats(a)
+    y0 = float(b.state.walls.point[3, 1])
+    for _ in range(2):
+        a.run(300, every=300, progress=False)
+        b.run(300, every=300, progress=False)
+        assert _floats(a) == dtypes and _floats(b) == dtypes
+        _compare_runs(a, b, TOL_RUN[dtype])
+        compare(b, a, TOL_RUN[dtype])  # with the walls' point, velocity, acceleration
+    assert int(b.state.n_rebuilds) >= 1 and float(b.state.walls.point[3, 1]) != y0
+
+
+@pytest.mark.parametrize("dtype", list(DTYPES))
 def test_run_overflow_native_vs_jax(dtype):
     """engine: native against jax; a list too small for the first rebuild overflows, the
     chunk is redone with a larger one (Simulation.run), nothing is lost."""

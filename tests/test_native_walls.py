@@ -87,6 +87,7 @@ def runs_f64():
     return a, b, y0, out
 
 
+@pytest.mark.slow  # (test_contract's test_run_walls_native_vs_jax runs this scene, fast tier)
 def test_shear_cell_run_native_vs_jax_1e9(runs_f64):
     """engine: native against jax, float64, 900 steps with list rebuilds, the force-driven
     lid moving, the sheared half carrying grains: every field within 1e-9 of its scale."""
@@ -97,3 +98,70 @@ def test_shear_cell_run_native_vs_jax_1e9(runs_f64):
     assert len({y0} | {y for y, _, _ in out}) == 4  # the force-driven lid moves
     # the grains load both halves, the floor and the lid (at the end of some chunk)
     assert np.all(np.max([f for _, _, f in out], axis=0) > 0)
+
+
+# --- the dry direct shear scene of the shipped quick config --------------------------------
+
+
+def lattice_texture(cfg, seed=0):
+    """A loose texture for :func:`dem_jax.scenes.direct_shear.build` (in place of the
+    prepared one, minutes to make): ``sample.n`` grains of the table 3.3 diameters (by
+    number) on a square lattice of pitch 1.03 x the largest diameter in the cell, the lid
+    just above the top layer."""
+    from dem_jax.prepare.sizes import TABLE_3_3
+    n, Rc = cfg["sample"]["n"], 0.5 * cfg["cell"]["diameter"]
+    rng = np.random.default_rng(seed)
+    d = rng.choice(TABLE_3_3.diameters, size=n, p=TABLE_3_3.fractions)
+    h = 1.03 * max(TABLE_3_3.diameters)
+    u = np.arange(-Rc, Rc + h, h)
+    xz = np.array([(a, b) for a in u for b in u if np.hypot(a, b) < Rc - 0.55 * h])
+    layers = int(np.ceil(n / len(xz)))
+    pts = np.array([(a, 0.5 * h + k * h, b) for k in range(layers) for a, b in xz])[:n]
+    pts = pts + rng.uniform(-0.01, 0.01, pts.shape) * h
+    return dict(x=pts, R=0.5 * d, floor=0.0, lid=float(np.max(pts[:, 1])) + 0.5 * h, radius=Rc)
+
+
+@pytest.fixture(scope="module")
+def dry_shear():
+    """The dry run (w = 0) of low_stress_shear_quick.toml built on each engine, the driven
+    half and lid moving; 2 x 150 steps."""
+    from dem_jax import config
+    from dem_jax.scenes import direct_shear as ds
+    cfg = config.load("low_stress_shear_quick.toml")
+    (_, cfg), = [r for r in config.runs(cfg) if r[1]["liquid"]["w"] == 0.0]
+    tex = lattice_texture(cfg)
+    sims = {}
+    for engine in ("jax", "native"):
+        c = dict(cfg, output=dict(cfg["output"], engine=engine))
+        sim, info = ds.build(c, tex)
+        sims[engine] = sim
+    return sims, info
+
+
+def test_dry_direct_shear_is_native(dry_shear):
+    """engine: native; the dry direct shear scene needs nothing of the JAX engine."""
+    sims, _ = dry_shear
+    sim = sims["native"]
+    assert native.unsupported(sim.model, sim.state) is None
+    assert sim.engine_used() == "native" and sims["jax"].engine_used() == "jax"
+    assert set(sim.state.walls.kinds) == {"shear_box", "plane"}
+    assert "force" in sim.state.walls.drivers[3]
+    # what stays on the JAX engine is still named: a wall kind without a kernel code
+    seg = dataclasses.replace(sim.state, walls=dj.walls.segments([[0.0, 0.0]], [[1e-3, 0.0]]))
+    assert "wall kinds ['segment']" in native.unsupported(sim.model, seg)
+
+
+@pytest.mark.slow
+def test_dry_direct_shear_native_vs_jax(dry_shear):
+    """engine: native against jax, the dry direct shear scene (quick config, lattice
+    texture), 300 steps of the grains falling onto the floor under the loaded lid while the
+    upper half and the lid move along X: every field within 1e-9 of its scale (float64)."""
+    sims, info = dry_shear
+    a, b = sims["jax"], sims["native"]
+    for _ in range(2):
+        a.run(150, every=150, progress=False)
+        b.run(150, every=150, progress=False)
+        compare(b, a, 1e-9)
+    W = np.asarray(b.state.walls.point)
+    assert W[info["upper"], 0] > 0 and W[info["lower"], 0] == 0
+    assert np.any(np.asarray(b.state.wall_force)[info["lid"]] != 0)
