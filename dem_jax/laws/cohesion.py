@@ -321,7 +321,7 @@ register("cohesion", "capillary", Law(
 register("cohesion", "capillary_liquid", Law(
     capillary_liquid, ("theta", "gamma", "D_form"), capillary_liquid_state,
     "Soulié with volumes from a liquid model (§3.1)", range=capillary_liquid_range,
-    walls=False, liquid=True))
+    native=4, native_cols=("theta", "gamma", "D_form", None), walls=False, liquid=True))
 register("cohesion", "dmt", Law(
     dmt, ("w_adh",), doc="Hertz + DMT pull-off −2πRw (eq. 2.5)", walls=False, pull_off=True))
 register("cohesion", "jkr", Law(

@@ -12,7 +12,9 @@ carries the pair history by pair key. It is a drop-in replacement of
 Covered: 3D; normal 'linear' | 'hertz'; damping (clipped or attractive) or none;
 tangential None | 'coulomb' | 'spring_slider'; cohesion None | 'uniform' | 'affine' |
 'capillary' (Soulié bridges of volume V_b, eqs. 2.9–2.11; grain–grain only, as in the JAX
-engine); no rolling, joints, liquid models, clumps or orientation; plane walls whose axes
+engine) | 'capillary_liquid' (Soulié bridges whose volumes the liquid models RAY, RES+, RES0
+manage: the liquid exchange of dem_jax/liquid.py runs in the kernel, the liquid conserved as
+there); no rolling, joints, GRAV1/GRAVn, clumps or orientation; plane walls whose axes
 are 'fixed' or 'velocity'; any periodic axes. :func:`unsupported` names what keeps a scene
 on the JAX engine.
 
@@ -175,8 +177,8 @@ def unsupported(model, state) -> str | None:
     for slot, law in laws.slots().items():  # the registry rows say what the kernel covers
         if law.native is None:
             why.append(f"{slot}={getattr(laws, slot)!r}")
-    if model.liquid is not None:
-        why.append("a liquid model")
+    if model.liquid is not None and model.liquid.model not in LIQUID_MODELS:
+        why.append(f"the liquid model {model.liquid.model!r} (native: {list(LIQUID_MODELS)})")
     if model.orientation:
         why.append("orientation=True")
     if state.clumps is not None:
@@ -190,6 +192,10 @@ def unsupported(model, state) -> str | None:
         if drv - {"fixed", "velocity"}:
             why.append(f"wall drivers {sorted(drv - {'fixed', 'velocity'})}")
     return ", ".join(why) if why else None
+
+
+# liquid model -> the kernel's code (attribute ``liquid``); GRAV1/GRAVn stay on the JAX engine
+LIQUID_MODELS = {"RAY": 1, "RES+": 2, "RES0": 3}
 
 
 def _COLS(laws):
@@ -279,9 +285,14 @@ def steps(model, params, state, n_steps: int, threads: int | None = None, probe=
     xi = state.pair["xi"] if spring else jnp.zeros((C, 3), dt_)
     wxi = state.wall_pair["xi"] if spring and W else jnp.zeros((N, W, 3), dt_)
     pp, wp, cq = _tables(model, params, dt_)
+    f_ = lambda a: jnp.asarray(a).astype(dt_)  # every real input in the grains' precision
     coh, ps = _COHESION[laws.cohesion][0], state.pair
     bond = (jnp.stack([ps["bonded"], ps["V"] if "V" in ps else jnp.zeros_like(ps["bonded"])],
                       -1).astype(dt_) if coh else jnp.zeros((C, 2), dt_))
+    # liquid: bridge weights, the grains' reserves
+    lm = model.liquid
+    weight = f_(ps["weight"]) if "weight" in ps else jnp.zeros((C,), dt_)
+    reserve = (f_(state.liquid["reserve"]) if lm is not None else jnp.zeros((N,), dt_))
     space = model.space
     sc = jnp.concatenate([
         jnp.stack([params.dt, state.t, state.t_err]).astype(dt_),
@@ -295,14 +306,15 @@ def steps(model, params, state, n_steps: int, threads: int | None = None, probe=
                      ).reshape(W, 3) if W else np.zeros((0, 3), np.int32)
     w = P.w if P.w.shape[1] == 3 else jnp.zeros((N, 3), dt_)
     dw = P.dw if P.dw.shape[1] == 3 else jnp.zeros((N, 3), dt_)
-    f = lambda a: jnp.asarray(a).astype(dt_)  # every real input in the grains' precision
+    f = f_
     ins = dict(x=P.x, v=f(P.v), w=f(w), a=f(P.a), dw=f(dw), radius=f(P.radius),
                mass=f(P.mass), inertia=f(P.inertia), species=P.species.astype(i32),
                blocked=P.blocked.astype(i32), idx=nbrs.idx.astype(i32),
                ref=f(nbrs.reference_position), xi=f(xi), wall_point=f(walls.point),
                wall_normal=f(walls.normal), wall_velocity=f(walls.velocity),
                wall_moves=jnp.asarray(moves), wall_xi=f(wxi), pair_table=pp, wall_table=wp,
-               scalars=sc, ints=ints, cohesion_table=cq, bond=bond)
+               scalars=sc, ints=ints, cohesion_table=cq, bond=bond, weight=weight,
+               reserve=reserve)
     attrs = dict(n_steps=n_steps, normal=int(NORMAL_LAWS[laws.normal].native),
                  damping=0 if laws.damping is None else (2 if laws.damping.allow_attractive
                                                          else 1),
@@ -311,7 +323,9 @@ def steps(model, params, state, n_steps: int, threads: int | None = None, probe=
                  periodic=sum(1 << k for k, p in enumerate(space.periodic) if p),
                  n_regen=model.n_regen or 0,
                  threads=int(os.environ.get("DEM_JAX_THREADS") or 0) if threads is None
-                 else int(threads), cohesion=coh, probe=int(probe))
+                 else int(threads), cohesion=coh, probe=int(probe),
+                 liquid=0 if lm is None else LIQUID_MODELS[lm.model],
+                 liquid_every=0 if lm is None or lm.every is None else int(lm.every))
     S = int(pp.shape[0])
     o = call_kernel(ins, attrs, dict(N=N, C=C, W=W, S=S, Q=C if probe else 0,
                                      M=N if probe else 0), dt_)
@@ -333,6 +347,8 @@ def steps(model, params, state, n_steps: int, threads: int | None = None, probe=
         pair["bonded"] = o["bond"][:, 0]
         if "V" in pair:
             pair["V"] = o["bond"][:, 1]
+        if "weight" in pair:
+            pair["weight"] = o["weight"]
     new = dataclasses.replace(
         state, particles=P, walls=walls, nbrs=nbrs, pair=pair,
         wall_pair=dict(state.wall_pair, xi=o["wall_xi"]) if spring and W else state.wall_pair,
@@ -341,6 +357,7 @@ def steps(model, params, state, n_steps: int, threads: int | None = None, probe=
         t_err=sco[slot(interface.SCALARS_OUT, "t_err")], step=io_("step"),
         since_rebuild=io_("since_rebuild"), n_rebuilds=io_("n_rebuilds"),
         bad_step=io_("bad_step"),
+        liquid=state.liquid if lm is None else dict(state.liquid, reserve=o["reserve"]),
         alarm=None if state.alarm is None else jnp.stack([io_("overlap_step"),
                                                           io_("hop_step")]))
     # each leaf keeps its dtype (e.g. a float64 clock or reference with float32 grains)

@@ -142,11 +142,12 @@ template <typename T>
 struct PairSrc {
   const int32_t *cand, *rowof, *jj;
   const T *G, *xi, *bd, *pp, *cq;
+  const T* wt;  // capillary_liquid bridge weight (per pair)
   int S;
   T Lm[3], Ld[3];
 };
 enum { O_F = 0, O_TI = 3, O_TJ = 6, O_FN = 9, O_XI = 10, O_OV = 13, O_BD, O_V, N_OUT = 16 };
-enum { COH_NONE = 0, COH_UNIFORM, COH_AFFINE, COH_CAPILLARY };
+enum { COH_NONE = 0, COH_UNIFORM, COH_AFFINE, COH_CAPILLARY, COH_LIQUID };
 
 // Cohesion status with hysteresis (laws/cohesion.py _status): forms at D_n <= D_form,
 // breaks at D_n > D_rupt.
@@ -161,9 +162,11 @@ inline T coh_status(T D_n, T D_form, T D_rupt, T bonded) {
 //   affine (eq. 2.7)    c = [f0, D_form, D_rupt]: F = -f0 clip(1 - max(D_n, 0)/D_rupt, 0, 1);
 //   capillary (eqs. 2.9-2.11, Soulie et al. 2006, bridge volume V_b at formation)
 //     c = [theta, gamma_L, D_form, V_b]: F = -pi gamma sqrt(R1 R2) (exp(A D/R2 + B) + C),
-//     R2 the larger radius, D = max(D_n, 0), rupture at D_n > (1 + theta/2) V^(1/3).
+//     R2 the larger radius, D = max(D_n, 0), rupture at D_n > (1 + theta/2) V^(1/3);
+//   capillary_liquid (the same with V from a liquid model) c = [theta, gamma_L, D_form, -]:
+//     F times the bridge weight wgt; V is kept at rupture (the liquid exchange moves it).
 template <typename T>
-inline T cohesion(int law, T D_n, T Ri, T Rj, const T* c, T& bonded, T& V) {
+inline T cohesion(int law, T D_n, T Ri, T Rj, const T* c, T& bonded, T& V, T wgt) {
   if (law == COH_UNIFORM) {
     bonded = coh_status(D_n, c[1], c[2], bonded);
     return bonded > T(0) ? -c[0] : T(0);
@@ -177,7 +180,8 @@ inline T cohesion(int law, T D_n, T Ri, T Rj, const T* c, T& bonded, T& V) {
     return bonded > T(0) ? (pos ? F : -c[0]) : T(0);
   }
   const T theta = c[0], gam = c[1];
-  const T Vb = V > T(0) ? V : c[3];
+  const bool liq = law == COH_LIQUID;
+  const T Vb = V > T(0) || liq ? V : c[3];
   const bool wet = Vb > T(0);
   const T D_rupt = wet ? (T(1) + T(0.5) * theta) * std::cbrt(wet ? Vb : T(1)) : T(0);
   bonded = coh_status(D_n, c[2], D_rupt, bonded);
@@ -191,6 +195,7 @@ inline T cohesion(int law, T D_n, T Ri, T Rj, const T* c, T& bonded, T& V) {
   T F = ((T(-M_PI) * gam) * std::sqrt(rs * rl)) * (std::exp((A * gap) / rl + B) + Cc);
   F = wet ? F : T(0);
   F = bonded > T(0) ? F : T(0);
+  if (liq) return F * wgt;
   V = bonded > T(0) ? Vb : T(0);
   return F;
 }
@@ -263,7 +268,7 @@ void pair_kernel(int n, const PairSrc<T>& src, T* __restrict out, T dt, int coh)
     if (COH) {
       const T c[4] = {cq[4 * ps], cq[4 * ps + 1], cq[4 * ps + 2], cq[4 * ps + 3]};
       T bonded = bd[2 * pk], V = bd[2 * pk + 1];
-      F_coh = cohesion(coh, D_n, Ri, Rj, c, bonded, V);
+      F_coh = cohesion(coh, D_n, Ri, Rj, c, bonded, V, src.wt[pk]);
       out[O_BD * LD + k] = bonded;
       out[O_V * LD + k] = V;
     }
@@ -526,6 +531,9 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
   s.n_regen = int(at.n_regen);
   s.cohesion = int(at.cohesion);
   const bool coh = s.cohesion != COH_NONE;
+  // liquid model (dem_jax/liquid.py): 0 none, RAY, RES+, RES0; RAY's period (0: rebuilds)
+  enum { LIQ_NONE = 0, LIQ_RAY, LIQ_RESP, LIQ_RES0 };
+  const int liquid = int(at.liquid), liq_every = int(at.liquid_every);
   // pair state kept by pair key: the spring-slider history, the cohesion state
   const bool keep_xi = s.tangential == 2, keep = keep_xi || coh;
   for (int k = 0; k < 3; ++k) s.per[k] = (periodic >> k) & 1;
@@ -588,13 +596,14 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
 
   // the incoming list, sorted by i (counting sort; history carried with its pair)
   std::vector<int32_t> off(N + 1, 0), jj;
-  std::vector<T> xi, bd;  // per pair: history (3), cohesion state [bonded, V]
+  std::vector<T> xi, bd, wt;  // per pair: history (3), cohesion state [bonded, V], weight
   {
     const int32_t* idx = inI(dj_io::IN_IDX);
     const T* xi_in = inT(dj_io::IN_XI);
     const T* bd_in = inT(dj_io::IN_BOND);
+    const T* wt_in = inT(dj_io::IN_WEIGHT);
     std::vector<int32_t> ii_, jj_;
-    std::vector<T> xs_, bs_;
+    std::vector<T> xs_, bs_, ws_;
     for (int c = 0; c < C; ++c) {
       int i = idx[c], j = idx[C + c];
       if (i >= N || j >= N || i < 0 || j < 0 || i == j) continue;
@@ -604,6 +613,7 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
       jj_.push_back(j);
       for (int k = 0; k < 3; ++k) xs_.push_back(sgn * xi_in[3 * c + k]);
       for (int k = 0; k < 2; ++k) bs_.push_back(bd_in[2 * c + k]);
+      ws_.push_back(wt_in[c]);
     }
     for (int i : ii_) off[i + 1]++;
     for (int i = 0; i < N; ++i) off[i + 1] += off[i];
@@ -616,9 +626,11 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
     jj.resize(ii_.size());
     xi.resize(3 * ii_.size());
     bd.resize(2 * ii_.size());
+    wt.resize(ii_.size());
     for (size_t p = 0; p < order.size(); ++p) {
       const size_t m = order[p];
       jj[p] = jj_[m];
+      wt[p] = ws_[m];
       for (int k = 0; k < 3; ++k) xi[3 * p + k] = xs_[3 * m + k];
       for (int k = 0; k < 2; ++k) bd[2 * p + k] = bs_[2 * m + k];
     }
@@ -669,7 +681,7 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
   // candidate test widens by the largest formation distance and keeps every bonded pair
   T reach = T(0);
   if (coh) {
-    const int kf = s.cohesion == COH_CAPILLARY ? 2 : 1;
+    const int kf = s.cohesion == COH_CAPILLARY || s.cohesion == COH_LIQUID ? 2 : 1;
     for (int c = 0; c < S * S; ++c) reach = std::max(reach, s.cq[4 * c + kf]);
   }
   std::vector<int32_t> rowof;  // pair -> i
@@ -681,7 +693,14 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
   rows_from_off();
   const T half_skin2 = (T(0.5) * s.skin) * (T(0.5) * s.skin);
   std::vector<int32_t> noff, njj;
-  std::vector<T> nxi, nbd;
+  std::vector<T> nxi, nbd, nwt;
+  // liquid: the grains' reserves, per-grain scratch (reserve increments, bridge counts), the
+  // pairs whose bond status changed in this step (per thread, in pair order)
+  std::vector<T> res(inT(dj_io::IN_RESERVE), inT(dj_io::IN_RESERVE) + N), dres(N, T(0));
+  std::vector<int32_t> nform(N, 0);
+  std::vector<char> matched;
+  std::vector<std::vector<int32_t>> ev_th(nt);
+  bool rebuilt_now = false;  // this step rebuilt the list (RAY redistributes then)
 
   std::vector<int> hop_th(nt, 0);
   std::vector<T> ov_th(nt, T(0));
@@ -767,6 +786,108 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
     for (int th = 0; th < nt; ++th) hop |= hop_th[th];
     if (hop && hop_step < 0) hop_step = step;
   };
+  // --- the liquid exchange (dem_jax/liquid.py; RAY, RES+, RES0) ---------------------------
+  // eq. 3.4: a bridge's volume V onto its grains' reserve increments, V R_i/(R_i + R_j) to i
+  // and the rest to j
+  auto split_share = [&](int pk, T V) {
+    const int i = rowof[pk], j = jj[pk];
+    const T Ri = s.radius[i], Rj = s.radius[j];
+    const T ai = V * Ri / (Ri + Rj);
+    dres[i] += ai;
+    dres[j] += V - ai;
+  };
+  auto add_shares = [&](int pk) {  // reserve + increments (each grain once: dres back to 0)
+    for (int g : {rowof[pk], jj[pk]}) {
+      res[g] = res[g] + dres[g];
+      dres[g] = T(0);
+    }
+  };
+  // liquid.released_by_drop: the bonded pairs of the old list (P_old pairs) not matched in
+  // the new one are ruptures, their volume split onto the reserves
+  auto split_onto = [&](const std::vector<char>& found, int P_old) {
+    for (int o = 0; o < P_old; ++o)
+      if (!found[o] && bd[2 * o] > T(0)) split_share(o, bd[2 * o + 1]);
+    for (int o = 0; o < P_old; ++o)
+      if (!found[o] && bd[2 * o] > T(0)) add_shares(o);
+  };
+  // RAY (eqs. 3.2-3.3): all the liquid (bridges + reserves) onto the present bridges, V
+  // proportional to weight R_i R_j (R_i + R_j); nothing changes while no bridge is present
+  auto ray = [&]() {
+    const int P_ = off[N];
+    double sV = 0.0, sR = 0.0, S_ = 0.0;
+    for (int p = 0; p < P_; ++p) {
+      if (!(bd[2 * p] > T(0))) continue;
+      const T Ri = s.radius[rowof[p]], Rj = s.radius[jj[p]];
+      sV += double(bd[2 * p + 1]);
+      S_ += double(((wt[p] * Ri) * Rj) * (Ri + Rj));
+    }
+    for (int g = 0; g < N; ++g) sR += double(res[g]);
+    if (!(S_ > 0.0)) return;
+    const double tot = sV + sR;
+    for (int p = 0; p < P_; ++p) {
+      const T Ri = s.radius[rowof[p]], Rj = s.radius[jj[p]];
+      const double ind = bd[2 * p] > T(0) ? double(((wt[p] * Ri) * Rj) * (Ri + Rj)) : 0.0;
+      bd[2 * p + 1] = T(ind / S_ * tot);
+    }
+    std::fill(res.begin(), res.end(), T(0));
+  };
+  // one step's exchange (liquid.update), after the laws updated the bond status: the pairs
+  // whose status changed are in ev_th (in pair order). done: steps completed so far.
+  std::vector<T> take;
+  auto exchange = [&](int32_t done) {
+    // ruptures: the volume onto the reserves (eq. 3.4)
+    for (auto& ev : ev_th)
+      for (int pk : ev)
+        if (!(bd[2 * pk] > T(0))) {
+          split_share(pk, bd[2 * pk + 1]);
+          bd[2 * pk + 1] = T(0);
+        }
+    for (auto& ev : ev_th)
+      for (int pk : ev)
+        if (!(bd[2 * pk] > T(0))) add_shares(pk);
+    // formations (status 0 -> 1)
+    auto formed = [&](int pk) { return bd[2 * pk] > T(0); };
+    if (liquid == LIQ_RESP) {
+      // a bridge formed by contact takes its grains' reserves, shared equally among the
+      // bridges a grain forms in this step; none forms from empty reserves
+      auto dry = [&](int pk) { return formed(pk) && !(bd[2 * pk + 1] > T(0)); };
+      for (auto& ev : ev_th)
+        for (int pk : ev)
+          if (dry(pk)) nform[rowof[pk]]++, nform[jj[pk]]++;
+      take.clear();
+      auto share = [&](int g) { return nform[g] > 0 ? res[g] / T(nform[g]) : T(0); };
+      for (auto& ev : ev_th)
+        for (int pk : ev)
+          if (dry(pk)) take.push_back(share(rowof[pk]) + share(jj[pk]));
+      for (auto& ev : ev_th)
+        for (int pk : ev)
+          if (dry(pk))
+            for (int g : {rowof[pk], jj[pk]})
+              if (nform[g] > 0) res[g] = T(0), nform[g] = 0;
+      size_t m = 0;
+      for (auto& ev : ev_th)
+        for (int pk : ev)
+          if (dry(pk)) {
+            const T tk = take[m++];
+            if (tk > T(0)) {
+              bd[2 * pk + 1] = tk;
+              wt[pk] = T(1);
+            } else {
+              bd[2 * pk] = T(0);
+            }
+          }
+    } else if (liquid == LIQ_RES0) {  // no bridge ever re-forms
+      for (auto& ev : ev_th)
+        for (int pk : ev)
+          if (formed(pk)) bd[2 * pk] = T(0), bd[2 * pk + 1] = T(0);
+    } else if (liquid == LIQ_RAY) {  // a new bridge holds no liquid until the redistribution
+      for (auto& ev : ev_th)
+        for (int pk : ev)
+          if (formed(pk)) wt[pk] = T(1);
+    }
+    for (auto& ev : ev_th) ev.clear();
+    if (liquid == LIQ_RAY && (liq_every > 0 ? done % liq_every == 0 : rebuilt_now)) ray();
+  };
   // update_list (thesis §2.3.7.1): rebuild when a grain moved more than skin/2 since the last
   // build (or every n_regen steps), the pair state carried by pair key; overflow stops
   auto update_list = [&]() {
@@ -774,11 +895,15 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
     for (int th = 0; th < nt; ++th) moved = moved || mv_th[th];
     bool rebuild = moved;
     if (s.n_regen > 0) rebuild = rebuild || since + 1 >= s.n_regen;
+    rebuilt_now = false;
     if (rebuild && !build_list(s, x, noff, njj)) {
       overflow = 1;
     } else if (rebuild) {
+      rebuilt_now = true;
       nxi.assign(3 * size_t(noff[N]), T(0));
       nbd.assign(2 * size_t(noff[N]), T(0));
+      nwt.assign(size_t(noff[N]), T(0));
+      if (liquid) matched.assign(size_t(off[N]), 0);
       if (keep) {  // both rows sorted by j: one merge per grain
         for (int i = 0; i < N; ++i) {
           int o = off[i];
@@ -787,14 +912,21 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
             if (o < off[i + 1] && jj[o] == njj[p]) {
               for (int k = 0; k < 3; ++k) nxi[3 * p + k] = xi[3 * o + k];
               for (int k = 0; k < 2; ++k) nbd[2 * p + k] = bd[2 * o + k];
+              nwt[p] = wt[o];
+              if (liquid) matched[o] = 1;
             }
           }
         }
+      }
+      if (liquid) {  // liquid.released_by_drop: a bridge left out of the new list is a
+                     // rupture, its volume split onto its grains' reserves (eq. 3.4)
+        split_onto(matched, off[N]);
       }
       off.swap(noff);
       jj.swap(njj);
       xi.swap(nxi);
       bd.swap(nbd);
+      wt.swap(nwt);
       rows_from_off();
       for (int i = 0; i < N; ++i)
         for (int k = 0; k < 3; ++k) ref[3 * i + k] = x[3 * i + k] - s.lo[k];
@@ -834,6 +966,7 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
 #pragma omp single
     {
     if (it > 0) checks();
+    if (it > 0 && liquid) exchange(step);
     drift_serial();
     DJ_TIC(tr);
     update_list();
@@ -850,8 +983,9 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
       // (vectorised), then the scatter onto the grains
       const int p0 = int((long long)P * tid / nt), p1 = int((long long)P * (tid + 1) / nt);
       int32_t* cand = cand_th[tid].data();
-      PairSrc<T> psrc{cand, rowof.data(), jj.data(), G, xi.data(), bd.data(), s.pp, s.cq, S,
-                      {Lm[0], Lm[1], Lm[2]}, {Ld[0], Ld[1], Ld[2]}};
+      PairSrc<T> psrc{cand, rowof.data(), jj.data(), G, xi.data(), bd.data(), s.pp, s.cq,
+                      wt.data(), S, {Lm[0], Lm[1], Lm[2]}, {Ld[0], Ld[1], Ld[2]}};
+      std::vector<int32_t>& ev = ev_th[tid];  // bond status changes (liquid exchange)
       T ovl = T(0);
       T* o = out_th[tid].data();
       DJ_TIC(tp);
@@ -927,6 +1061,7 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
           if (s.tangential == 2)
             for (int c = 0; c < 3; ++c) xi[3 * pk + c] = o[(O_XI + c) * LD + k];
           if (coh) {
+            if (liquid && (bd[2 * pk] > T(0)) != (o[O_BD * LD + k] > T(0))) ev.push_back(pk);
             bd[2 * pk] = o[O_BD * LD + k];
             bd[2 * pk + 1] = o[O_V * LD + k];
           }
@@ -1075,6 +1210,7 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
   }
   }  // (parallel)
   if (!overflow && n_steps > 0) checks();
+  if (!overflow && n_steps > 0 && liquid) exchange(step);
 
 #ifdef DJ_PROF
   {
@@ -1092,8 +1228,11 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
   int32_t* idx = outI(dj_io::OUT_IDX);
   T* xi_out = outT(dj_io::OUT_XI);
   T* bd_out = outT(dj_io::OUT_BOND);
+  T* wt_out = outT(dj_io::OUT_WEIGHT);
+  std::copy(res.begin(), res.end(), outT(dj_io::OUT_RESERVE));
   P = off[N];
   for (int p = 0; p < C; ++p) {
+    wt_out[p] = p < P ? wt[p] : T(0);
     idx[p] = p < P ? rowof[p] : N;
     idx[C + p] = p < P ? jj[p] : N;
     for (int k = 0; k < 3; ++k) xi_out[3 * p + k] = p < P && keep_xi ? xi[3 * p + k] : T(0);

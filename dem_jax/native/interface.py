@@ -65,6 +65,9 @@ INPUTS = (
     Field("ints", "I", (_len(INTS),), "slots INTS"),
     Field("cohesion_table", "T", ("S", "S", 4), "the cohesion law's columns"),
     Field("bond", "T", ("C", 2), "cohesion pair state [bonded, V]"),
+    # liquid (liquid models, dem_jax/liquid.py)
+    Field("weight", "T", ("C",), "capillary_liquid bridge weight"),
+    Field("reserve", "T", ("N",), "liquid reserves of the grains [m^3]"),
 )
 
 OUTPUTS = (
@@ -86,6 +89,9 @@ OUTPUTS = (
     Field("scalars", "T", (_len(SCALARS_OUT),), "slots SCALARS_OUT"),
     Field("ints", "I", (_len(INTS_OUT),), "slots INTS_OUT"),
     Field("bond", "T", ("C", 2)),
+    # liquid
+    Field("weight", "T", ("C",)),
+    Field("reserve", "T", ("N",)),
     # probes (the last step's intermediate fields, for the contract test; empty unless probe)
     Field("probe_D_n", "T", ("Q",), "pair_geometry: normal distance of each listed pair"),
     Field("probe_n", "T", ("Q", 3), "pair_geometry: unit normal (towards i)"),
@@ -103,8 +109,11 @@ ATTRS = (
     ("periodic", "bit mask of the periodic axes"),
     ("n_regen", "rebuild at least every n_regen steps (0: never forced)"),
     ("threads", "0: by the pair count"),
-    ("cohesion", "0 none, 1 uniform, 2 affine, 3 capillary"),
+    ("cohesion", "0 none, 1 uniform, 2 affine, 3 capillary, 4 capillary_liquid"),
     ("probe", "1: fill the probe outputs on the last step"),
+    # liquid
+    ("liquid", "liquid model: 0 none, 1 RAY, 2 RES+, 3 RES0"),
+    ("liquid_every", "RAY redistribution period in steps (0: at each list rebuild)"),
 )
 
 _DIMS = ("N", "C", "W", "S", "Q", "M")
