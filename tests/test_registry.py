@@ -35,7 +35,7 @@ SAMPLE = dict(K_n=1e4, K_unload=3e4, E=1e8, nu=0.3, alpha_n=0.2, mu=0.5, K_t=3e3
 KERNEL_CODES = {("normal", "linear"): 0, ("normal", "hertz"): 1,
                 ("tangential", "coulomb"): 1, ("tangential", "spring_slider"): 2,
                 ("cohesion", "uniform"): 1, ("cohesion", "affine"): 2,
-                ("cohesion", "capillary"): 3}
+                ("cohesion", "capillary"): 3, ("cohesion", "capillary_liquid"): 4}
 KERNEL_WIDTH = {"normal": 1, "tangential": 2, "cohesion": 4}  # columns of each slot
 
 
@@ -211,14 +211,15 @@ def test_native_code_is_the_kernels(slot, name, law):
 
 
 def _old_unsupported(laws):
-    """The hand-written coverage the registry replaced (as of the registry change)."""
+    """The hand-written coverage the registry replaced (as of the registry change), plus
+    capillary_liquid (native with the liquid exchange since)."""
     why = []
     if laws.normal not in ("linear", "hertz"):
         why.append("normal")
     if laws.tangential not in (None, "coulomb", "spring_slider"):
         why.append("tangential")
     why += [s for s in ("rolling", "joint") if getattr(laws, s) is not None]
-    if laws.cohesion not in (None, "uniform", "affine", "capillary"):
+    if laws.cohesion not in (None, "uniform", "affine", "capillary", "capillary_liquid"):
         why.append("cohesion")
     return why
 
