@@ -85,6 +85,7 @@ def test_law_cases_build_their_laws(monkeypatch):
         ("linear", "uniform", "coulomb")]
     sp = {case: kw["species"] for case, (_, kw) in got.items()}
     assert sp["CTC2"]["K_n"] == 1e6 and sp["CTC2_soft"]["K_n"] == pytest.approx(1e4)
+    assert got["CTC2_soft"][0]["shear"]["settle"] == pytest.approx(10 * base["shear"]["settle"])
     assert "K_n" not in sp["CTC1"] and (sp["CTC1"]["E"], sp["CTC1"]["nu"]) == (62e9, 0.25)
     assert got["CTC1"][1]["wall_params"] == dict(mu=0.15, E=200e9, nu=0.3)
     for case in ("COH2", "COH3"):

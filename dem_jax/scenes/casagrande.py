@@ -214,11 +214,15 @@ def build(cfg, tex):
 
 def resolve(cfg, tex) -> dict:
     """A copy of ``cfg`` with what the run uses: ``liquid.w`` = 0 unless COH1; for COH2/COH3
-    ``liquid.f0`` / ``liquid.D0`` = :func:`capillary_means` where they are 0."""
+    ``liquid.f0`` / ``liquid.D0`` = :func:`capillary_means` where they are 0; for CTC2_soft
+    ``shear.settle`` / √soft_factor (the texture, made with K_n, relaxes under the softer
+    contacts for as many contact times as the others rest)."""
     c = json.loads(json.dumps(cfg))
     case = c["law"]["case"]
     if case != "COH1":
         c["liquid"]["w"] = 0.0
+    if case == "CTC2_soft":  # the rest lasts as many contact times (∝ K_n^-1/2) as CTC2's
+        c["shear"]["settle"] = c["shear"]["settle"] / np.sqrt(c["law"]["soft_factor"])
     if case in ("COH2", "COH3") and not (c["liquid"]["f0"] > 0 and c["liquid"]["D0"] > 0):
         m = capillary_means(cfg, tex)
         c["liquid"]["f0"] = c["liquid"]["f0"] or m["f0"]
@@ -299,11 +303,17 @@ def summarize(cfg, results, out) -> dict:
         f.write(",".join(cols) + "\n")
         for r in (laws_ or [dict(r, tau_change_rel=float("nan"), within_scatter="")
                             for r in results]):
-            f.write(",".join(str(r.get(k, "")) if isinstance(r.get(k), str)
-                             else f"{r.get(k, float('nan')):.6g}" for k in cols) + "\n")
+            f.write(",".join(_cell(r.get(k)) for k in cols) + "\n")
     if cfg["output"]["plots"]:
         _plot(results, loci, out)
     return summary
+
+
+def _cell(v):
+    """A CSV cell: strings and booleans as written, numbers to 6 digits, missing as nan."""
+    if isinstance(v, (str, bool)):
+        return str(v)
+    return "nan" if v is None else f"{v:.6g}"
 
 
 def _plot(results, loci, out):
