@@ -72,12 +72,13 @@ def test_build_removes_the_mould_and_holds_the_top_wall_until_settle():
     """The compression run has the floor and the top wall only (the cylinder is gone), the
     grains where the texture left them; the top wall stays at the pre-load height for
     ``compression.settle`` and then moves down at ``compression.velocity`` exactly."""
-    cfg = config.load("compression_quick.toml", ["output.engine=jax", "liquid.w=0.0"])
+    cfg = config.load("compression_quick.toml", ["output.engine=jax", "liquid.w=0.0",
+                                                 "output.precision=float64"])
     cfg["compression"].update(settle=3e-5, velocity=0.02)
     tex = _texture()
     sim, info = cp.build(cfg, tex)
     assert sim.state.walls.kinds == ("plane", "plane")
-    assert sim.engine_used() == "jax"
+    assert sim.engine_used() == "jax" and sim.state.particles.x.dtype == np.float64
     np.testing.assert_array_equal(np.asarray(sim.state.particles.x), tex["x"])
     assert info["h0"] == pytest.approx(2e-3) and info["section"] == pytest.approx(np.pi * 4e-6)
     dt = float(sim.params.dt)
@@ -146,7 +147,8 @@ def test_barrel_profile_and_immobile_cone():
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     """Dry and wet (w = 2 %, RAY) compressions of one 150-grain texture, run from the
-    shipped quick config with reduced size, as a user runs a campaign."""
+    shipped quick config with reduced size, as a user runs a campaign (the texture in the
+    tests' float64, the compressions in the scene's default float32)."""
     out = tmp_path_factory.mktemp("compression")
     over = ["sample.n=150", "cell.diameter=6.5e-3", "sample.hold_time=0.01",
             "compression.duration=0.02",
@@ -164,6 +166,7 @@ def test_wet_sample_is_stronger_than_dry(runs):
     out, r, _ = runs
     dry, wet = r[0.0], r[0.02]
     assert dry["engine"] == wet["engine"] == "jax"
+    assert dry["precision"] == wet["precision"] == "float32"
     assert wet["sigma_rupt"] > 100.0 and dry["sigma_rupt"] < 0.1 * wet["sigma_rupt"]
     assert wet["Z_L_initial"] > 3.0 and wet["n_tensile"] > 0
     # bridges lateral, contacts more axial than bridges (the fabric of so small a sample is
@@ -175,7 +178,7 @@ def test_wet_sample_is_stronger_than_dry(runs):
         sig, t = f["sigma"][:], f["t"][:]
         assert f["sigma"].attrs["unit"] == "Pa" and len(t) == 10
         assert sig.max() == pytest.approx(wet["sigma_rupt"])
-        np.testing.assert_allclose(f["delta"][:], 0.02 * t, rtol=1e-6)
+        np.testing.assert_allclose(f["delta"][:], 0.02 * t, rtol=1e-4)  # 20 mm/s from t = 0
         assert t[-1] >= 0.02 > t[-2]  # 20 mm/s from t = 0
     assert os.path.exists(os.path.join(out, "w=0.02_model=RAY", "compression.png"))
     with open(os.path.join(out, "strength.json")) as f:

@@ -107,6 +107,8 @@ SCHEMA = {
     },
     "output": {
         "engine": Key(str, "auto", "engine", choices=("auto", "jax", "native")),
+        "precision": Key(str, "float32", "precision of the compression run",
+                         choices=("float32", "float64")),
         "vtu": Key(bool, True, "final state as VTU"),
         "plots": Key(bool, True, "PNG plots of the run"),
         "progress": Key(bool, True, "progress bars"),
@@ -181,14 +183,17 @@ def build(cfg, tex):
     from ..state import make_particles, plane_walls
 
     s, k, lq, cp = cfg["sample"], cfg["contact"], cfg["liquid"], cfg["compression"]
-    x, R = tex["x"], tex["R"]
+    dtype = np.dtype(cfg["output"]["precision"])  # float64 needs jax x64 enabled
+    x, R = np.asarray(tex["x"], dtype), np.asarray(tex["R"], dtype)
     Rc, floor, top = tex["radius"], tex["floor"], tex["lid"]
     walls = plane_walls([[0.0, floor, 0.0], [0.0, top, 0.0]],
                         [[0.0, 1.0, 0.0], [0.0, -1.0, 0.0]])
     walls = drivers.drive(walls, FLOOR, x="fixed", y="fixed", z="fixed")
     walls = drivers.drive(walls, TOP, x="fixed", z="fixed",
                           y=drivers.after(-cp["velocity"], cp["settle"]))
-    P = make_particles(x, R, density=s["density"], velocity=tex.get("v"))
+    v = tex.get("v")
+    P = make_particles(x, R, density=s["density"],
+                       velocity=None if v is None else np.asarray(v, dtype), dtype=dtype)
     wet = lq["w"] > 0
     species = _species(k)
     kw = {}
@@ -416,7 +421,7 @@ def compress(sim, info, cfg, progress=True) -> CompressionResult:
         bulge=barrel.bulge, bulge_initial=barrel0.bulge,
         immobile_fraction=float(still.mean()), cone_height=h_cone, cone_radius=r_cone,
         h0=h0, section=S, d_mean=d_mean, V_l=info["V_l"], steps=int(n_frames * every), dt=dt,
-        engine=sim.engine_used())
+        engine=sim.engine_used(), precision=str(st.particles.x.dtype))
     return CompressionResult(a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4], a[:, 5], polar,
                              barrel, barrel0, still, x0, x1, summary)
 
