@@ -55,7 +55,7 @@ def main(argv=None):
     settled = None
     if a.settle:
         sim, _ = ds.build(dict(cfg, output=dict(cfg["output"], engine="native")), tex)
-        sim.run(a.settle, every=a.settle, fields=("t",), progress=False)
+        sim.run(a.settle, every=min(a.settle, 1000), fields=("t",), progress=False)
         settled, kind = sim.state, f"{kind}+{a.settle} settle"
     for engine in a.engines:
         c = dict(cfg, output=dict(cfg["output"], engine=engine))
