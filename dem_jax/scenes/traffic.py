@@ -89,6 +89,8 @@ SCHEMA = {
     },
     "output": {
         "engine": Key(str, "auto", "engine", choices=("auto", "jax", "native")),
+        "precision": Key(str, "float32", "floating-point precision of the run (float64 needs "
+                         "JAX's x64 mode)", choices=("float32", "float64")),
         "vtu": Key(bool, True, "final state as VTU"),
         "plots": Key(bool, True, "PNG plots of the run"),
         "progress": Key(bool, True, "progress bars"),
@@ -98,6 +100,11 @@ SCHEMA = {
 
 def check(cfg):
     s, sh = cfg["soil"], cfg["shoe"]
+    if cfg["output"]["precision"] == "float64":
+        import jax
+        if not jax.config.jax_enable_x64:
+            raise ValueError("output.precision = 'float64' needs JAX's x64 mode "
+                             "(JAX_ENABLE_X64=1); accepted here: 'float32'")
     if not s["d_max"] >= s["d_min"]:
         raise ValueError(f"soil.d_max ({s['d_max']}) must be >= soil.d_min ({s['d_min']}) m")
     if s["width"] < 4 * 1.05 * s["d_max"]:
@@ -157,7 +164,8 @@ def prepare_texture(cfg, cache_dir=None, progress=True) -> dict:
     x = np.concatenate([x, xb])
     R = np.concatenate([R, np.full(nb, rb)])
     fixed = np.arange(len(x)) >= s["n"]
-    P = make_particles(x, R, density=s["density"], blocked=fixed)
+    P = make_particles(x, R, density=s["density"], blocked=fixed,
+                       dtype=np.dtype(cfg["output"]["precision"]))
     kc = cfg["contact"]
     sim = Simulation.create(P, laws=laws(), species=species(cfg, 0.0, shoe=False),
                             space=space(cfg, x[:, 1].max() + a),
@@ -231,7 +239,7 @@ def build(cfg, tex):
     RR = np.concatenate([R, np.full(len(xs), rs)])
     sp = np.concatenate([np.zeros(n_soil, int), np.ones(len(xs), int)])
     P = make_particles(X, RR, density=s["density"], blocked=np.concatenate(
-        [fixed, np.zeros(len(xs), bool)]), species=sp)
+        [fixed, np.zeros(len(xs), bool)]), species=sp, dtype=np.dtype(cfg["output"]["precision"]))
     P, cl = make_clumps(P, [np.arange(n_soil, len(X))])
     M = float(cl.mass[0])
     F_applied = sh["N"] - M * 9.81
