@@ -79,14 +79,15 @@ def test_flat_layer_has_no_measurable_slope_and_cone_flanks():
 # 2. The scene (engine="jax": the native engine is 3D only), reduced from the shipped
 #    hopper_quick.toml: 250 disks twice the thesis's size (1.2–2.8 mm, so the capillary
 #    Bond number is 4x lower and a 9 d deep deposit already flows) in a 60 mm box with a
-#    25 mm trap, no attraction phase, 0.15 s of flow; dry against w = 0.5 %. The angles are
-#    those 0.15 s after opening (the flow has not quite stopped).
+#    25 mm trap, no attraction phase, dt = 20 % of the critical step, up to 0.3 s of flow;
+#    dry against w = 0.5 %, in float32 (what the command runs).
 
 QUICK = [("sample.n", 250), ("sample.d_min", 1.2e-3), ("sample.d_max", 2.8e-3),
          ("box.floor_d", 2e-3), ("box.width", 0.06), ("box.trap", 0.025),
          ("box.lower_height", 0.03), ("deposit.attraction_steps", 0),
-         ("deposit.max_time", 0.15), ("flow.duration", 0.15), ("flow.min_time", 0.05),
-         ("flow.stabilize", 0.005), ("output.engine", "jax"), ("output.vtu", False),
+         ("contact.dt_fraction", 0.2), ("deposit.max_time", 0.15), ("flow.duration", 0.3),
+         ("flow.min_time", 0.1), ("flow.stabilize", 0.005), ("output.engine", "jax"),
+         ("output.vtu", False),
          ("output.progress", False)]
 
 
@@ -99,10 +100,16 @@ def hopper_runs(tmp_path_factory):
 
 
 @pytest.mark.slow
+@pytest.mark.filterwarnings("ignore:dt = .* exceeds 10% of the contact duration")
 def test_hopper_grains_pass_the_trap_and_the_wet_heap_is_steeper(hopper_runs):
     import h5py
     runs, out = hopper_runs
     dry, wet = runs[0.0], runs[0.005]
+    for r in (dry, wet):
+        print(f"w = {r['w']}: theta_R = {r['theta_R']:.1f} +- {r['theta_variability']:.1f} deg "
+              f"({r['theta_left']:.1f} / {r['theta_right']:.1f}), T_g = {r['T_g_final']:.3f}, "
+              f"eta rest/flow = {r['eta_rest']:.2f}/{r['eta_flow']:.2f}, t_end = "
+              f"{r['t_end']:.3f} s, at rest {r['at_rest']}, {r['wall_s']:.0f} s")
     assert dry["engine"] == "jax" and wet["engine"] == "jax"
     with h5py.File(out / "w=0" / "hopper.h5") as f:
         Tg, Q, v2 = f["T_g"][()], f["Q"][()], f["v2"][()]

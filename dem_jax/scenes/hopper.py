@@ -42,8 +42,9 @@ Set-up (every choice the thesis leaves open is a key, with the default stated he
    final value.
 6. *Angle of repose*: the residual slopes of the upper compartment, left and right of the
    trap centre (:func:`dem_jax.heap.repose_angle`: each fitted between 20 % and 80 % of its
-   height above the floor's top, the toe; the columns over the open trap are empty and
-   left out, a cliff standing at the trap's edge is kept), θ_R their mean and the variability their difference (§4.2.3); the lower heap's
+   height above the floor's top, the toe; each side runs from its wall to a quarter of the
+   trap into it, with the grains above the floor's top: a cliff standing at the trap's edge
+   is kept, grains falling through the middle are not; :func:`residual_repose`), θ_R their mean and the variability their difference (§4.2.3); the lower heap's
    two flanks are reported too (``theta_lower``).
 """
 
@@ -122,6 +123,8 @@ SCHEMA = {
     },
     "output": {
         "engine": Key(str, "auto", "engine", choices=("auto", "jax", "native")),
+        "precision": Key(str, "float32", "floating-point precision of the run (float64 needs "
+                         "JAX's x64 mode)", choices=("float32", "float64")),
         "vtu": Key(bool, True, "final state as VTU"),
         "plots": Key(bool, True, "PNG plots of the run"),
         "progress": Key(bool, True, "progress bars"),
@@ -132,6 +135,11 @@ SCHEMA = {
 def check(cfg):
     """Cross-key checks (ValueError naming the keys)."""
     s, b = cfg["sample"], cfg["box"]
+    if cfg["output"]["precision"] == "float64":
+        import jax
+        if not jax.config.jax_enable_x64:
+            raise ValueError("output.precision = 'float64' needs JAX's x64 mode "
+                             "(JAX_ENABLE_X64=1); accepted here: 'float32'")
     if not s["d_max"] >= s["d_min"]:
         raise ValueError(f"sample.d_max ({s['d_max']}) must be >= sample.d_min ({s['d_min']}) m")
     if not b["trap"] < b["width"] - 4 * b["floor_d"]:
@@ -198,10 +206,11 @@ def particles(cfg, x, R, fixed):
     """Grains at x (N, 2) of radii R [m] with masses per ``sample.mass``; ``fixed`` (N,)."""
     from ..state import make_particles
     s = cfg["sample"]
+    dt = np.dtype(cfg["output"]["precision"])
     if s["mass"] == "disk":
-        return make_particles(x, R, density=s["density"], blocked=fixed)
+        return make_particles(x, R, density=s["density"], blocked=fixed, dtype=dt)
     m = s["density"] * 4.0 / 3.0 * np.pi * R ** 3
-    P = make_particles(x, R, mass=m, blocked=fixed)
+    P = make_particles(x, R, mass=m, blocked=fixed, dtype=dt)
     return dataclasses.replace(P, inertia=P.inertia * 0.8)  # 2/5 m R² instead of 1/2 m R²
 
 
@@ -351,6 +360,17 @@ def open_door(sim, cfg, t_open):
     sim.state = dataclasses.replace(sim.state, walls=dataclasses.replace(W, drive=drv))
 
 
+def residual_repose(x, R, geo):
+    """θ_R of the residual heaps (step 6) from the mobile grains x (N, 2), R (N,) [m]: the
+    grains above the floor's top, each side from its wall to a quarter of the trap into it
+    (a cliff at the trap's edge is kept, grains still falling through the middle are not)."""
+    from .. import heap
+    up = x[:, 1] > geo["floor_top"]
+    (g0, g1), W = geo["gap"], geo["width"]
+    q = 0.25 * (g1 - g0)
+    return heap.repose_angle(x[up], R[up], ((0.0, g0 + q), (g1 - q, W)), toe=geo["floor_top"])
+
+
 @dataclasses.dataclass
 class HopperResult:
     t: np.ndarray        # time since the door opened [s]
@@ -412,9 +432,9 @@ def discharge(sim, info, cfg, progress=True) -> HopperResult:
     Tg = Qc / info["n"]
     x = np.asarray(sim.state.particles.x)[mobile]
     R = np.asarray(sim.state.particles.radius)[mobile]
+    rep = residual_repose(x, R, geo)
     up = x[:, 1] > geo["y_door"]
-    W, c = geo["width"], geo["centre"]
-    rep = heap.repose_angle(x[up], R[up], ((0.0, c), (c, W)), toe=geo["floor_top"])
+    W = geo["width"]
     low = ~up
     lower = None
     if low.sum() >= 10:
