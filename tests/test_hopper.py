@@ -138,3 +138,16 @@ def test_hopper_config_validation_and_geometry():
     assert geo["door"][0] < lo and geo["door"][1] > hi  # the door covers it
     xf, r = hopper.floor_disks(cfg)
     assert np.all(np.diff(xf[xf[:, 0] < lo, 0]) == pytest.approx(2 * r))
+
+
+@pytest.mark.parametrize("name, n_runs", [("hopper.toml", 6), ("hopper_uniform.toml", 12),
+                                          ("hopper_quick.toml", 2)])
+def test_shipped_hopper_configs_validate(name, n_runs):
+    from dem_jax import config
+    from dem_jax.scenes import hopper
+    cfg = config.load(name)
+    assert cfg["scene"] == "hopper"
+    runs = config.runs(cfg)
+    assert len(runs) == n_runs
+    for _, c in runs:
+        hopper.check(c)

@@ -55,3 +55,15 @@ def test_fit_K_and_validation():
     with pytest.raises(config.ConfigError, match="shoe.velocity"):
         config.load("traffic_quick.toml", [("shoe.velocity", -1.0)])
     np.testing.assert_allclose(traffic.moving_average([0, 0, 3, 0, 0], 3), [0, 1, 1, 1, 0])
+
+
+@pytest.mark.parametrize("name, n_runs", [("traffic.toml", 12), ("traffic_quick.toml", 3)])
+def test_shipped_traffic_configs_validate(name, n_runs):
+    from dem_jax import config
+    cfg = config.load(name)
+    assert cfg["scene"] == "traffic"
+    runs = config.runs(cfg)
+    assert len(runs) == n_runs
+    for _, c in runs:
+        traffic.check(c)
+    assert cfg["shoe"]["N"] == 1000.0 and cfg["shoe"]["velocity"] == 0.1
