@@ -147,6 +147,7 @@ class Runner:
         c["liquid"]["w"] = float(w_max)
         c["output"]["engine"] = "jax"
         sim, self.info = ds.build(c, tex)
+        self.w_max = float(w_max)
         self.cfg, self.model, self.params, self.base = cfg, sim.model, sim.params, sim.state
         self.m_s = float(np.sum(np.asarray(self.base.particles.mass)))
         self.n_settle, self.every, self.n_frames = ds.schedule(cfg, self.info,
@@ -187,7 +188,7 @@ class Runner:
 
 
 def shear_sweep(cfg, water_contents, sigmas, texture=None, devices=None, progress=False,
-                capacity_multiplier=1.5, seeds=None, mode="vmap") -> ShearSweep:
+                capacity_multiplier=1.5, seeds=None, mode="vmap", runner=None) -> ShearSweep:
     """Run the direct shear test of scene config ``cfg`` (validated, see
     :data:`dem_jax.scenes.direct_shear.SCHEMA`) at every w in ``water_contents`` × σ [Pa] in
     ``sigmas`` × bridge seed in ``seeds`` (default: the config's ``sample.seed``), in one
@@ -199,7 +200,8 @@ def shear_sweep(cfg, water_contents, sigmas, texture=None, devices=None, progres
     of ``jax.devices()``; the batch is padded with copies of its last run to a multiple).
     mode: 'vmap' (default; the runs in lockstep) or 'map' (the runs one after the other in
     the same call, conditional stages kept as branches), see :func:`batched`; both give the
-    same results.
+    same results. runner: a :class:`Runner` of ``cfg`` and the texture to reuse (its
+    ``w_max`` must cover ``water_contents``; ``texture`` is then ignored).
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -215,12 +217,16 @@ def shear_sweep(cfg, water_contents, sigmas, texture=None, devices=None, progres
     if not seeds or any(int(q) != q or q < 0 for q in seeds):
         raise ValueError(f"seeds must be whole numbers >= 0, at least one, got {seeds}")
     seeds = [int(q) for q in seeds]
-    tex = texture if texture is not None else ds.prepare_texture(cfg, progress=progress)
+    if runner is not None and ws.max() > runner.w_max:
+        raise ValueError(f"runner was built for w <= {runner.w_max}, got water_contents "
+                         f"up to {ws.max()}")
+    tex = texture if texture is not None or runner is not None else \
+        ds.prepare_texture(cfg, progress=progress)
     n_dev = len(jax.devices()) if devices is None else int(devices)
     if not 1 <= n_dev <= len(jax.devices()):
         raise ValueError(f"devices must be in [1, {len(jax.devices())}], got {devices}")
     grid = [(w, s, q) for w in ws for s in ss for q in seeds]
-    runner = Runner(cfg, tex, max(ws.max(), 1e-6))
+    runner = runner if runner is not None else Runner(cfg, tex, max(ws.max(), 1e-6))
     info = runner.info
 
     while True:

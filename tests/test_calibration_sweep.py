@@ -198,6 +198,8 @@ def test_stack_states_shapes(case):
     r = Runner(cfg, tex, 0.01)
     b = stack_states([r.state(0.0, 300.0), r.state(0.01, 300.0)])
     assert b.particles.x.shape == (2,) + r.base.particles.x.shape
+    with pytest.raises(ValueError, match="runner was built for w <= 0.01"):
+        shear_sweep(cfg, [0.02], [300.0], runner=r)
 
 
 
