@@ -5,7 +5,17 @@ bias of the bridge temperature against the discrete bridge choice.
 
 Run once: ``python benchmarks/calibration_gradients.py [tiny|small]`` (float64; CPU by
 default). Memory is XLA's compiled temporary allocation (``memory_analysis().temp_size_in_bytes``),
-deterministic, rather than a process RSS; times are the second call (compile reported apart).
+deterministic, rather than a process RSS; times are the best of two calls (compile apart).
+
+Measured once (tiny: 40 grains, 228 steps per run, 2 runs per evaluation, float64, 2-core CPU
+shared by 8 sessions, load ≈ 20, so times are inflated and noisy): forward run 0.20 s,
+0.8 MiB; jacfwd (3 tangents) 3.6 s (18×), 1.4 MiB, compile 143 s; reverse, checkpointed
+blocks 1.2 s (6.2×), 6.1 MiB, compile 501 s; reverse without checkpoint 1.7 s (8.7×),
+174 MiB, compile 308 s. Bridge temperature (p = 0.6, 128 eligible pairs, 77 discrete
+bridges): Σ weights 76.93 / 76.98 / 76.75 at T = 0.02 / 0.05 / 0.1 (bias −0.09 %, −0.02 %,
+−0.33 %), dΣw/dp 127.9 / 129.5 / 125.8 (the count of eligible pairs, 128, expected);
+observables at T = 0.05 against the discrete choice: c −6.8 vs 3.7 Pa, tan φ 0.169 vs 0.146,
+slope 1.359e7 vs 1.345e7 Pa/m (+1 %).
 """
 
 import json
@@ -45,7 +55,7 @@ def main(size="tiny"):
         return f
 
     cases = {
-        "forward run": (lambda: ev, lambda f: f(u)),
+        "forward run": (lambda: jax.jit(obj.vector), lambda f: f(u)),  # a fresh compile
         "fwd jacfwd (3 tangents)": (lambda: jax.jit(jax.jacfwd(obj.vector)), lambda f: f(u)),
         "rev grad, checkpointed": (lambda: jax.jit(jax.grad(loss_of(obj))), lambda f: f(u, target)),
         "rev grad, no checkpoint": (lambda: jax.jit(jax.grad(loss_of(objs[False]))),

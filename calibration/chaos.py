@@ -13,6 +13,14 @@ independent; where the tangent has grown exponentially (long horizon), the per-s
 derivative is dominated by the Lyapunov growth and the mean is not the secant.
 
 ``python -m calibration.chaos [--size small] [--seeds 4] [--distance 0.3]``.
+
+Measured (size tiny, shear 0.2 ⟨D⟩ = 964 steps per run, 10 frames, 4 bridge seeds, σ = 300 Pa,
+∂τ̄/∂log K_n [Pa]): the largest tangent grows from 58 (frame 1) to 8.1e3 (frame 10); over the
+first 2–5 frames the seed-mean gradient (−29 ± 37, −8 ± 39) agrees with the secant (−18 ± 26,
++2 ± 19) within the spread; over all 10 frames the gradient (+120 ± 180, window 5–10:
++248 ± 358) has the opposite sign of the secant (−78 ± 94, −158 ± 190). The per-seed spread
+exceeds the mean in every window: short windows restarted from the steady state and many
+vmapped seeds are needed (not done here).
 """
 
 from __future__ import annotations

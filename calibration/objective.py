@@ -299,8 +299,9 @@ class ShearObjective:
         self._count(out)
         return jax.tree_util.tree_map(np.asarray, out)
 
-    def observables_and_jacobian(self, u, mode="fwd"):
-        """(observable vector (m,), Jacobian d obs/d u (m, k)) at u, compiled.
+    def observables_and_jacobian(self, u, mode="fwd", details=False):
+        """(observable vector (m,), Jacobian d obs/d u (m, k)) at u, compiled; with
+        ``details`` also the dict of :meth:`evaluate` (numpy) of the same pass.
 
         mode ``"fwd"``: ``jax.jacfwd`` (k tangents, one pass); ``"rev"``: ``jax.jacrev``
         (m cotangents, checkpointed frames)."""
@@ -320,6 +321,8 @@ class ShearObjective:
 
         y, J, e = self._compiled(("jac", mode), make)(jnp.asarray(u, self.dtype))
         self._count(e)
+        if details:
+            return np.asarray(y), np.asarray(J), jax.tree_util.tree_map(np.asarray, e)
         return np.asarray(y), np.asarray(J)
 
     def loss_terms(self, y, target, scale=None):

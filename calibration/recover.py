@@ -6,6 +6,15 @@ and a gradient-free baseline (scipy's Nelder–Mead) on the same simulation budg
 ``python -m calibration.recover [--size small] [--method gauss_newton] [--steps 50]
 [--out DIR]``; also :func:`recover` (used by notebooks/fit_cohesion.ipynb). Prints and
 writes ``recovery.json`` (and the fit's ``history.npz``) in ``out``.
+
+Measured (size small, 40 grains, 1068 steps per run, float64, 2-core CPU under heavy load):
+NOT recovered. Levenberg–Marquardt stalled after 11 steps at loss 0.078 (μ +42 %, p −31 %,
+K_n +41 %; 50 steps, 102 runs, 967 s); Nelder–Mead on the same 102 runs ended at loss 0.089
+(μ +40 %, p −41 %, K_n +44 %, 354 s). The Jacobian there has rank 2 (σ = 11.5, 0.46,
+0.0015): −0.56 μ + 0.83 p is not identified, and the loss is rugged at Δu ≈ 0.1 (loss 0.08 →
+6 between neighbouring steps): on this reduced scene the shear (0.12 ⟨D⟩) is too short for a
+steady state and the derivative of the runs is dominated by their chaos
+(:mod:`calibration.chaos`).
 """
 
 from __future__ import annotations

@@ -47,9 +47,10 @@ def test_mohr_coulomb_lsq_equals_analysis_fit():
 def test_forward_jacobian_matches_central_differences(tiny):
     obj, u, y, J = tiny
     assert np.all(np.isfinite(J)) and np.all(np.abs(J).max(axis=1) > 0)
-    e0 = obj.observe(u)
+    # the primal values from the compiled forward-mode pass (no separate compile)
+    f = lambda q: obj.observables_and_jacobian(q, "fwd", details=True)[2]
+    e0 = f(u)
     np.testing.assert_allclose([e0["c"], e0["tan_phi"], e0["slope"]], y, rtol=1e-12)
-    f = lambda q: obj.observe(q)
     for k in range(len(u)):
         du = np.zeros_like(u)
         du[k] = H
