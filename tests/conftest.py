@@ -45,8 +45,11 @@ def pytest_collection_modifyitems(config, items):
 
 
 # the files that take longest in `make test` (minutes each), longest first
-LONG_FILES = ("test_contract.py", "test_native.py", "test_direct_shear.py", "test_physics.py",
-              "test_joints.py", "test_wet_scenes.py", "test_calibration_sweep.py")
+LONG_FILES = ("test_contract.py", "test_calibration_grad.py", "test_native.py",
+              "test_direct_shear.py", "test_calibration_sweep.py", "test_notebooks.py",
+              "test_casagrande.py", "test_compression.py", "test_traffic.py", "test_hopper.py",
+              "test_physics.py", "test_joints.py", "test_wet_scenes.py", "test_native_liquid.py",
+              "test_native_walls.py", "test_restitution.py", "test_calibration_fit.py")
 
 
 # Every XLA:CPU executable keeps memory mappings while JAX's caches hold it; a suite of
