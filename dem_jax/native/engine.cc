@@ -21,6 +21,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -143,6 +144,7 @@ struct PairSrc {
   const int32_t *cand, *rowof, *jj;
   const T *G, *xi, *bd, *pp, *cq;
   const T* wt;  // capillary_liquid bridge weight (per pair)
+  T* cc;        // per pair: the capillary bridge's constants (NC_CAP), see cohesion()
   int S;
   T Lm[3], Ld[3];
 };
@@ -165,8 +167,14 @@ inline T coh_status(T D_n, T D_form, T D_rupt, T bonded) {
 //     R2 the larger radius, D = max(D_n, 0), rupture at D_n > (1 + theta/2) V^(1/3);
 //   capillary_liquid (the same with V from a liquid model) c = [theta, gamma_L, D_form, -]:
 //     F times the bridge weight wgt; V is kept at rupture (the liquid exchange moves it).
+// The capillary laws cache per pair cc = [V*, D_rupt, A, B, C, -pi gamma sqrt(R1 R2)], the
+// bridge's constants for the volume V* they were computed with (NaN: none): while the volume
+// and the pair are unchanged a step costs one exp instead of log, pow, cbrt, sqrt and exp, in
+// the same expressions (identical results).
+constexpr int NC_CAP = 6;
 template <typename T>
-inline T cohesion(int law, T D_n, T Ri, T Rj, const T* c, T& bonded, T& V, T wgt) {
+inline T cohesion(int law, T D_n, T Ri, T Rj, const T* c, T& bonded, T& V, T wgt,
+                  T* __restrict cc) {
   if (law == COH_UNIFORM) {
     bonded = coh_status(D_n, c[1], c[2], bonded);
     return bonded > T(0) ? -c[0] : T(0);
@@ -183,18 +191,21 @@ inline T cohesion(int law, T D_n, T Ri, T Rj, const T* c, T& bonded, T& V, T wgt
   const bool liq = law == COH_LIQUID;
   const T Vb = V > T(0) || liq ? V : c[3];
   const bool wet = Vb > T(0);
-  const T D_rupt = wet ? (T(1) + T(0.5) * theta) * std::cbrt(wet ? Vb : T(1)) : T(0);
-  bonded = coh_status(D_n, c[2], D_rupt, bonded);
   const T rs = std::min(Ri, Rj), rl = std::max(Ri, Rj);
-  const T vs = (wet ? Vb : T(1)) / ((rl * rl) * rl);
-  const T ln_v = std::log(vs);
-  const T A = T(-1.1) * std::pow(vs, T(-0.53));
-  const T B = ((T(-0.148) * ln_v + T(-0.96)) * (theta * theta) + T(-0.0082) * ln_v) + T(0.48);
-  const T Cc = T(0.0018) * ln_v + T(0.078);
+  if (!(cc[0] == Vb)) {  // the bridge's constants (eqs. 2.10-2.11) for this volume
+    const T vs = (wet ? Vb : T(1)) / ((rl * rl) * rl);
+    const T ln_v = std::log(vs);
+    cc[0] = Vb;
+    cc[1] = wet ? (T(1) + T(0.5) * theta) * std::cbrt(wet ? Vb : T(1)) : T(0);
+    cc[2] = T(-1.1) * std::pow(vs, T(-0.53));
+    cc[3] = ((T(-0.148) * ln_v + T(-0.96)) * (theta * theta) + T(-0.0082) * ln_v) + T(0.48);
+    cc[4] = T(0.0018) * ln_v + T(0.078);
+    cc[5] = (T(-M_PI) * gam) * std::sqrt(rs * rl);
+  }
+  bonded = coh_status(D_n, c[2], cc[1], bonded);
   const T gap = D_n > T(0) ? D_n : T(0);
-  T F = ((T(-M_PI) * gam) * std::sqrt(rs * rl)) * (std::exp((A * gap) / rl + B) + Cc);
-  F = wet ? F : T(0);
-  F = bonded > T(0) ? F : T(0);
+  T F = T(0);
+  if (wet && bonded > T(0)) F = cc[5] * (std::exp((cc[2] * gap) / rl + cc[3]) + cc[4]);
   if (liq) return F * wgt;
   V = bonded > T(0) ? Vb : T(0);
   return F;
@@ -220,8 +231,8 @@ __attribute__((always_inline)) inline T pair_geometry(const T* __restrict G, int
 }
 
 // Forces of n <= TILE candidate pairs src.cand[k], read from the grain records and the pair
-// state (gathers, no branches: the compiler vectorises it; the cohesive variants are
-// scalar). out[c * LD + k]: force on i (3), moment on i (3), on j (3), F_n, new history (3),
+// state (gathers, no branches: the compiler vectorises it; the cohesive variants evaluate
+// the cohesion law first in a scalar loop). out[c * LD + k]: force on i (3), moment on i (3), on j (3), F_n, new history (3),
 // overlap / min radius, cohesion state (2).
 template <typename T, int NORMAL, int DAMP, int TANG, bool COH>
 void pair_kernel(int n, const PairSrc<T>& src, T* __restrict out, T dt, int coh) {
@@ -236,6 +247,22 @@ void pair_kernel(int n, const PairSrc<T>& src, T* __restrict out, T dt, int coh)
   const int S = src.S;
   const T L0 = src.Lm[0], L1 = src.Lm[1], L2 = src.Lm[2];
   const T D0 = src.Ld[0], D1 = src.Ld[1], D2 = src.Ld[2];
+  // cohesion first, in a scalar loop of its own (status, F_coh, new state per pair), so that
+  // the contact loop below stays branch-free and vectorised as in the dry kernels
+  alignas(64) T fco[TILE];
+  if (COH)
+    for (int k = 0; k < n; ++k) {
+      const int pk = cand[k], i = rowof[pk], j = jj[pk];
+      T nn_[3];
+      const T D_n = pair_geometry(G, GS * i, GS * j, L0, L1, L2, D0, D1, D2, nn_);
+      const int ps = int(G[GS * i + 11]) * S + int(G[GS * j + 11]);
+      const T c[4] = {cq[4 * ps], cq[4 * ps + 1], cq[4 * ps + 2], cq[4 * ps + 3]};
+      T bonded = bd[2 * pk], V = bd[2 * pk + 1];
+      fco[k] = cohesion(coh, D_n, G[GS * i + 3], G[GS * j + 3], c, bonded, V, src.wt[pk],
+                        src.cc + (coh >= COH_CAPILLARY ? NC_CAP * size_t(pk) : 0));
+      out[O_BD * LD + k] = bonded;
+      out[O_V * LD + k] = V;
+    }
   for (int k = 0; k < n; ++k) {
     const int pk = cand[k], i = rowof[pk], j = jj[pk];
     const int oi = GS * i, oj = GS * j;  // (int offsets: the loads become gathers)
@@ -265,13 +292,7 @@ void pair_kernel(int n, const PairSrc<T>& src, T* __restrict out, T dt, int coh)
     const T xo[3] = {TANG == 2 ? xi[3 * pk] : T(0), TANG == 2 ? xi[3 * pk + 1] : T(0),
                      TANG == 2 ? xi[3 * pk + 2] : T(0)};
     T xnew[3] = {T(0), T(0), T(0)}, F_n, Ft[3], F_coh = T(0);
-    if (COH) {
-      const T c[4] = {cq[4 * ps], cq[4 * ps + 1], cq[4 * ps + 2], cq[4 * ps + 3]};
-      T bonded = bd[2 * pk], V = bd[2 * pk + 1];
-      F_coh = cohesion(coh, D_n, Ri, Rj, c, bonded, V, src.wt[pk]);
-      out[O_BD * LD + k] = bonded;
-      out[O_V * LD + k] = V;
-    }
+    if (COH) F_coh = fco[k];
     contact<T, NORMAL, DAMP, TANG>(D_n, nn, v_rel, m_eff, R_eff, q, xo, xnew, F_n, Ft, dt,
                                    F_coh);
     T mFt[3] = {-Ft[0], -Ft[1], -Ft[2]}, ti[3], tj[3];
@@ -701,6 +722,13 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
   std::vector<char> matched;
   std::vector<std::vector<int32_t>> ev_th(nt);
   bool rebuilt_now = false;  // this step rebuilt the list (RAY redistributes then)
+  // capillary bridge constants per pair (cohesion()), none yet; reset at every rebuild
+  const bool cap = s.cohesion == COH_CAPILLARY || s.cohesion == COH_LIQUID;
+  std::vector<T> cc;
+  auto reset_cache = [&]() {
+    cc.assign(cap ? NC_CAP * size_t(off[N]) : 1, std::numeric_limits<T>::quiet_NaN());
+  };
+  reset_cache();
 
   std::vector<int> hop_th(nt, 0);
   std::vector<T> ov_th(nt, T(0));
@@ -927,6 +955,7 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
       xi.swap(nxi);
       bd.swap(nbd);
       wt.swap(nwt);
+      reset_cache();
       rows_from_off();
       for (int i = 0; i < N; ++i)
         for (int k = 0; k < 3; ++k) ref[3 * i + k] = x[3 * i + k] - s.lo[k];
@@ -984,7 +1013,7 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
       const int p0 = int((long long)P * tid / nt), p1 = int((long long)P * (tid + 1) / nt);
       int32_t* cand = cand_th[tid].data();
       PairSrc<T> psrc{cand, rowof.data(), jj.data(), G, xi.data(), bd.data(), s.pp, s.cq,
-                      wt.data(), S, {Lm[0], Lm[1], Lm[2]}, {Ld[0], Ld[1], Ld[2]}};
+                      wt.data(), cc.data(), S, {Lm[0], Lm[1], Lm[2]}, {Ld[0], Ld[1], Ld[2]}};
       std::vector<int32_t>& ev = ev_th[tid];  // bond status changes (liquid exchange)
       T ovl = T(0);
       T* o = out_th[tid].data();
