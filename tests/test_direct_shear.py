@@ -74,7 +74,8 @@ progress = false
     out = tmp_path / "out"
     res = config.run(p, out=str(out), progress=False)
     dry, wet = res
-    assert dry["w"] == 0.0 and wet["w"] == 0.01 and dry["engine"] == "jax"
+    # engine "auto" picks the native kernel (shear-box walls, force-driven lid, RAY liquid)
+    assert dry["w"] == 0.0 and wet["w"] == 0.01 and dry["engine"] == wet["engine"] == "native"
     assert wet["Z_L"] > 2.0 and dry["Z_L"] == 0.0
     assert wet["tau_steady"] > dry["tau_steady"] + 2 * (wet["tau_sem"] + dry["tau_sem"])
     assert abs(dry["sigma_measured"] - 300.0) < 60.0  # the lid carries the load
