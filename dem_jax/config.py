@@ -111,6 +111,53 @@ class Key:
             raise bad
 
 
+def output_keys(precision: bool = True) -> dict:
+    """The ``[output]`` table the scene files share: engine, (precision,) VTU, plots, progress."""
+    keys = {"engine": Key(str, "auto", "engine", choices=("auto", "jax", "native"))}
+    if precision:
+        keys["precision"] = Key(str, "float32", "floating-point precision of the run (float64 "
+                                "needs JAX's x64 mode)", choices=("float32", "float64"))
+    keys.update(vtu=Key(bool, True, "final state as VTU"),
+                plots=Key(bool, True, "PNG plots of the run"),
+                progress=Key(bool, True, "progress bars"))
+    return keys
+
+
+def check_precision(cfg: dict) -> None:
+    """``output.precision = 'float64'`` needs JAX's x64 mode: a ValueError naming the key."""
+    if cfg["output"].get("precision") == "float64":
+        import jax
+        if not jax.config.jax_enable_x64:
+            raise ValueError("output.precision = 'float64' needs JAX's x64 mode "
+                             "(JAX_ENABLE_X64=1); accepted here: 'float32'")
+
+
+class progress_bar:
+    """A tqdm bar of ``total`` steps when ``enabled`` (closed on exit, also on error), else a
+    do-nothing stand-in with the same ``update`` / ``set_postfix``."""
+
+    def __init__(self, enabled: bool, total: int, desc: str, unit: str = "step"):
+        self.bar = None
+        if enabled:
+            from tqdm.auto import tqdm
+            self.bar = tqdm(total=total, unit=unit, desc=desc)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        if self.bar is not None:
+            self.bar.close()
+
+    def update(self, n):
+        if self.bar is not None:
+            self.bar.update(n)
+
+    def set_postfix(self, **kw):
+        if self.bar is not None:
+            self.bar.set_postfix(**kw)
+
+
 def _unknown(name, accepted):
     close = difflib.get_close_matches(name.rsplit(".", 1)[-1], accepted, n=1)
     hint = f" (did you mean {close[0]!r}?)" if close else ""

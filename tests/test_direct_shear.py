@@ -62,9 +62,9 @@ diameter = 10e-3
 [shear]
 sigma = 300.0
 velocity = 0.05
-distance = 0.6
+distance = 1.2
 window = 0.3
-frames = 12
+frames = 24
 settle = 0.002
 [output]
 progress = false

@@ -48,7 +48,7 @@ import time
 
 import numpy as np
 
-from ..config import Key
+from ..config import Key, check_precision, output_keys, progress_bar
 
 SCHEMA = {
     "sample": {
@@ -105,14 +105,7 @@ SCHEMA = {
                                  "mean diameters (0: all pairs)", lo=0),
         "bins": Key(int, 18, "angular bins of the polar diagrams over 180°", lo=2),
     },
-    "output": {
-        "engine": Key(str, "auto", "engine", choices=("auto", "jax", "native")),
-        "precision": Key(str, "float32", "precision of the compression run",
-                         choices=("float32", "float64")),
-        "vtu": Key(bool, True, "final state as VTU"),
-        "plots": Key(bool, True, "PNG plots of the run"),
-        "progress": Key(bool, True, "progress bars"),
-    },
+    "output": output_keys(),
 }
 
 G = 9.81  # m/s² (table 4.2 rounds it to 9.8; the library's default gravity)
@@ -377,12 +370,8 @@ def compress(sim, info, cfg, progress=True) -> CompressionResult:
     y0 = float(np.asarray(sim.state.walls.point)[TOP, 1])
     wet = cfg["liquid"]["w"] > 0
     rows = []
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-        bar = tqdm(total=n_frames * every, unit="step",
-                   desc=f"compression w={cfg['liquid']['w']:g} {cfg['liquid']['model']}")
-    try:
+    with progress_bar(progress, n_frames * every,
+                      desc=f"compression w={cfg['liquid']['w']:g} {cfg['liquid']['model']}") as bar:
         for _ in range(n_frames):
             sim.run(every, every=every, fields=("t",), progress=False)
             st = sim.state
@@ -391,12 +380,8 @@ def compress(sim, info, cfg, progress=True) -> CompressionResult:
             rows.append((float(st.t), dlt, dlt / h0, sig,
                          analysis.liquid_coordination(st) if wet else 0.0,
                          analysis.cohesion_index(st) if wet else 0.0))
-            if bar is not None:
-                bar.update(every)
-                bar.set_postfix(strain=f"{rows[-1][2]:.3f}", sigma=f"{sig:.1f}")
-    finally:
-        if bar is not None:
-            bar.close()
+            bar.update(every)
+            bar.set_postfix(strain=f"{rows[-1][2]:.3f}", sigma=f"{sig:.1f}")
     a = np.array(rows, float)
     st = sim.state
     x1 = np.asarray(st.particles.x, float)

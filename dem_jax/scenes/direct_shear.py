@@ -46,7 +46,7 @@ import time
 
 import numpy as np
 
-from ..config import Key
+from ..config import Key, check_precision, output_keys, progress_bar
 
 RHO_WATER = 1000.0
 
@@ -94,12 +94,7 @@ SCHEMA = {
         "half_velocity_check": Key(bool, False, "repeat the run at half the velocity "
                                    "(quasi-static evidence)"),
     },
-    "output": {
-        "engine": Key(str, "auto", "engine", choices=("auto", "jax", "native")),
-        "vtu": Key(bool, True, "final state as VTU"),
-        "plots": Key(bool, True, "PNG plots of the run"),
-        "progress": Key(bool, True, "progress bars"),
-    },
+    "output": output_keys(precision=False),
 }
 
 
@@ -327,12 +322,8 @@ def shear(sim, info, cfg, progress=True) -> ShearResult:
     floor = float(np.asarray(sim.state.walls.point)[info["floor"], 1])
     upper_driven = info["driven"] == info["upper"]
     rows = []
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-        bar = tqdm(total=n_frames * every, unit="step",
-                   desc=f"shear sigma={sh['sigma']:g} Pa w={cfg['liquid']['w']:g}")
-    try:
+    with progress_bar(progress, n_frames * every,
+                      desc=f"shear sigma={sh['sigma']:g} Pa w={cfg['liquid']['w']:g}") as bar:
         for _ in range(n_frames):
             sim.run(every, every=every, fields=("t",), progress=False)
             st = sim.state
@@ -349,12 +340,8 @@ def shear(sim, info, cfg, progress=True) -> ShearResult:
                          analysis.cohesion_index(st), cls.z_c_plus, cls.z_c_minus, cls.z_minus,
                          analysis.principal_direction(analysis.fabric_tensor(st, sim.model)),
                          analysis.gap_bridge_fraction(st, sim.model)))
-            if bar is not None:
-                bar.update(every)
-                bar.set_postfix(dl_D=f"{rows[-1][0] / d_mean:.2f}", tau=f"{rows[-1][1]:.1f}")
-    finally:
-        if bar is not None:
-            bar.close()
+            bar.update(every)
+            bar.set_postfix(dl_D=f"{rows[-1][0] / d_mean:.2f}", tau=f"{rows[-1][1]:.1f}")
     a = np.array(rows, float)
     dl, tau = a[:, 0], a[:, 1]
     steady = dl >= sh["window"] * d_mean

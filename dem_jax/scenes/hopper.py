@@ -58,7 +58,7 @@ import time
 
 import numpy as np
 
-from ..config import Key
+from ..config import Key, check_precision, output_keys, progress_bar
 
 RHO_WATER = 1000.0
 
@@ -121,25 +121,14 @@ SCHEMA = {
         "v_rest": Key(float, 2e-3, "at rest when sqrt<v^2> is below this", "m/s", lo=0,
                       open_lo=True),
     },
-    "output": {
-        "engine": Key(str, "auto", "engine", choices=("auto", "jax", "native")),
-        "precision": Key(str, "float32", "floating-point precision of the run (float64 needs "
-                         "JAX's x64 mode)", choices=("float32", "float64")),
-        "vtu": Key(bool, True, "final state as VTU"),
-        "plots": Key(bool, True, "PNG plots of the run"),
-        "progress": Key(bool, True, "progress bars"),
-    },
+    "output": output_keys(),
 }
 
 
 def check(cfg):
     """Cross-key checks (ValueError naming the keys)."""
     s, b = cfg["sample"], cfg["box"]
-    if cfg["output"]["precision"] == "float64":
-        import jax
-        if not jax.config.jax_enable_x64:
-            raise ValueError("output.precision = 'float64' needs JAX's x64 mode "
-                             "(JAX_ENABLE_X64=1); accepted here: 'float32'")
+    check_precision(cfg)
     if not s["d_max"] >= s["d_min"]:
         raise ValueError(f"sample.d_max ({s['d_max']}) must be >= sample.d_min ({s['d_min']}) m")
     if not b["trap"] < b["width"] - 4 * b["floor_d"]:
@@ -301,24 +290,17 @@ def prepare_texture(cfg, cache_dir=None, progress=True) -> dict:
     sim = make_sim(cfg, P, walls, "none")
     dt = float(sim.params.dt)
     every = max(1, int(round(dp["frame"] / dt)))
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-        bar = tqdm(total=int(dp["max_time"] / dt), unit="step", desc="hopper deposit")
-    try:
+    with progress_bar(progress, int(dp["max_time"] / dt),
+                      desc="hopper deposit") as bar:
         while True:
             sim.run(every, every=every, fields=("t",), progress=False)
             steps += every
             v = np.asarray(sim.state.particles.v)[~fixed]
             vm = float(np.mean(np.linalg.norm(v, axis=1)))
-            if bar is not None:
-                bar.update(every)
-                bar.set_postfix(v_mean=f"{vm:.2e}")
+            bar.update(every)
+            bar.set_postfix(v_mean=f"{vm:.2e}")
             if vm < dp["v_rest"] or steps * dt >= dp["max_time"]:
                 break
-    finally:
-        if bar is not None:
-            bar.close()
     from .. import analysis
     st = sim.state
     n_c = len(analysis.contacts(st, sim.model))
@@ -401,14 +383,10 @@ def discharge(sim, info, cfg, progress=True) -> HopperResult:
     open_door(sim, cfg, t_open)
     n_max = int(np.ceil(f["duration"] / (every * dt)))
     rows = []
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-        bar = tqdm(total=n_max * every, unit="step",
-                   desc=f"hopper {cfg['cohesion']['law']} f0={cfg['cohesion']['f0']:g} "
-                        f"w={cfg['cohesion']['w']:g}")
     still = 0
-    try:
+    with progress_bar(progress, n_max * every,
+                      desc=f"hopper {cfg['cohesion']['law']} f0={cfg['cohesion']['f0']:g} "
+                           f"w={cfg['cohesion']['w']:g}") as bar:
         for _ in range(n_max):
             sim.run(every, every=every, fields=("t",), progress=False)
             st = sim.state
@@ -417,15 +395,11 @@ def discharge(sim, info, cfg, progress=True) -> HopperResult:
             Qc = int(np.sum(x[:, 1] < geo["y_door"]))
             v2 = float(np.mean(np.sum(v * v, 1)))
             rows.append((float(st.t) - t_open, Qc, v2, analysis.cohesion_index(st)))
-            if bar is not None:
-                bar.update(every)
-                bar.set_postfix(T_g=f"{Qc / info['n']:.3f}", v=f"{np.sqrt(v2):.1e}")
+            bar.update(every)
+            bar.set_postfix(T_g=f"{Qc / info['n']:.3f}", v=f"{np.sqrt(v2):.1e}")
             still = still + 1 if np.sqrt(v2) < f["v_rest"] else 0
             if rows[-1][0] >= f["min_time"] and still >= 2:
                 break
-    finally:
-        if bar is not None:
-            bar.close()
     a = np.array(rows, float)
     t, Qc, v2, eta = a[:, 0], a[:, 1], a[:, 2], a[:, 3]
     Q = np.diff(np.concatenate([[0.0], Qc])) / (every * dt)

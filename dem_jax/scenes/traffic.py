@@ -45,7 +45,7 @@ import time
 
 import numpy as np
 
-from ..config import Key
+from ..config import Key, check_precision, output_keys, progress_bar
 
 SCHEMA = {
     "soil": {
@@ -87,24 +87,13 @@ SCHEMA = {
         "window": Key(float, 0.02, "moving-average window of R_h", "m", lo=0),
         "steady": Key(float, 0.04, "<R_h> over the travel beyond this", "m", lo=0),
     },
-    "output": {
-        "engine": Key(str, "auto", "engine", choices=("auto", "jax", "native")),
-        "precision": Key(str, "float32", "floating-point precision of the run (float64 needs "
-                         "JAX's x64 mode)", choices=("float32", "float64")),
-        "vtu": Key(bool, True, "final state as VTU"),
-        "plots": Key(bool, True, "PNG plots of the run"),
-        "progress": Key(bool, True, "progress bars"),
-    },
+    "output": output_keys(),
 }
 
 
 def check(cfg):
     s, sh = cfg["soil"], cfg["shoe"]
-    if cfg["output"]["precision"] == "float64":
-        import jax
-        if not jax.config.jax_enable_x64:
-            raise ValueError("output.precision = 'float64' needs JAX's x64 mode "
-                             "(JAX_ENABLE_X64=1); accepted here: 'float32'")
+    check_precision(cfg)
     if not s["d_max"] >= s["d_min"]:
         raise ValueError(f"soil.d_max ({s['d_max']}) must be >= soil.d_min ({s['d_min']}) m")
     if s["width"] < 4 * 1.05 * s["d_max"]:
@@ -173,24 +162,17 @@ def prepare_texture(cfg, cache_dir=None, progress=True) -> dict:
     dt = float(sim.params.dt)
     every = max(1, int(round(0.01 / dt)))
     steps = 0
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-        bar = tqdm(total=int(s["max_time"] / dt), unit="step", desc="soil deposit")
-    try:
+    with progress_bar(progress, int(s["max_time"] / dt),
+                      desc="soil deposit") as bar:
         while True:
             sim.run(every, every=every, fields=("t",), progress=False)
             steps += every
             v = np.asarray(sim.state.particles.v)[~fixed]
             vm = float(np.mean(np.linalg.norm(v, axis=1)))
-            if bar is not None:
-                bar.update(every)
-                bar.set_postfix(v_mean=f"{vm:.2e}")
+            bar.update(every)
+            bar.set_postfix(v_mean=f"{vm:.2e}")
             if (vm < s["v_rest"] and steps * dt > 0.05) or steps * dt >= s["max_time"]:
                 break
-    finally:
-        if bar is not None:
-            bar.close()
     xs = np.asarray(sim.state.particles.x, float)
     h0 = float(np.max(xs[~fixed, 1] + R[~fixed]))
     tex = dict(x=xs, R=R, fixed=fixed, h0=h0, time_s=time.perf_counter() - t0, steps=steps,
@@ -294,23 +276,16 @@ def drive(sim, info, cfg, progress=True) -> TrafficResult:
     y0 = float(sim.state.clumps.point[0, 1])
     n_frames = int(np.ceil(sh["travel"] / sh["velocity"] / (every * dt)))
     rows = []
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-        bar = tqdm(total=n_frames * every, unit="step", desc=f"shoe F0={cfg['cohesion']['f0']:g}")
-    try:
+    with progress_bar(progress, n_frames * every,
+                      desc=f"shoe F0={cfg['cohesion']['f0']:g}") as bar:
         for k in range(n_frames):
             sim.run(every, every=every, fields=("t",), progress=False)
             st = sim.state
             rows.append(((k + 1) * every * dt * sh["velocity"],
                          -float(st.clump_force[0, 0]), float(st.clumps.point[0, 1]) - y0,
                          analysis.cohesion_index(st)))
-            if bar is not None:
-                bar.update(every)
-                bar.set_postfix(R_h=f"{rows[-1][1]:.0f}", dh=f"{rows[-1][2] * 1e3:.2f}mm")
-    finally:
-        if bar is not None:
-            bar.close()
+            bar.update(every)
+            bar.set_postfix(R_h=f"{rows[-1][1]:.0f}", dh=f"{rows[-1][2] * 1e3:.2f}mm")
     a = np.array(rows, float)
     xt, Rh, dh, eta = a.T
     step_x = every * dt * sh["velocity"]
