@@ -77,11 +77,12 @@ progress = false
     # engine "auto" picks the native kernel (shear-box walls, force-driven lid, RAY liquid)
     assert dry["w"] == 0.0 and wet["w"] == 0.01 and dry["engine"] == wet["engine"] == "native"
     assert wet["Z_L"] > 2.0 and dry["Z_L"] == 0.0
-    assert wet["tau_steady"] > dry["tau_steady"] + 2 * (wet["tau_sem"] + dry["tau_sem"])
+    # two standard errors of the difference of two independent means
+    assert wet["tau_steady"] > dry["tau_steady"] + 2 * np.hypot(wet["tau_sem"], dry["tau_sem"])
     assert abs(dry["sigma_measured"] - 300.0) < 60.0  # the lid carries the load
     run = out / "w=0.01"
     with h5py.File(run / "shear.h5") as f:
-        assert f["tau"].attrs["unit"] == "Pa" and f["tau"].shape == (12,)
+        assert f["tau"].attrs["unit"] == "Pa" and f["tau"].shape == (24,)
         assert json.loads(f.attrs["config"])["liquid"]["w"] == 0.01
     assert (run / "shear.png").exists() and (run / "final.vtu").exists()
     assert any(n.startswith("texture_") for n in os.listdir(out))  # one texture, shared

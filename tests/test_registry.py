@@ -264,7 +264,8 @@ def test_native_tables_read_the_rows():
     assert native._COHESION == {
         None: (0, ()), "uniform": (1, ("f0", "D_form", "D_rupt", None)),
         "affine": (2, ("f0", "D_form", "D_rupt", None)),
-        "capillary": (3, ("theta", "gamma", "D_form", "V_b"))}
+        "capillary": (3, ("theta", "gamma", "D_form", "V_b")),
+        "capillary_liquid": (4, ("theta", "gamma", "D_form", None))}
 
 
 # --- adding a law = one function + one row -----------------------------------------------
