@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import hashlib
 import importlib
 import itertools
 import json
@@ -156,6 +157,37 @@ class progress_bar:
     def set_postfix(self, **kw):
         if self.bar is not None:
             self.bar.set_postfix(**kw)
+
+
+def cache_key(cfg: dict, tables, extra=None) -> str:
+    """12 hex digits of the SHA-256 of the config tables ``tables`` (and ``extra``): the name
+    of a cached texture, the same for every run of a campaign that shares those tables."""
+    keys = {t: cfg[t] for t in tables}
+    if extra:
+        keys["extra"] = extra
+    return hashlib.sha256(json.dumps(keys, sort_keys=True).encode()).hexdigest()[:12]
+
+
+def load_texture(path):
+    """The texture cached at ``path`` (dict of arrays, 0-d ones as Python scalars), or None when
+    ``path`` is None or absent."""
+    if path is None or not os.path.exists(path):
+        return None
+    import numpy as np
+    d = np.load(path)
+    return {k: (d[k] if d[k].ndim else d[k].item()) for k in d.files}
+
+
+def save_texture(path, tex: dict) -> None:
+    """Write ``tex`` to ``path`` atomically (a killed run leaves no partial cache); nothing
+    when ``path`` is None."""
+    if path is None:
+        return
+    import numpy as np
+    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+    tmp = path + ".tmp.npz"
+    np.savez(tmp, **tex)
+    os.replace(tmp, path)
 
 
 def _unknown(name, accepted):

@@ -40,7 +40,6 @@ campaign (cached next to the runs: the liquid keys do not enter a dry run).
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import os
 import shutil
@@ -48,7 +47,7 @@ import time
 
 import numpy as np
 
-from ..config import Key, check_precision, output_keys, progress_bar
+from ..config import Key, cache_key, load_texture, output_keys, progress_bar, save_texture
 
 SCHEMA = {
     "sample": {
@@ -111,11 +110,6 @@ SCHEMA = {
 G = 9.81  # m/s² (table 4.2 rounds it to 9.8; the library's default gravity)
 
 
-def _key(cfg, tables) -> str:
-    keys = {t: cfg[t] for t in tables}
-    return hashlib.sha256(json.dumps(keys, sort_keys=True).encode()).hexdigest()[:12]
-
-
 def laws(wet: bool):
     """Linear contact, viscous damping, regularized Coulomb friction (table 4.2: K_t in
     N·s/m) and, wet, Soulié bridges with volumes managed by a liquid model."""
@@ -134,10 +128,11 @@ def prepare_texture(cfg, cache_dir=None, progress=True) -> dict:
     from .. import prepare
     path = None
     if cache_dir is not None:
-        path = os.path.join(cache_dir, f"texture_{_key(cfg, ('sample', 'cell', 'contact'))}.npz")
-        if os.path.exists(path):
-            d = np.load(path)
-            return {k: (d[k] if d[k].ndim else float(d[k])) for k in d.files}
+        key = cache_key(cfg, ("sample", "cell", "contact"))
+        path = os.path.join(cache_dir, f"texture_{key}.npz")
+        tex = load_texture(path)
+        if tex is not None:
+            return tex
     s, c, k = cfg["sample"], cfg["cell"], cfg["contact"]
     Rc = 0.5 * c["diameter"]
     t0 = time.perf_counter()
@@ -155,11 +150,7 @@ def prepare_texture(cfg, cache_dir=None, progress=True) -> dict:
                R=np.asarray(st.particles.radius, float), floor=float(smp.region.floor),
                lid=float(np.asarray(st.walls.point)[lid, 1]), radius=Rc,
                phi=float(smp.phi_held), time_s=time.perf_counter() - t0)
-    if path is not None:
-        os.makedirs(cache_dir, exist_ok=True)
-        tmp = path + ".tmp.npz"
-        np.savez(tmp, **tex)
-        os.replace(tmp, path)
+    save_texture(path, tex)
     return tex
 
 
@@ -419,7 +410,7 @@ def run_config(cfg, out, progress=True) -> dict:
     parent = os.path.dirname(os.path.abspath(out))
     dry_ref = None
     if cfg["liquid"]["w"] == 0:
-        dry_ref = os.path.join(parent, "dry_" + _key(cfg, ("sample", "cell", "contact",
+        dry_ref = os.path.join(parent, "dry_" + cache_key(cfg, ("sample", "cell", "contact",
                                                           "compression", "output")))
         done = os.path.join(dry_ref, "summary.json")
         if os.path.exists(done):

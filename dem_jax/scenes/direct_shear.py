@@ -39,14 +39,13 @@ reports; no area correction). Weight of the grains above the shear plane: report
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import os
 import time
 
 import numpy as np
 
-from ..config import Key, check_precision, output_keys, progress_bar
+from ..config import Key, cache_key, load_texture, output_keys, progress_bar, save_texture
 
 RHO_WATER = 1000.0
 
@@ -98,13 +97,6 @@ SCHEMA = {
 }
 
 
-def _texture_key(cfg, extra=None) -> str:
-    keys = {t: cfg[t] for t in ("sample", "cell", "contact")}
-    if extra:
-        keys["extra"] = extra
-    return hashlib.sha256(json.dumps(keys, sort_keys=True).encode()).hexdigest()[:12]
-
-
 def laws(wet: bool):
     """Linear contact, viscous damping, regularized Coulomb friction (table 3.4) and, wet,
     Soulié bridges with volumes managed by a liquid model."""
@@ -130,10 +122,11 @@ def prepare_texture(cfg, cache_dir=None, progress=True, psd=None, load=None,
         extra = dict(psd=repr(psd), load=load)
         if deposit_time != 0.4:
             extra["deposit_time"] = deposit_time
-        path = os.path.join(cache_dir, f"texture_{_texture_key(cfg, extra)}.npz")
-        if os.path.exists(path):
-            d = np.load(path)
-            return {k: (d[k] if d[k].ndim else float(d[k])) for k in d.files}
+        key = cache_key(cfg, ("sample", "cell", "contact"), extra)
+        path = os.path.join(cache_dir, f"texture_{key}.npz")
+        tex = load_texture(path)
+        if tex is not None:
+            return tex
     Rc = 0.5 * c["diameter"]
     t0 = time.perf_counter()
     smp = prepare.prepare_sample(
@@ -148,11 +141,7 @@ def prepare_texture(cfg, cache_dir=None, progress=True, psd=None, load=None,
     tex = dict(x=np.asarray(st.particles.x, float), R=np.asarray(st.particles.radius, float),
                floor=float(smp.region.floor), lid=float(np.asarray(st.walls.point)[lid, 1]),
                radius=Rc, phi=float(smp.phi_held), time_s=time.perf_counter() - t0)
-    if path is not None:
-        os.makedirs(cache_dir, exist_ok=True)
-        tmp = path + ".tmp.npz"
-        np.savez(tmp, **tex)
-        os.replace(tmp, path)
+    save_texture(path, tex)
     return tex
 
 

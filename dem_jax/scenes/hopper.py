@@ -51,14 +51,14 @@ Set-up (every choice the thesis leaves open is a key, with the default stated he
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import os
 import time
 
 import numpy as np
 
-from ..config import Key, check_precision, output_keys, progress_bar
+from ..config import (Key, cache_key, check_precision, load_texture, output_keys,
+                      progress_bar, save_texture)
 
 RHO_WATER = 1000.0
 
@@ -250,21 +250,17 @@ def lattice(cfg):
     return x, R
 
 
-def _key(cfg, tables):
-    return hashlib.sha256(json.dumps({t: cfg[t] for t in tables}, sort_keys=True)
-                          .encode()).hexdigest()[:12]
-
-
 def prepare_texture(cfg, cache_dir=None, progress=True) -> dict:
     """The dry deposit of step 1: dict(x (N, 2), R (N,), fixed (N,) bool, n_contacts,
     time_s, steps), cached in ``cache_dir`` (keyed by the sample, box, contact and deposit
     tables). The first ``sample.n`` grains are the mobile ones, the rest the floor."""
     path = None
     if cache_dir is not None:
-        path = os.path.join(cache_dir, f"hopper_texture_{_key(cfg, ('sample', 'box', 'contact', 'deposit'))}.npz")
-        if os.path.exists(path):
-            d = np.load(path)
-            return {k: (d[k] if d[k].ndim else d[k].item()) for k in d.files}
+        key = cache_key(cfg, ("sample", "box", "contact", "deposit"))
+        path = os.path.join(cache_dir, f"hopper_texture_{key}.npz")
+        tex = load_texture(path)
+        if tex is not None:
+            return tex
     t0 = time.perf_counter()
     dp = cfg["deposit"]
     geo = geometry(cfg)
@@ -306,11 +302,7 @@ def prepare_texture(cfg, cache_dir=None, progress=True) -> dict:
     n_c = len(analysis.contacts(st, sim.model))
     tex = dict(x=np.asarray(st.particles.x, float), R=R, fixed=fixed, n_contacts=n_c,
                time_s=time.perf_counter() - t0, steps=steps, v_mean=vm)
-    if path is not None:
-        os.makedirs(cache_dir, exist_ok=True)
-        tmp = path + ".tmp.npz"
-        np.savez(tmp, **tex)
-        os.replace(tmp, path)
+    save_texture(path, tex)
     return tex
 
 

@@ -38,14 +38,14 @@ the default and its reason stated):
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import os
 import time
 
 import numpy as np
 
-from ..config import Key, check_precision, output_keys, progress_bar
+from ..config import (Key, cache_key, check_precision, load_texture, output_keys,
+                      progress_bar, save_texture)
 
 SCHEMA = {
     "soil": {
@@ -122,21 +122,16 @@ def space(cfg, top):
     return mono_periodic((0.0, -0.01), (L, top), axis=0)
 
 
-def _key(cfg):
-    keys = {"soil": cfg["soil"], "contact": cfg["contact"]}
-    return hashlib.sha256(json.dumps(keys, sort_keys=True).encode()).hexdigest()[:12]
-
-
 def prepare_texture(cfg, cache_dir=None, progress=True) -> dict:
     """The dry soil of step 1: dict(x, R, fixed, h0 [m], time_s, steps), cached."""
     from ..simulation import Simulation
     from ..state import make_particles
     path = None
     if cache_dir is not None:
-        path = os.path.join(cache_dir, f"traffic_texture_{_key(cfg)}.npz")
-        if os.path.exists(path):
-            d = np.load(path)
-            return {k: (d[k] if d[k].ndim else d[k].item()) for k in d.files}
+        path = os.path.join(cache_dir, f"traffic_texture_{cache_key(cfg, ('soil', 'contact'))}.npz")
+        tex = load_texture(path)
+        if tex is not None:
+            return tex
     t0 = time.perf_counter()
     s = cfg["soil"]
     L = s["width"]
@@ -177,11 +172,7 @@ def prepare_texture(cfg, cache_dir=None, progress=True) -> dict:
     h0 = float(np.max(xs[~fixed, 1] + R[~fixed]))
     tex = dict(x=xs, R=R, fixed=fixed, h0=h0, time_s=time.perf_counter() - t0, steps=steps,
                v_mean=vm)
-    if path is not None:
-        os.makedirs(cache_dir, exist_ok=True)
-        tmp = path + ".tmp.npz"
-        np.savez(tmp, **tex)
-        os.replace(tmp, path)
+    save_texture(path, tex)
     return tex
 
 
