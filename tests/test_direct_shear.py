@@ -17,7 +17,8 @@ from test_analysis import chain_state
 
 @pytest.mark.parametrize("name", ["low_stress_shear.toml", "low_stress_shear_quick.toml",
                                   "low_stress_shear_half_bridges.toml",
-                                  "low_stress_shear_quasistatic.toml"])
+                                  "low_stress_shear_quasistatic.toml",
+                                  "low_stress_shear_medium.toml"])
 def test_shipped_configs_validate(name):
     assert name in config.shipped()
     cfg = config.load(name)
@@ -33,6 +34,10 @@ def test_shipped_configs_validate(name):
                  r["liquid"]["bridge_density"]) for _, r in runs] == \
             [(0.01, 300.0, "RES+", 0.5), (0.01, 300.0, "RES+", 1.0)]
         assert cfg["sample"]["n"] == 7307 and cfg["contact"]["K_n"] == 1e3
+    if name == "low_stress_shear_medium.toml":  # w is the outer loop: each locus in turn
+        assert len(runs) == 15 and cfg["contact"]["dt"] == 1e-6
+        assert [r["shear"]["sigma"] for _, r in runs[:3]] == [300.0, 500.0, 700.0]
+        assert {r["liquid"]["w"] for _, r in runs[:3]} == {0.0}
     assert cfg["shear"]["half_velocity_check"] == (name == "low_stress_shear_quasistatic.toml")
 
 
@@ -208,3 +213,24 @@ def test_propagated_se_of_the_locus():
     c_se, t_se = ds.propagated_se([100.0, 300.0], [3.0, 4.0])
     assert t_se == pytest.approx(np.hypot(3.0, 4.0) / 200.0)
     assert c_se == pytest.approx(np.hypot(300 * 3.0, 100 * 4.0) / 200.0)
+
+
+def test_yield_locus_counts_the_weight_above_the_shear_plane(tmp_path):
+    """The campaign's locus is fitted against σ on the shear plane, σ_lid + σ_weight (eq.
+    3.12): exact points τ = c + tan φ (σ_lid + W) give back c and tan φ, while the fit
+    against the lid's σ alone moves the intercept by tan φ W."""
+    cfg = config.load("low_stress_shear_medium.toml")
+    cfg["output"]["plots"] = False
+    W, c, t = 99.5, 12.0, 0.55
+    results = [dict(w=w, sigma=s, sigma_weight=W, tau_steady=c * (w > 0) + t * (s + W),
+                    tau_se_blocks=5.0, Z_L=5.0 * (w > 0), eta=0.0, inertial_number=1e-3,
+                    d_mean=1.7e-3, texture_phi=0.6)
+               for w in (0.0, 0.01) for s in (300.0, 500.0, 700.0)]
+    loci = ds.summarize(cfg, results, str(tmp_path))["loci"]
+    dry, wet = loci
+    assert dry["c"] == pytest.approx(0.0, abs=1e-9) and dry["tan_phi"] == pytest.approx(t)
+    assert wet["c"] == pytest.approx(c) and wet["tan_phi"] == pytest.approx(t)
+    assert wet["c_lid"] == pytest.approx(c + t * W)
+    assert wet["sigma"] == pytest.approx([s + W for s in (300.0, 500.0, 700.0)])
+    assert wet["c_th"] > 0 and dry["c_th"] == 0
+    assert (tmp_path / "yield_loci.csv").read_text().splitlines()[0].endswith("c_lid_Pa,tan_phi_lid")

@@ -32,8 +32,11 @@ file, with the default stated here):
    (:func:`run_shear`: quasi-static when τ changes by less than the scatter).
 
 Stresses are those of the walls (τ = T/S, σ = N/S with S the constant section, as the thesis
-reports; no area correction). Weight of the grains above the shear plane: reported as
-``sigma_weight`` [Pa] beside σ, not added (``../shared/scenes.md`` B.2 [?]).
+reports; no area correction). Weight of the grains above the shear plane: reported per run
+as ``sigma_weight`` [Pa] beside the lid's σ; the yield loci of a campaign (:func:`summarize`)
+are fitted against the normal stress on the shear plane, σ + ``sigma_weight``, as the
+experiment's eq. 3.12 counts it (``../shared/scenes.md`` B.2 [?]: the thesis does not say
+which its simulations use), and against the lid's σ alone (``c_lid``, ``tan_phi_lid``).
 """
 
 from __future__ import annotations
@@ -486,7 +489,10 @@ def propagated_se(sigma, tau_se):
 
 def summarize(cfg, results, out) -> dict:
     """Yield loci of a campaign: per water content the Mohr–Coulomb fit of the steady τ
-    against σ (:func:`dem_jax.analysis.mohr_coulomb_fit`), c(w), tan φ(w), and the theoretical
+    against the normal stress on the shear plane σ_p = σ + σ_weight (the lid's σ plus the
+    weight of the grains above the plane, as eq. 3.12; ``c``, ``tan_phi``) and against the
+    lid's σ alone (``c_lid``, ``tan_phi_lid``) (:func:`dem_jax.analysis.mohr_coulomb_fit`),
+    c(w), tan φ(w), and the theoretical
     cohesion c_th (eq. 3.27) from each w's measured Z_L (the mean over its runs), the texture's
     compacity, its fitted tan φ and the sample's ⟨D⟩ and s (eq. 3.26). Writes
     ``yield_loci.json``, ``yield_loci.csv`` and, with ``output.plots``, ``yield_loci.png``."""
@@ -497,9 +503,11 @@ def summarize(cfg, results, out) -> dict:
     rows = []
     for w in ws:
         rs = [r for r in results if r["w"] == w]
-        sig = np.array([r["sigma"] for r in rs])
+        sig_lid = np.array([r["sigma"] for r in rs])
+        sig = sig_lid + np.array([r.get("sigma_weight", 0.0) for r in rs])
         tau = np.array([r["tau_steady"] for r in rs])
-        row = dict(w=w, n=len(rs), sigma=sig.tolist(), tau=tau.tolist(),
+        row = dict(w=w, n=len(rs), sigma=sig.tolist(), sigma_lid=sig_lid.tolist(),
+                   tau=tau.tolist(),
                    Z_L=float(np.mean([r["Z_L"] for r in rs])),
                    eta=float(np.mean([r["eta"] for r in rs])),
                    inertial_number=float(np.max([r["inertial_number"] for r in rs])))
@@ -507,8 +515,10 @@ def summarize(cfg, results, out) -> dict:
             fit = analysis.mohr_coulomb_fit(sig, tau)
             c_se_tau, t_se_tau = propagated_se(sig, [r.get("tau_se_blocks", np.nan)
                                                      for r in rs])
+            lid = analysis.mohr_coulomb_fit(sig_lid, tau)
             row.update(c=fit.c, c_se=fit.c_se, tan_phi=fit.tan_phi, tan_phi_se=fit.tan_phi_se,
-                       phi_deg=fit.phi_deg, c_se_tau=c_se_tau, tan_phi_se_tau=t_se_tau)
+                       phi_deg=fit.phi_deg, c_se_tau=c_se_tau, tan_phi_se_tau=t_se_tau,
+                       c_lid=lid.c, c_lid_se=lid.c_se, tan_phi_lid=lid.tan_phi)
             d_mean = float(np.mean([r["d_mean"] for r in rs]))
             phi_s = float(np.mean([r.get("texture_phi", cfg["sample"]["phi"]) for r in rs]))
             row["c_th"] = float(analysis.theoretical_cohesion(
@@ -518,11 +528,12 @@ def summarize(cfg, results, out) -> dict:
     with open(os.path.join(out, "yield_loci.json"), "w") as f:
         json.dump(summary, f, indent=1)
     with open(os.path.join(out, "yield_loci.csv"), "w") as f:
-        f.write("w,c_Pa,c_se_Pa,tan_phi,tan_phi_se,c_se_tau_Pa,tan_phi_se_tau,Z_L,c_th_Pa,eta\n")
+        f.write("w,c_Pa,c_se_Pa,tan_phi,tan_phi_se,c_se_tau_Pa,tan_phi_se_tau,Z_L,c_th_Pa,eta,"
+                "c_lid_Pa,tan_phi_lid\n")
         for r in rows:
             f.write(",".join(f"{r.get(k, float('nan')):.6g}" for k in
                              ("w", "c", "c_se", "tan_phi", "tan_phi_se", "c_se_tau",
-                              "tan_phi_se_tau", "Z_L", "c_th", "eta"))
+                              "tan_phi_se_tau", "Z_L", "c_th", "eta", "c_lid", "tan_phi_lid"))
                     + "\n")
     if cfg["output"]["plots"]:
         import matplotlib
@@ -535,7 +546,8 @@ def summarize(cfg, results, out) -> dict:
                 sg = np.linspace(0, max(r["sigma"]) * 1.1, 10)
                 ax[0].plot(sg, r["c"] + r["tan_phi"] * sg, "-", lw=0.8,
                            c=ax[0].lines[-1].get_color())
-        ax[0].set(xlabel="σ [Pa]", ylabel="steady τ [Pa]", title="yield loci")
+        ax[0].set(xlabel="σ on the shear plane (lid + weight above) [Pa]",
+                  ylabel="steady τ [Pa]", title="yield loci")
         ax[0].legend(fontsize=7)
         fitted = [r for r in rows if "c" in r]
         if fitted:
