@@ -128,3 +128,76 @@ def test_quick_config_reduced(tmp_path):
         assert f["dl_over_D"][-1] == pytest.approx(0.5, rel=0.1)
         assert "compressive_density" in f["force_pdf"]
     assert (out / "shear.png").exists() and (out / "final.vtu").exists()
+
+
+
+def column_texture(d=3e-3, radius=1.6e-3, layers=4):
+    """A column of ``layers`` beads of diameter d touching one above the other on the axis
+    of a tube of radius ``radius`` (just wider than the beads): every vertical force goes
+    through the column."""
+    x = np.stack([np.zeros(layers), (np.arange(layers) + 0.5) * d, np.zeros(layers)], 1)
+    return dict(x=x, R=np.full(layers, 0.5 * d), floor=0.0, lid=layers * d, radius=radius,
+                phi=layers * d**3 / (6 * radius**2 * layers * d), time_s=0.0)
+
+
+@pytest.fixture(scope="module")
+def weight_runs():
+    """A column of 4 beads of 3 mm in the box at rest under σ = 50 kPa (the driven half
+    held, frictionless walls), one build per weight convention; native engine, float64."""
+    tex = column_texture()
+    out = {}
+    for scaled in (False, True):
+        cfg = config.load("casagrande_quick.toml", [
+            f"contact.weight_scaled={str(scaled).lower()}", "contact.mu_wall=0.0",
+            "shear.sigma=50e3", "output.engine=native"])
+        c = cg.resolve(cfg, tex)
+        sim, info = cg.build(c, tex)
+        sim.state, _ = cg.ds.hold(sim.state)
+        sim.run(10000, every=10000, fields=("t",), progress=False)
+        assert sim.engine_used() == "native"
+        out[scaled] = (cg.weight_balance(sim, info, c), info, sim)
+    return out
+
+
+def test_weight_convention_at_the_shear_plane(weight_runs):
+    """contact.weight_scaled (§2.3.6.3) at rest: the grains' weight × κ_m adds (κ_m − 1)
+    m_above g / S at the shear plane (2 beads of 3 mm above it in a 3.2 mm tube, κ_m = 150:
+    12.8 kPa); the lid holds σ in both conventions (with the weight scaled, its own weight,
+    κ_m² that of a true lid, exceeds σ S and is compensated by the load); the floor carries
+    σ plus the weight of all the grains."""
+    (wf, info, sim), (wt, _, _) = weight_runs[False], weight_runs[True]
+    S = info["section"]
+    m = np.asarray(sim.state.particles.mass, float)
+    m_above = m[np.asarray(sim.state.particles.x)[:, 1] > info["y_shear"]].sum()
+    added = 149.0 * m_above * 9.81 / S
+    assert m_above == pytest.approx(m.sum() / 2) and added == pytest.approx(12.85e3, rel=1e-3)
+    assert info["m_lid"] * 9.81 * 150 > 50e3 * S  # the lid outweighs the load, scaled
+    assert wt["weight_added_analytic"] == pytest.approx(added)
+    for w, g_w in ((wf, 9.81), (wt, 9.81 * 150)):
+        assert w["weight_above"] == pytest.approx(m_above * g_w / S)
+        assert w["sigma_lid"] == pytest.approx(50e3, abs=20.0)
+        assert w["sigma_plane"] == pytest.approx(50e3 + m_above * g_w / S, abs=20.0)
+        assert w["sigma_floor"] == pytest.approx(50e3 + m.sum() * g_w / S, abs=20.0)
+    assert wt["sigma_plane"] - wf["sigma_plane"] == pytest.approx(added, rel=3e-3)
+
+
+def test_soft_case_makes_its_own_texture(monkeypatch):
+    """CTC2_soft (K_n / 100, §3.2.4.2) is prepared with the soft contacts (its own texture,
+    its own cache key) at CTC2's time step (the critical step ∝ K_n^-1/2: dt_fraction ×
+    √(1/100)); both weight conventions share one texture (made with the true weight)."""
+    seen = []
+    monkeypatch.setattr(cg.ds, "prepare_texture",
+                        lambda cfg, *a, **kw: seen.append(cfg) or {})
+    base = config.load("casagrande_quick.toml")
+    for case, scaled in (("CTC2", "false"), ("CTC2_soft", "false"), ("CTC2", "true")):
+        cg.prepare_texture(config.load("casagrande_quick.toml",
+                                       [f"law.case={case}", f"contact.weight_scaled={scaled}"]))
+    stiff, soft, heavy = seen
+    assert stiff["contact"]["K_n"] == 1e6 and soft["contact"]["K_n"] == pytest.approx(1e4)
+    assert soft["contact"]["dt_fraction"] == pytest.approx(0.1 * base["contact"]["dt_fraction"])
+    assert stiff["contact"]["dt_fraction"] == base["contact"]["dt_fraction"]
+    assert heavy == stiff and not heavy["contact"]["weight_scaled"]
+    key = lambda c: config.cache_key(c, ("sample", "cell", "contact"))
+    assert key(soft) != key(stiff)
+    r = cg.resolve(config.load("casagrande_quick.toml", ["law.case=CTC2_soft"]), {})
+    assert r["contact"] == soft["contact"]  # the shear uses the texture's contacts

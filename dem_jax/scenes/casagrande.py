@@ -26,7 +26,7 @@ Interaction laws (``law.case``, §3.2.4, table 3.1; all with regularized Coulomb
 ======== ==============================================================================
 CTC2     linear contact, K_n = ``contact.K_n`` (the reference)
 CTC1     Hertz contact (eq. 2.2), E = 62 GPa, ν = 0.25 grains, 200 GPa, 0.3 walls
-CTC2_soft CTC2 with K_n × ``law.soft_factor`` (default 1/100, §3.2.4.2)
+CTC2_soft CTC2 with K_n × ``law.soft_factor`` (default 1/100, §3.2.4.2), texture included
 COH1     CTC2 + Soulié capillary bridges, RAY liquid, w = ``liquid.w`` (V_ℓ = 3 ml ↔ 2.35 %)
 COH2     CTC2 + affine cohesion (eq. 2.7) with F° = ``liquid.f0``, D° = ``liquid.D0``
 COH3     CTC2 + uniform cohesion (eq. 2.4), same F°, D°
@@ -42,7 +42,9 @@ Mass factor and weight (§2.3.6.3): the inertia is multiplied by κ_m; with
 ``contact.weight_scaled = false`` (default) the weight is the true one, m g (0.44 kPa at the
 base of the full sample, negligible against 50–155 kPa); ``true`` takes eq. 2.33 literally
 (a = F/(κ_m m) + g, the weight × κ_m: ≈ 66 kPa at the base, 33 kPa at mid-height for the
-full sample) during the shear (the texture is prepared with the true weight).
+full sample) during the shear (the texture is prepared with the true weight; the lid's own
+weight, κ_m² that of a true lid, is compensated by its load so that σ stays σ at the lid).
+:func:`weight_balance` gives the normal stress at the shear plane, lid and floor.
 """
 
 from __future__ import annotations
@@ -130,11 +132,34 @@ def consolidation(cfg) -> float:
     return cfg["sample"]["consolidation"] or cfg["shear"]["sigma"]
 
 
+def case_config(cfg) -> dict:
+    """A copy of the scene file ``cfg`` with the contact table and rest of its ``law.case``:
+    ``liquid.w`` = 0 unless COH1; for CTC2_soft ``contact.K_n`` × ``law.soft_factor`` (the
+    texture is made with the soft contacts too), ``contact.dt_fraction`` × √soft_factor (with
+    ``contact.dt`` = 0: CTC2's step, the critical step of a linear contact being ∝ K_n^-1/2;
+    the thesis keeps δt = 1e-6 s for both) and ``shear.settle`` / √soft_factor (the rest
+    lasts as many contact times as CTC2's). Apply once, to the scene file's config."""
+    c = json.loads(json.dumps(cfg))
+    case = c["law"]["case"]
+    if case != "COH1":
+        c["liquid"]["w"] = 0.0
+    if case == "CTC2_soft":
+        f = c["law"]["soft_factor"]
+        c["contact"]["K_n"] = c["contact"]["K_n"] * f
+        c["contact"]["dt_fraction"] = c["contact"]["dt_fraction"] * np.sqrt(f)
+        c["shear"]["settle"] = c["shear"]["settle"] / np.sqrt(f)
+    return c
+
+
 def prepare_texture(cfg, cache_dir=None, progress=True) -> dict:
     """The dry texture (see :func:`dem_jax.scenes.direct_shear.prepare_texture`) of the beads
-    compressed under :func:`consolidation` to φ0."""
-    return ds.prepare_texture(cfg, cache_dir, progress, psd=psd(cfg), load=consolidation(cfg),
-                              deposit_time=cfg["sample"]["deposit_time"])
+    compressed under :func:`consolidation` to φ0, made with the contact table of
+    :func:`case_config` (CTC2_soft: the soft K_n) and always the true weight m g (both
+    ``contact.weight_scaled`` conventions share one texture)."""
+    c = case_config(cfg)
+    c["contact"]["weight_scaled"] = False
+    return ds.prepare_texture(c, cache_dir, progress, psd=psd(c), load=consolidation(c),
+                              deposit_time=c["sample"]["deposit_time"])
 
 
 def _linear():
@@ -181,14 +206,15 @@ def capillary_means(cfg, tex) -> dict:
 
 
 def build(cfg, tex):
-    """The shear Simulation of ``law.case`` on ``tex`` (see the module docstring); cfg's
-    ``liquid.f0`` / ``liquid.D0`` must be resolved (> 0) for COH2/COH3 (:func:`resolve`)."""
+    """The shear Simulation of ``law.case`` on ``tex`` (see the module docstring) from a
+    config resolved by :func:`resolve` (the case's contact table of :func:`case_config`;
+    ``liquid.f0`` / ``liquid.D0`` > 0 for COH2/COH3)."""
     from ..laws.model import Damping, InteractionModel
     k, lq, case = cfg["contact"], cfg["liquid"], cfg["law"]["case"]
     base = dict(alpha_n=k["alpha_n"], mu=k["mu"], K_t=k["K_t"])
     wall = dict(mu=k["mu_wall"])
     wet_kw = {}
-    K_n = k["K_n"] * (cfg["law"]["soft_factor"] if case == "CTC2_soft" else 1.0)
+    K_n = k["K_n"]  # CTC2_soft: already × law.soft_factor (case_config)
     if case == "CTC1":
         model = InteractionModel("hertz", Damping(), tangential="coulomb")
         species = dict(base, E=k["E"], nu=k["nu"])
@@ -208,21 +234,79 @@ def build(cfg, tex):
     else:
         model = _linear()
         species = dict(base, K_n=K_n)
-    return ds.build(cfg, tex, model=model, species=species, wall_params=wall,
-                    gravity=_gravity(cfg), wet_kw=wet_kw)
+    if not k["weight_scaled"]:
+        return ds.build(cfg, tex, model=model, species=species, wall_params=wall,
+                        gravity=_gravity(cfg), wet_kw=wet_kw)
+    # eq. 2.33 literal: a = F/(κ_m m) + g for the grains (gravity × κ_m in the engine's
+    # a = (F + m g)/(κ_m m)); the lid's mass already carries κ_m and its weight (150 × a
+    # true lid's, more than σ S) is compensated by the load: built with the true g, then
+    # the gravity and the load are set for the scaled weight.
+    import dataclasses as dc
+    import jax.numpy as jnp
+    from ..integrate import refresh_accelerations
+    sim, info = ds.build(cfg, tex, model=model, species=species, wall_params=wall,
+                         gravity=np.array([0.0, -9.81, 0.0]), wet_kw=wet_kw)
+    g = _gravity(cfg)
+    sim.params = dc.replace(sim.params, gravity=jnp.asarray(g, sim.params.gravity.dtype))
+    info["g"] = float(-g[1])
+    sim.state = refresh_accelerations(sim.model, sim.params,
+                                      _set_load(sim.state, info, cfg["shear"]["sigma"]))
+    return sim, info
+
+
+def _set_load(state, info, sigma):
+    """The lid's applied Y force −F, F = σ S − m_lid g [N] (σ at the lid; F < 0, an upward
+    force, where the lid's weight m_lid g exceeds σ S, as with the weight × κ_m)."""
+    import dataclasses as dc
+    F = sigma * info["section"] - info["m_lid"] * info["g"]
+    W = state.walls
+    return dc.replace(state, walls=dc.replace(W, drive=W.drive.at[..., info["lid"], 1, 0].set(-F)))
+
+
+def plane_stress(state, y, section) -> float:
+    """Normal stress the grains transmit through the horizontal plane at height ``y`` [m]:
+    σ_p = Σ F_y / S [Pa] (compression > 0) over the listed pairs whose centres lie on both
+    sides of the plane, F_y the Y force on the upper grain of the pair (contacts and bonds,
+    the last total pair force), S = ``section`` [m²]. In equilibrium, without wall friction,
+    σ_p = σ_lid + m_above g_w / S with g_w the weight's acceleration (g, or κ_m g with
+    ``contact.weight_scaled``)."""
+    P = state.particles
+    N = P.n
+    idx = np.asarray(state.nbrs.idx)
+    col = np.nonzero(idx[0] < N)[0]
+    i, j = idx[0][col], idx[1][col]
+    yy = np.asarray(P.x, float)[:, 1]
+    Fy = np.asarray(state.pair_out["force"], float)[col, 1]  # on grain i
+    up_i, up_j = yy[i] > y, yy[j] > y
+    across = up_i != up_j
+    return float(np.sum(np.where(up_i, Fy, -Fy)[across]) / section)
+
+
+def weight_balance(sim, info, cfg) -> dict:
+    """The weight at the shear plane in the state of ``sim`` [Pa]: ``sigma_plane``
+    (:func:`plane_stress` at the shear plane), ``sigma_lid`` and ``sigma_floor`` (the
+    grains' normal force on the lid and on the floor / S), ``weight_above`` = m_above g_w / S
+    (grains with centres above the plane, g_w of the convention), and
+    ``weight_added_analytic`` = (κ_m − 1) m_above g / S, what ``contact.weight_scaled`` adds
+    at the plane."""
+    st = sim.state
+    S, y = info["section"], info["y_shear"]
+    wf = np.asarray(st.wall_force, float)
+    m = np.asarray(st.particles.mass, float)
+    m_above = float(m[np.asarray(st.particles.x, float)[:, 1] > y].sum())
+    kap = cfg["contact"]["mass_factor"]
+    g_w = 9.81 * (kap if cfg["contact"]["weight_scaled"] else 1.0)
+    return dict(sigma_plane=plane_stress(st, y, S), sigma_lid=float(wf[info["lid"], 1] / S),
+                sigma_floor=float(-wf[info["floor"], 1] / S),
+                weight_above=m_above * g_w / S,
+                weight_added_analytic=(kap - 1.0) * m_above * 9.81 / S)
 
 
 def resolve(cfg, tex) -> dict:
-    """A copy of ``cfg`` with what the run uses: ``liquid.w`` = 0 unless COH1; for COH2/COH3
-    ``liquid.f0`` / ``liquid.D0`` = :func:`capillary_means` where they are 0; for CTC2_soft
-    ``shear.settle`` / √soft_factor (the texture, made with K_n, relaxes under the softer
-    contacts for as many contact times as the others rest)."""
-    c = json.loads(json.dumps(cfg))
+    """A copy of the scene file ``cfg`` with what the run uses: :func:`case_config` and, for
+    COH2/COH3, ``liquid.f0`` / ``liquid.D0`` = :func:`capillary_means` where they are 0."""
+    c = case_config(cfg)
     case = c["law"]["case"]
-    if case != "COH1":
-        c["liquid"]["w"] = 0.0
-    if case == "CTC2_soft":  # the rest lasts as many contact times (∝ K_n^-1/2) as CTC2's
-        c["shear"]["settle"] = c["shear"]["settle"] / np.sqrt(c["law"]["soft_factor"])
     if case in ("COH2", "COH3") and not (c["liquid"]["f0"] > 0 and c["liquid"]["D0"] > 0):
         m = capillary_means(cfg, tex)
         c["liquid"]["f0"] = c["liquid"]["f0"] or m["f0"]
@@ -233,14 +317,23 @@ def resolve(cfg, tex) -> dict:
 def run_config(cfg, out, progress=True) -> dict:
     """One Casagrande run of a validated scene file into ``out`` (the outputs of
     :func:`dem_jax.scenes.direct_shear.run_config`); returns its summary (plus ``case``,
-    ``f0``, ``D0``, ``consolidation``)."""
+    ``f0``, ``D0``, ``consolidation``, ``weight_scaled`` and the :func:`weight_balance` of
+    the final state, keys ``*_final``)."""
     progress = progress and cfg["output"]["progress"]
     tex = prepare_texture(cfg, cache_dir=os.path.dirname(os.path.abspath(out)),
                           progress=progress)
     c = resolve(cfg, tex)
-    summary = ds.run_config(c, out, progress=progress, tex=tex, build_fn=build)
+    built = []
+
+    def build_fn(cf, tx):
+        built.append(build(cf, tx))
+        return built[-1]
+
+    summary = ds.run_config(c, out, progress=progress, tex=tex, build_fn=build_fn)
     summary.update(case=c["law"]["case"], f0=c["liquid"]["f0"], D0=c["liquid"]["D0"],
-                   consolidation=consolidation(c), phi0=cfg["sample"]["phi"])
+                   consolidation=consolidation(c), phi0=cfg["sample"]["phi"],
+                   weight_scaled=c["contact"]["weight_scaled"],
+                   **{f"{k}_final": v for k, v in weight_balance(*built[0], c).items()})
     return summary
 
 
