@@ -201,3 +201,44 @@ def test_soft_case_makes_its_own_texture(monkeypatch):
     assert key(soft) != key(stiff)
     r = cg.resolve(config.load("casagrande_quick.toml", ["law.case=CTC2_soft"]), {})
     assert r["contact"] == soft["contact"]  # the shear uses the texture's contacts
+
+
+def _result(case, seed, tau, scaled=False, sigma=120e3, plane=None):
+    return dict(run=f"{case}_{seed}_{scaled}", case=case, seed=seed, phi0=0.57, sigma=sigma,
+                weight_scaled=scaled, tau_steady=tau, tau_scatter=5e3, tau_se_blocks=2.5e3,
+                dh_final=1e-3 * (seed + 1), alpha_before_shear=80.0, alpha_initial=70.0 + seed,
+                alpha_steady=50.0, eta=0.0, Z_L=0.0, inertial_number=3e-3,
+                sigma_plane_final=plane, weight_added_analytic_final=33e3)
+
+
+def test_summary_pairs_each_texture_with_its_reference(tmp_path):
+    """The law table of a campaign over textures (seeds): each run against CTC2 with the
+    true weight on the same texture, the means over the textures with the standard error
+    of the paired differences (which the textures' scatter does not enter); the weight
+    convention is a group of its own (not mixed into the loci or the means)."""
+    base = {0: 100e3, 1: 130e3, 2: 115e3}  # a texture-to-texture scatter of 15 kPa
+    rs = [_result("CTC2", s, t, plane=t + 1e3) for s, t in base.items()]
+    rs += [_result("CTC2_soft", s, t - d, plane=None)
+           for (s, t), d in zip(base.items(), (20e3, 22e3, 24e3))]
+    rs += [_result("CTC2", s, t + 30e3, scaled=True, plane=t + 31e3)
+           for s, t in base.items()]
+    rs += [_result("CTC2", s, t / 2, sigma=50e3) for s, t in base.items()]
+    cfg = config.load("casagrande_quick.toml", ["output.plots=false"])
+    out = cg.summarize(cfg, rs, str(tmp_path))
+    soft = next(r for r in out["law_means"] if r["case"] == "CTC2_soft")
+    assert soft["n"] == 3 and soft["tau_change"] == pytest.approx(-22e3)
+    assert soft["tau_change_se"] == pytest.approx(2e3 / np.sqrt(3))  # sd 2 kPa, not 15
+    assert soft["tau_se"] == pytest.approx(np.std([80e3, 108e3, 91e3], ddof=1) / np.sqrt(3))
+    assert soft["dh"] == pytest.approx(2e-3) and soft["alpha_initial"] == pytest.approx(71.0)
+    heavy = next(r for r in out["law_means"] if r["weight_scaled"])
+    assert heavy["tau_change"] == pytest.approx(30e3) and heavy["tau_change_se"] == 0.0
+    assert heavy["sigma_plane_change"] == pytest.approx(30e3)
+    assert heavy["weight_added_analytic"] == 33e3
+    rows = {r["run"]: r for r in out["laws"]}
+    assert rows["CTC2_soft_1_False"]["ref"] == "CTC2_1_False"
+    assert not rows["CTC2_soft_1_False"]["within_scatter"]  # 22 kPa > 5 kPa
+    assert {(r["case"], r["weight_scaled"]) for r in out["loci"]} == {("CTC2", False)}
+    locus = out["loci"][0]
+    assert locus["tan_phi"] == pytest.approx(115e3 / 2 / 70e3)  # means 57.5, 115 kPa
+    text = (tmp_path / "casagrande.csv").read_text()
+    assert "# means over the textures" in text and "CTC2_soft" in text

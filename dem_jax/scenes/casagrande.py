@@ -332,7 +332,7 @@ def run_config(cfg, out, progress=True) -> dict:
     summary = ds.run_config(c, out, progress=progress, tex=tex, build_fn=build_fn)
     summary.update(case=c["law"]["case"], f0=c["liquid"]["f0"], D0=c["liquid"]["D0"],
                    consolidation=consolidation(c), phi0=cfg["sample"]["phi"],
-                   weight_scaled=c["contact"]["weight_scaled"],
+                   seed=cfg["sample"]["seed"], weight_scaled=c["contact"]["weight_scaled"],
                    **{f"{k}_final": v for k, v in weight_balance(*built[0], c).items()})
     return summary
 
@@ -341,13 +341,19 @@ def summarize(cfg, results, out) -> dict:
     """A campaign's tables: per law case with ≥ 2 normal stresses, the Mohr–Coulomb fit of
     the steady τ (the dry yield locus for CTC2); per normal stress with several cases, the
     law-insensitivity table (steady τ, its window scatter, Δh, α_DPM at the start and in the
-    steady state, and the change of τ against CTC2 compared with the scatter). Writes
+    steady state, and the change of τ against the reference compared with the scatter; the
+    reference: CTC2 with the true weight on the same texture, i.e. the same ``seed`` and φ0);
+    per normal stress, case, φ0 and weight convention with several textures (seeds), the
+    means (``law_means``: τ ± its standard error over the textures, the mean window scatter,
+    the change against the reference, mean ± standard error of the paired differences, Δh,
+    α_DPM, and the stress at the shear plane with its paired change). Writes
     ``casagrande.json``, ``casagrande.csv`` and, with ``output.plots``, ``casagrande.png``
     (τ, Δh and α_DPM against δℓ for every run, and the loci)."""
     from .. import analysis
     loci, laws_ = [], []
-    for case in CASES:
-        rs = [r for r in results if r.get("case") == case]
+    ws = lambda r: bool(r.get("weight_scaled", False))
+    for case, heavy in [(c, h) for c in CASES for h in (False, True)]:
+        rs = [r for r in results if r.get("case") == case and ws(r) == heavy]
         sig = np.array([r["sigma"] for r in rs])
         if len(set(sig.tolist())) >= 2:
             phi0 = sorted({r["phi0"] for r in rs})
@@ -358,20 +364,24 @@ def summarize(cfg, results, out) -> dict:
                     continue
                 fit = analysis.mohr_coulomb_fit(s, [r["tau_steady"] for r in sub])
                 c_se_tau, t_se_tau = ds.propagated_se(s, [r["tau_se_blocks"] for r in sub])
-                loci.append(dict(case=case, phi0=p0, sigma=s.tolist(),
+                loci.append(dict(case=case, phi0=p0, weight_scaled=heavy, sigma=s.tolist(),
                                  tau=[r["tau_steady"] for r in sub], c=fit.c, c_se=fit.c_se,
                                  tan_phi=fit.tan_phi, tan_phi_se=fit.tan_phi_se,
                                  phi_deg=fit.phi_deg, c_se_tau=c_se_tau,
                                  tan_phi_se_tau=t_se_tau))
     for sigma in sorted({r["sigma"] for r in results}):
         rs = [r for r in results if r["sigma"] == sigma]
-        if len({(r.get("case"), r.get("phi0")) for r in rs}) < 2:
+        if len({(r.get("case"), r.get("phi0"), ws(r)) for r in rs}) < 2:
             continue
-        ref = next((r for r in rs if r.get("case") == "CTC2"), rs[0])
+        first = next((r for r in rs if r.get("case") == "CTC2"), rs[0])
         for r in rs:
+            ref = next((q for q in rs if q.get("case") == "CTC2" and not ws(q)
+                        and q.get("seed") == r.get("seed") and q.get("phi0") == r.get("phi0")),
+                       first)
             d = r["tau_steady"] - ref["tau_steady"]
             sc = max(r["tau_scatter"], ref["tau_scatter"])
             laws_.append(dict(run=r.get("run", ""), case=r.get("case"), phi0=r.get("phi0"),
+                              seed=r.get("seed"), weight_scaled=ws(r), ref=ref.get("run", ""),
                               sigma=sigma, tau_steady=r["tau_steady"],
                               tau_scatter=r["tau_scatter"], tau_change=d,
                               tau_change_rel=d / ref["tau_steady"],
@@ -379,8 +389,11 @@ def summarize(cfg, results, out) -> dict:
                               alpha_before_shear=r.get("alpha_before_shear"),
                               alpha_initial=r["alpha_initial"],
                               alpha_steady=r["alpha_steady"], eta=r["eta"], Z_L=r["Z_L"],
-                              inertial_number=r["inertial_number"]))
-    summary = dict(loci=loci, laws=laws_)
+                              inertial_number=r["inertial_number"],
+                              sigma_plane=r.get("sigma_plane_final"),
+                              sigma_plane_change=_diff(r, ref, "sigma_plane_final"),
+                              weight_added_analytic=r.get("weight_added_analytic_final")))
+    summary = dict(loci=loci, laws=laws_, law_means=law_means(laws_))
     with open(os.path.join(out, "casagrande.json"), "w") as f:
         json.dump(summary, f, indent=1)
     cols = ("run", "case", "phi0", "sigma", "tau_steady", "tau_scatter", "tau_change_rel",
@@ -393,6 +406,14 @@ def summarize(cfg, results, out) -> dict:
             f.write(f"# {r['case']},{r['phi0']:g},{r['c']:.6g},{r['c_se']:.6g},"
                     f"{r['tan_phi']:.6g},{r['tan_phi_se']:.6g},{r['c_se_tau']:.6g},"
                     f"{r['tan_phi_se_tau']:.6g}\n")
+        mcols = ("sigma", "case", "phi0", "weight_scaled", "n", "tau", "tau_se", "tau_scatter",
+                 "tau_change", "tau_change_se", "dh", "dh_std", "alpha_initial", "alpha_steady",
+                 "sigma_plane", "sigma_plane_change", "sigma_plane_change_se",
+                 "weight_added_analytic")
+        if summary["law_means"]:
+            f.write("# means over the textures (seeds): " + ",".join(mcols) + "\n")
+            for r in summary["law_means"]:
+                f.write("# " + ",".join(_cell(r.get(k)) for k in mcols) + "\n")
         f.write(",".join(cols) + "\n")
         for r in (laws_ or [dict(r, tau_change_rel=float("nan"), within_scatter="")
                             for r in results]):
@@ -400,6 +421,45 @@ def summarize(cfg, results, out) -> dict:
     if cfg["output"]["plots"]:
         _plot(results, loci, out)
     return summary
+
+
+def _diff(r, ref, key):
+    a, b = r.get(key), ref.get(key)
+    return None if a is None or b is None else a - b
+
+
+def law_means(rows) -> list:
+    """Per (σ, case, φ0, weight convention) of the law table ``rows`` with ≥ 2 textures: n,
+    ``tau`` ± ``tau_se`` (mean and standard error over the textures) [Pa], ``tau_scatter``
+    (mean window scatter), ``tau_change`` ± ``tau_change_se`` (the paired differences from
+    the reference of each texture), ``dh`` ± ``dh_std`` [m], α_DPM means [deg],
+    ``sigma_plane`` and ``sigma_plane_change`` ± se [Pa] where the runs give them."""
+    def ms(v):
+        v = np.asarray([x for x in v if x is not None], float)
+        if v.size < 2:
+            return (float(v.mean()) if v.size else None), None
+        return float(v.mean()), float(v.std(ddof=1) / np.sqrt(v.size))
+    out = []
+    keys = sorted({(r["sigma"], r["case"], r["phi0"], r["weight_scaled"]) for r in rows},
+                  key=lambda k: (k[0], CASES.index(k[1]) if k[1] in CASES else 99, k[2], k[3]))
+    for k in keys:
+        g = [r for r in rows if (r["sigma"], r["case"], r["phi0"], r["weight_scaled"]) == k]
+        if len(g) < 2:
+            continue
+        col = lambda name: [r.get(name) for r in g]
+        (t, t_se), (d, d_se) = ms(col("tau_steady")), ms(col("tau_change"))
+        (p, p_se), (dp, dp_se) = ms(col("sigma_plane")), ms(col("sigma_plane_change"))
+        dh = np.asarray(col("dh_final"), float)
+        out.append(dict(sigma=k[0], case=k[1], phi0=k[2], weight_scaled=k[3], n=len(g),
+                        tau=t, tau_se=t_se, tau_scatter=float(np.mean(col("tau_scatter"))),
+                        tau_change=d, tau_change_se=d_se, dh=float(dh.mean()),
+                        dh_std=float(dh.std(ddof=1)),
+                        alpha_initial=float(np.mean(col("alpha_initial"))),
+                        alpha_steady=float(np.mean(col("alpha_steady"))),
+                        sigma_plane=p, sigma_plane_se=p_se, sigma_plane_change=dp,
+                        sigma_plane_change_se=dp_se,
+                        weight_added_analytic=ms(col("weight_added_analytic"))[0]))
+    return out
 
 
 def _cell(v):
