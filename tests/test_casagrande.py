@@ -131,20 +131,21 @@ def test_quick_config_reduced(tmp_path):
 
 
 
-def column_texture(d=3e-3, radius=1.6e-3, layers=4):
+def column_texture(d=3e-3, radius=1.6e-3, layers=4, dtype=np.float64):
     """A column of ``layers`` beads of diameter d touching one above the other on the axis
     of a tube of radius ``radius`` (just wider than the beads): every vertical force goes
-    through the column."""
+    through the column. ``dtype``: the run's precision (that of the positions)."""
     x = np.stack([np.zeros(layers), (np.arange(layers) + 0.5) * d, np.zeros(layers)], 1)
-    return dict(x=x, R=np.full(layers, 0.5 * d), floor=0.0, lid=layers * d, radius=radius,
+    return dict(x=x.astype(dtype), R=np.full(layers, 0.5 * d), floor=0.0, lid=layers * d, radius=radius,
                 phi=layers * d**3 / (6 * radius**2 * layers * d), time_s=0.0)
 
 
-@pytest.fixture(scope="module")
-def weight_runs():
+@pytest.fixture(scope="module", params=["float64", "float32"])
+def weight_runs(request):
     """A column of 4 beads of 3 mm in the box at rest under σ = 50 kPa (the driven half
-    held, frictionless walls), one build per weight convention; native engine, float64."""
-    tex = column_texture()
+    held, frictionless walls), one build per weight convention; native engine, in both
+    precisions (float32: what ``dem-jax run`` runs)."""
+    tex = column_texture(dtype=np.dtype(request.param))
     out = {}
     for scaled in (False, True):
         cfg = config.load("casagrande_quick.toml", [
@@ -155,6 +156,7 @@ def weight_runs():
         sim.state, _ = cg.ds.hold(sim.state)
         sim.run(10000, every=10000, fields=("t",), progress=False)
         assert sim.engine_used() == "native"
+        assert sim.state.particles.x.dtype == np.dtype(request.param)
         out[scaled] = (cg.weight_balance(sim, info, c), info, sim)
     return out
 
