@@ -220,7 +220,6 @@ def test_yield_locus_counts_the_weight_above_the_shear_plane(tmp_path):
     3.12): exact points τ = c + tan φ (σ_lid + W) give back c and tan φ, while the fit
     against the lid's σ alone moves the intercept by tan φ W."""
     cfg = config.load("low_stress_shear_medium.toml")
-    cfg["output"]["plots"] = False
     W, c, t = 99.5, 12.0, 0.55
     results = [dict(w=w, sigma=s, sigma_weight=W, tau_steady=c * (w > 0) + t * (s + W),
                     tau_se_blocks=5.0, Z_L=5.0 * (w > 0), eta=0.0, inertial_number=1e-3,
@@ -234,3 +233,4 @@ def test_yield_locus_counts_the_weight_above_the_shear_plane(tmp_path):
     assert wet["sigma"] == pytest.approx([s + W for s in (300.0, 500.0, 700.0)])
     assert wet["c_th"] > 0 and dry["c_th"] == 0
     assert (tmp_path / "yield_loci.csv").read_text().splitlines()[0].endswith("c_lid_Pa,tan_phi_lid")
+    assert (tmp_path / "yield_loci.png").exists() and (tmp_path / "shear_curves.png").exists()

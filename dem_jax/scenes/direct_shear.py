@@ -560,4 +560,36 @@ def summarize(cfg, results, out) -> dict:
         fig.tight_layout()
         fig.savefig(os.path.join(out, "yield_loci.png"), dpi=110)
         plt.close(fig)
+        plot_curves(results, out, os.path.join(out, "shear_curves.png"))
     return summary
+
+
+def plot_curves(results, out, path):
+    """τ(δℓ) and Δh(δℓ) of every run of a campaign (read from ``out/<run>/shear.h5``), one
+    column per σ, one line per w; δℓ in mean diameters. Runs without a series are skipped."""
+    import h5py
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    sigmas = sorted({r["sigma"] for r in results})
+    ws = sorted({r["w"] for r in results})
+    fig, ax = plt.subplots(2, len(sigmas), figsize=(4.2 * len(sigmas), 6), squeeze=False)
+    cmap = plt.get_cmap("viridis")
+    for r in results:
+        h5 = os.path.join(out, str(r.get("run", "")), "shear.h5")
+        if not os.path.exists(h5):
+            continue
+        with h5py.File(h5, "r") as f:
+            x, tau, dh = f["dl_over_D"][:], f["tau"][:], f["dh"][:]
+        j = sigmas.index(r["sigma"])
+        col = cmap(ws.index(r["w"]) / max(len(ws) - 1, 1))
+        ax[0, j].plot(x, tau, c=col, lw=1, label=f"w = {100 * r['w']:g} %")
+        ax[1, j].plot(x, dh * 1e3, c=col, lw=1)
+    for j, sg in enumerate(sigmas):
+        ax[0, j].set(title=f"σ = {sg:g} Pa", ylabel="τ [Pa]")
+        ax[1, j].set(xlabel="δℓ / ⟨D⟩", ylabel="Δh [mm]")
+    if ax[0, 0].lines:
+        ax[0, 0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
