@@ -234,3 +234,22 @@ def test_yield_locus_counts_the_weight_above_the_shear_plane(tmp_path):
     assert wet["c_th"] > 0 and dry["c_th"] == 0
     assert (tmp_path / "yield_loci.csv").read_text().splitlines()[0].endswith("c_lid_Pa,tan_phi_lid")
     assert (tmp_path / "yield_loci.png").exists() and (tmp_path / "shear_curves.png").exists()
+
+
+@pytest.mark.slow
+def test_dry_yield_locus_goes_through_the_origin(tmp_path):
+    """Engine: native ('auto'; float64 in this x64 test process). The quick box (400 grains)
+    sheared dry over 3 ⟨D⟩ at σ = 300, 500, 700 Pa: the Mohr–Coulomb line of the steady τ
+    against the shear plane's σ passes through the origin within the standard error of c
+    propagated from the τ windows (`dem-jax run`, float32: −3.6 ± 44 Pa and 28.5 ± 44 Pa
+    for seeds 0, 1;
+    a spurious dry cohesion, e.g. an attractive force left in a dry law, fails it), with a
+    friction coefficient of a granular packing."""
+    over = ['campaign.liquid.w=[0.0]', 'campaign.shear.sigma=[300.0, 500.0, 700.0]',
+            "shear.distance=3.0", "shear.window=1.0", "output.vtu=false", "output.plots=false"]
+    res = config.run("low_stress_shear_quick.toml", out=str(tmp_path), overrides=over,
+                     progress=False)
+    assert [r["engine"] for r in res] == ["native"] * 3
+    (dry,) = json.loads((tmp_path / "yield_loci.json").read_text())["loci"]
+    assert abs(dry["c"]) < dry["c_se_tau"], dry
+    assert 0.35 < dry["tan_phi"] < 0.75
