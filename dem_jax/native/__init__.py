@@ -51,6 +51,7 @@ import tempfile
 import threading
 
 import jax
+import jax.custom_batching
 import jax.numpy as jnp
 import numpy as np
 
@@ -59,6 +60,7 @@ from . import interface
 
 _SRC = os.path.join(os.path.dirname(__file__), "engine.cc")
 _TARGET = "dem_jax_native_steps"
+_TARGET_JVP = "dem_jax_native_steps_jvp"
 _FLAGS = ["-O3", "-march=native", "-ffp-contract=off", "-fno-math-errno", "-fopenmp", "-fPIC", "-shared",
           "-std=c++17", "-w"]
 _lock = threading.Lock()
@@ -87,19 +89,24 @@ def _cpu_name():
     return platform.processor()
 
 
-def build(verbose=False) -> str:
-    """Compile the kernel if needed; returns the path of the shared library."""
+def build(verbose=False, jvp=False) -> str:
+    """Compile the kernel if needed; returns the path of the shared library.
+
+    jvp: the forward-mode library instead (``-DDJ_JVP``: the kernel on dual numbers, see
+    :func:`steps`; a separate build, made on the first ``jax.jvp`` of a native run)."""
     import jaxlib
-    if os.environ.get("DEM_JAX_NATIVE_LIB"):  # a prebuilt library (development)
-        return os.environ["DEM_JAX_NATIVE_LIB"]
+    env = "DEM_JAX_NATIVE_JVP_LIB" if jvp else "DEM_JAX_NATIVE_LIB"
+    if os.environ.get(env):  # a prebuilt library (development)
+        return os.environ[env]
+    flags = _FLAGS + ["-DDJ_JVP"] if jvp else _FLAGS
     cxx = os.environ.get("CXX", "g++")
     with open(_SRC, "rb") as f:
         src = f.read()
     hdr = interface.header().encode()  # the interface table, as C++ (engine_io.h)
     key = hashlib.sha256(b"\0".join([src, hdr, jaxlib.__version__.encode(), cxx.encode(),
-                                     " ".join(_FLAGS).encode(), platform.machine().encode(),
+                                     " ".join(flags).encode(), platform.machine().encode(),
                                      _cpu_name().encode()])).hexdigest()[:16]
-    out = os.path.join(_cache_dir(), f"native_{key}.so")
+    out = os.path.join(_cache_dir(), f"native_{'jvp_' if jvp else ''}{key}.so")
     if os.path.exists(out):
         return out
     fd, tmp = tempfile.mkstemp(suffix=".so", dir=os.path.dirname(out))
@@ -107,7 +114,7 @@ def build(verbose=False) -> str:
     inc = tempfile.mkdtemp(dir=os.path.dirname(out))
     with open(os.path.join(inc, "engine_io.h"), "wb") as f:
         f.write(hdr)
-    cmd = [cxx, *_FLAGS, "-I", inc, "-I", jax.ffi.include_dir(), _SRC, "-o", tmp]
+    cmd = [cxx, *flags, "-I", inc, "-I", jax.ffi.include_dir(), _SRC, "-o", tmp]
     try:
         r = subprocess.run(cmd, capture_output=True, text=True)
     except OSError as e:
@@ -142,6 +149,25 @@ def load():
             _state["error"] = str(e)
             raise NativeUnavailable(str(e)) from e
         _state["lib"] = lib
+        return lib
+
+
+def load_jvp():
+    """Build (if needed), load and register the forward-mode kernel once per process."""
+    with _lock:
+        if _state.get("jvp") is not None:
+            return _state["jvp"]
+        if _state.get("jvp_error") is not None:
+            raise NativeUnavailable(_state["jvp_error"])
+        try:
+            lib = ctypes.cdll.LoadLibrary(build(jvp=True))
+            check_interface(lib)
+            jax.ffi.register_ffi_target(_TARGET_JVP, jax.ffi.pycapsule(lib.DemJaxNativeStepsJvp),
+                                        platform="cpu")
+        except (NativeUnavailable, OSError) as e:
+            _state["jvp_error"] = str(e)
+            raise NativeUnavailable(str(e)) from e
+        _state["jvp"] = lib
         return lib
 
 
@@ -259,15 +285,113 @@ def call_kernel(ins: dict, attrs: dict, dims: dict, real) -> dict:
         if tuple(a.shape) != want or a.dtype != kind[fd.kind]:
             raise ValueError(f"native kernel input {fd.name!r}: {a.dtype}{tuple(a.shape)}, "
                              f"expected {jnp.dtype(kind[fd.kind])}{want}")
-    res = [jax.ShapeDtypeStruct(interface.shape(fd, dims), kind[fd.kind])
-           for fd in interface.OUTPUTS]
-    call = jax.ffi.ffi_call(_TARGET, res, vmap_method="sequential")
-    out = call(*[ins[n] for n in names], **{k: np.int64(v) for k, v in attrs.items()})
+    static = _Call(tuple(sorted((k, int(v)) for k, v in attrs.items())),
+                   tuple((interface.shape(fd, dims), jnp.dtype(kind[fd.kind]).name)
+                         for fd in interface.OUTPUTS))
+    out = _kernel(static, *[ins[n] for n in names])
     return dict(zip([fd.name for fd in interface.OUTPUTS], out))
+
+
+# --- forward mode: jax.jvp / jax.jacfwd of the kernel call ------------------------------
+# The call is a jax.custom_jvp whose rule runs the kernel on dual numbers (engine.cc Dual,
+# the library built with -DDJ_JVP): the tangents of the real ('T') inputs in, those of the
+# real outputs out, branches following the value as in jax.jvp of the JAX engine. Under
+# jax.vmap over the tangents only (jax.jacfwd), one dual run carries up to 4 directions
+# (custom_vmap); batched primals (vmapped scenes) run one after another.
+
+class _Call(tuple):
+    """Static description of one kernel call: (attributes, output (shape, dtype) rows)."""
+
+    def __new__(cls, attrs, res):
+        return super().__new__(cls, (attrs, res))
+
+    attrs = property(lambda self: self[0])
+    res = property(lambda self: self[1])
+
+
+_REAL_IN = tuple(k for k, fd in enumerate(interface.INPUTS) if fd.kind == "T")
+_REAL_OUT = tuple(k for k, fd in enumerate(interface.OUTPUTS) if fd.kind == "T")
+MAX_TANGENTS = 4  # directions per dual run (engine.cc run_dual)
+
+
+def _ffi(static, target, extra=()):
+    res = [jax.ShapeDtypeStruct(sh, dt) for sh, dt in static.res] + list(extra)
+    call = jax.ffi.ffi_call(target, res, vmap_method="sequential")
+    return lambda *a: call(*a, **{k: np.int64(v) for k, v in static.attrs})
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
+def _kernel(static, *args):
+    return tuple(_ffi(static, _TARGET)(*args))
+
+
+@_kernel.defjvp
+def _kernel_jvp(static, primals, tangents):
+    if primals[0].dtype != jnp.float64:
+        raise NotImplementedError(
+            f"forward mode through the native engine needs float64 grains (got "
+            f"{primals[0].dtype}): enable x64 and pass float64 arrays, or use engine='jax'")
+    load_jvp()
+    outs, touts = _dual(static)(list(primals), [tangents[k][None] for k in _REAL_IN])
+    it = iter(touts)
+    tan = [next(it)[0] if fd.kind == "T"
+           else np.zeros(sh, jax.dtypes.float0)
+           for fd, (sh, _) in zip(interface.OUTPUTS, static.res)]
+    return tuple(outs), tuple(tan)
+
+
+def _dual_call(static, primals, tans):
+    """The dual kernel on primals and tangents (D, *shape) of the real inputs: (outputs,
+    tangents (D, *shape) of the real outputs); D > 4 in runs of at most 4 directions."""
+    D = int(tans[0].shape[0])
+    outs, touts = None, [[] for _ in _REAL_OUT]
+    for a in range(0, D, MAX_TANGENTS):
+        n = min(MAX_TANGENTS, D - a)
+        extra = [jax.ShapeDtypeStruct(tuple(static.res[k][0]) + (n,), jnp.float64)
+                 for k in _REAL_OUT]
+        r = _ffi(static, _TARGET_JVP, extra)(
+            *primals, *[jnp.moveaxis(t[a:a + n], 0, -1).astype(jnp.float64) for t in tans])
+        outs = list(r[:len(interface.OUTPUTS)])  # the same primal for every run
+        for m, t in enumerate(r[len(interface.OUTPUTS):]):
+            touts[m].append(jnp.moveaxis(t, -1, 0))
+    return outs, [t[0] if len(t) == 1 else jnp.concatenate(t) for t in touts]
+
+
+@functools.lru_cache(maxsize=None)
+def _dual(static):
+    @jax.custom_batching.custom_vmap
+    def dual(primals, tans):
+        return _dual_call(static, primals, tans)
+
+    @dual.def_vmap
+    def _rule(axis_size, in_batched, primals, tans):
+        pb, tb = in_batched
+        bc = lambda a, b: a if b else jnp.broadcast_to(a, (axis_size,) + a.shape)
+        if any(pb):  # batched scenes: one dual run each
+            o, t = jax.lax.map(lambda pt: _dual_call(static, *pt),
+                               ([bc(a, b) for a, b in zip(primals, pb)],
+                                [bc(a, b) for a, b in zip(tans, tb)]))
+            return (o, t), ([True] * len(o), [True] * len(t))
+        # batched directions (jax.jacfwd): one dual run carries them all
+        D = int(bc(tans[0], tb[0]).shape[1])  # directions per batch element
+        T = [t.reshape((axis_size * D,) + t.shape[2:]) for t in map(bc, tans, tb)]
+        o, t = _dual_call(static, primals, T)
+        t = [x.reshape((axis_size, D) + x.shape[1:]) for x in t]
+        return (o, t), ([False] * len(o), [True] * len(t))
+
+    return dual
 
 
 def steps(model, params, state, n_steps: int, threads: int | None = None, probe=False):
     """``n_steps`` steps of ``state`` with the native kernel (inside or outside jit).
+
+    Forward mode: under ``jax.jvp`` / ``jax.jacfwd`` (float64 grains) the kernel runs on
+    dual numbers carrying the tangents of every real input (the parameter tables, dt,
+    gravity, x, v, w, a, the pair and wall histories, bridge volumes, walls) to those of
+    every real output, up to 4 directions per run (more: several runs); contact, Coulomb cap,
+    bond and list-rebuild branches follow the value, as ``jax.jvp`` of the JAX engine does.
+    The first use builds a second library (``build(jvp=True)``). Reverse mode
+    (``jax.grad``) is not defined: use the JAX engine (:func:`dem_jax.rollout`).
 
     probe: also return the last step's intermediate fields by stage (the ``probe_*``
     outputs of :mod:`.interface`, prefix dropped): ``D_n`` (C,), ``n`` (C, 3)
@@ -370,6 +494,21 @@ def steps(model, params, state, n_steps: int, threads: int | None = None, probe=
     if probe:
         return new, {k[len("probe_"):]: v for k, v in o.items() if k.startswith("probe_")}
     return new
+
+
+def rollout(model, params, state, n_frames: int, steps_per_frame: int, observe=None):
+    """:func:`dem_jax.integrate.rollout` on the native engine: (final state, stacked
+    observations after each frame; default positions). Forward-differentiable: ``jax.jvp``
+    and ``jax.jacfwd`` with respect to the parameter tables (``params.species``,
+    ``params.walls``, dt, gravity) and the state's real fields (x, v, w, pair history, ...)
+    run the kernel on dual numbers (float64 grains; see :func:`steps`). Not reverse mode."""
+    observe = observe or (lambda s: s.particles.x)
+
+    def outer(s, _):
+        s = steps(model, params, s, steps_per_frame)
+        return s, observe(s)
+
+    return jax.lax.scan(outer, state, None, length=n_frames)
 
 
 @functools.partial(jax.jit, static_argnames=("model", "max_frames", "steps_per_frame", "observe"))

@@ -43,6 +43,168 @@ static double dj_prof[17];
 
 namespace {
 
+// --- forward-mode sensitivities: a dual number (value + NT tangents) --------------------
+// The kernel is templated on its float type; instantiated for Dual<double, NT> (build flag
+// DJ_JVP, handler DemJaxNativeStepsJvp below) every real quantity carries d/dtheta for NT
+// directions: arithmetic by the chain rule, comparisons (contact on/off, Coulomb cap, bridge
+// rupture, list rebuilds) on the value only, as jax.jvp follows the branch taken. The value
+// part runs the same operations as the float run (identical primal results).
+template <typename V, int NT>
+struct Dual {
+  V v;
+  V d[NT];
+  Dual() = default;
+  Dual(V x) : v(x) {  // a constant (zero tangents)
+    for (int k = 0; k < NT; ++k) d[k] = V(0);
+  }
+  explicit operator V() const { return v; }
+  explicit operator int() const { return int(v); }
+  Dual& operator+=(const Dual& b) {
+    v = v + b.v;
+    for (int k = 0; k < NT; ++k) d[k] = d[k] + b.d[k];
+    return *this;
+  }
+  Dual& operator-=(const Dual& b) {
+    v = v - b.v;
+    for (int k = 0; k < NT; ++k) d[k] = d[k] - b.d[k];
+    return *this;
+  }
+  Dual& operator*=(const Dual& b) { return *this = *this * b; }
+  Dual& operator/=(const Dual& b) { return *this = *this / b; }
+  friend Dual operator-(const Dual& a) {
+    Dual r;
+    r.v = -a.v;
+    for (int k = 0; k < NT; ++k) r.d[k] = -a.d[k];
+    return r;
+  }
+  friend Dual operator+(const Dual& a, const Dual& b) {
+    Dual r;
+    r.v = a.v + b.v;
+    for (int k = 0; k < NT; ++k) r.d[k] = a.d[k] + b.d[k];
+    return r;
+  }
+  friend Dual operator-(const Dual& a, const Dual& b) {
+    Dual r;
+    r.v = a.v - b.v;
+    for (int k = 0; k < NT; ++k) r.d[k] = a.d[k] - b.d[k];
+    return r;
+  }
+  friend Dual operator*(const Dual& a, const Dual& b) {  // d(ab) = a' b + a b'
+    Dual r;
+    r.v = a.v * b.v;
+    for (int k = 0; k < NT; ++k) r.d[k] = a.d[k] * b.v + a.v * b.d[k];
+    return r;
+  }
+  friend Dual operator/(const Dual& a, const Dual& b) {  // d(a/b) = (a' - (a/b) b') / b
+    Dual r;
+    r.v = a.v / b.v;
+    for (int k = 0; k < NT; ++k) r.d[k] = (a.d[k] - r.v * b.d[k]) / b.v;
+    return r;
+  }
+  friend bool operator<(const Dual& a, const Dual& b) { return a.v < b.v; }
+  friend bool operator>(const Dual& a, const Dual& b) { return a.v > b.v; }
+  friend bool operator<=(const Dual& a, const Dual& b) { return a.v <= b.v; }
+  friend bool operator>=(const Dual& a, const Dual& b) { return a.v >= b.v; }
+  friend bool operator==(const Dual& a, const Dual& b) { return a.v == b.v; }
+  friend bool operator!=(const Dual& a, const Dual& b) { return a.v != b.v; }
+};
+
+// f(a) with f'(a.v) = df: the tangents scaled by df
+template <typename V, int NT>
+inline Dual<V, NT> dual_chain(V f, V df, const Dual<V, NT>& a) {
+  Dual<V, NT> r;
+  r.v = f;
+  for (int k = 0; k < NT; ++k) r.d[k] = df * a.d[k];
+  return r;
+}
+
+// accumulator of the liquid sums (RAY): double for float and double, the dual type itself
+template <typename T>
+struct Wide { using type = double; };
+template <typename V, int NT>
+struct Wide<Dual<V, NT>> { using type = Dual<V, NT>; };
+
+}  // namespace
+
+// the math functions the kernel calls, for the dual type (std:: overloads: the kernel
+// calls them qualified). sqrt, cbrt at 0: tangent 0 (the kernel only takes them where the
+// value is used on a branch that excludes 0, as the JAX engine's safe forms do)
+namespace std {
+template <typename V, int NT>
+inline Dual<V, NT> sqrt(const Dual<V, NT>& a) {
+  const V r = std::sqrt(a.v);
+  return dual_chain(r, r > V(0) ? V(0.5) / r : V(0), a);
+}
+template <typename V, int NT>
+inline Dual<V, NT> cbrt(const Dual<V, NT>& a) {
+  const V r = std::cbrt(a.v);
+  return dual_chain(r, r != V(0) ? V(1) / (V(3) * (r * r)) : V(0), a);
+}
+template <typename V, int NT>
+inline Dual<V, NT> exp(const Dual<V, NT>& a) {
+  const V r = std::exp(a.v);
+  return dual_chain(r, r, a);
+}
+template <typename V, int NT>
+inline Dual<V, NT> log(const Dual<V, NT>& a) {
+  return dual_chain(std::log(a.v), V(1) / a.v, a);
+}
+template <typename V, int NT>
+inline Dual<V, NT> sin(const Dual<V, NT>& a) {
+  return dual_chain(std::sin(a.v), std::cos(a.v), a);
+}
+template <typename V, int NT>
+inline Dual<V, NT> cos(const Dual<V, NT>& a) {
+  return dual_chain(std::cos(a.v), -std::sin(a.v), a);
+}
+template <typename V, int NT>
+inline Dual<V, NT> abs(const Dual<V, NT>& a) {
+  return dual_chain(std::abs(a.v), a.v > V(0) ? V(1) : (a.v < V(0) ? V(-1) : V(0)), a);
+}
+template <typename V, int NT>
+inline Dual<V, NT> fabs(const Dual<V, NT>& a) {
+  return std::abs(a);
+}
+// piecewise constant: zero tangents
+template <typename V, int NT>
+inline Dual<V, NT> nearbyint(const Dual<V, NT>& a) {
+  return Dual<V, NT>(std::nearbyint(a.v));
+}
+template <typename V, int NT>
+inline Dual<V, NT> floor(const Dual<V, NT>& a) {
+  return Dual<V, NT>(std::floor(a.v));
+}
+template <typename V, int NT>
+inline bool isfinite(const Dual<V, NT>& a) {
+  return std::isfinite(a.v);
+}
+// fmod(a, b) = a - trunc(a/b) b
+template <typename V, int NT>
+inline Dual<V, NT> fmod(const Dual<V, NT>& a, const Dual<V, NT>& b) {
+  Dual<V, NT> r;
+  r.v = std::fmod(a.v, b.v);
+  const V q = std::trunc(a.v / b.v);
+  for (int k = 0; k < NT; ++k) r.d[k] = a.d[k] - q * b.d[k];
+  return r;
+}
+// a^b: d = b a^(b-1) a' + a^b log(a) b' (the second term only where b carries a tangent)
+template <typename V, int NT>
+inline Dual<V, NT> pow(const Dual<V, NT>& a, const Dual<V, NT>& b) {
+  Dual<V, NT> r;
+  r.v = std::pow(a.v, b.v);
+  const V da = b.v * std::pow(a.v, b.v - V(1));
+  for (int k = 0; k < NT; ++k)
+    r.d[k] = da * a.d[k] + (b.d[k] != V(0) ? (r.v * std::log(a.v)) * b.d[k] : V(0));
+  return r;
+}
+template <typename V, int NT>
+struct numeric_limits<Dual<V, NT>> : numeric_limits<V> {
+  static Dual<V, NT> quiet_NaN() { return Dual<V, NT>(numeric_limits<V>::quiet_NaN()); }
+};
+}  // namespace std
+
+namespace {
+
 template <typename T>
 struct Scene {
   int N, C, W, S;
@@ -661,22 +823,41 @@ bool build_list(const Scene<T>& s, const T* x, std::vector<int32_t>& off,
   return true;
 }
 
+// The kernel's buffers by field: data and element count of each input, data of each
+// output (the FFI buffers themselves, or the dual copies of run_dual)
+struct Io {
+  const void* in[dj_io::IN_COUNT];
+  size_t n_in[dj_io::IN_COUNT];
+  void* out[dj_io::OUT_COUNT];
+};
+
+Io ffi_io(ffi::RemainingArgs args, ffi::RemainingRets rets) {
+  Io io;
+  for (int k = 0; k < dj_io::IN_COUNT; ++k) {
+    auto b = args.get<ffi::AnyBuffer>(k).value();
+    io.in[k] = b.untyped_data();
+    io.n_in[k] = b.element_count();
+  }
+  for (int k = 0; k < dj_io::OUT_COUNT; ++k)
+    io.out[k] = rets.get<ffi::AnyBuffer>(k).value()->untyped_data();
+  return io;
+}
+
 template <typename T>
-ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::Attrs& at) {
+ffi::Error run(const Io& bufs, const dj_io::Attrs& at) {
   const int64_t n_steps = at.n_steps, periodic = at.periodic, threads = at.threads;
-  auto in = [&](int k) { return args.get<ffi::AnyBuffer>(k).value(); };
-  auto out = [&](int k) { return rets.get<ffi::AnyBuffer>(k).value(); };
-  auto inT = [&](int k) { return reinterpret_cast<const T*>(in(k).untyped_data()); };
-  auto inI = [&](int k) { return reinterpret_cast<const int32_t*>(in(k).untyped_data()); };
-  auto outT = [&](int k) { return reinterpret_cast<T*>(out(k)->untyped_data()); };
-  auto outI = [&](int k) { return reinterpret_cast<int32_t*>(out(k)->untyped_data()); };
+  auto count = [&](int k) { return bufs.n_in[k]; };
+  auto inT = [&](int k) { return reinterpret_cast<const T*>(bufs.in[k]); };
+  auto inI = [&](int k) { return reinterpret_cast<const int32_t*>(bufs.in[k]); };
+  auto outT = [&](int k) { return reinterpret_cast<T*>(bufs.out[k]); };
+  auto outI = [&](int k) { return reinterpret_cast<int32_t*>(bufs.out[k]); };
 
   Scene<T> s;
-  s.N = int(in(dj_io::IN_RADIUS).element_count());
-  s.C = int(in(dj_io::IN_IDX).element_count() / 2);
-  s.W = int(in(dj_io::IN_WALL_POINT).element_count() / 3);
+  s.N = int(count(dj_io::IN_RADIUS));
+  s.C = int(count(dj_io::IN_IDX) / 2);
+  s.W = int(count(dj_io::IN_WALL_POINT) / 3);
   {
-    size_t S2 = in(dj_io::IN_PAIR_TABLE).element_count() / 4;
+    size_t S2 = count(dj_io::IN_PAIR_TABLE) / 4;
     s.S = int(std::lround(std::sqrt(double(S2))));
   }
   s.normal = int(at.normal);
@@ -986,19 +1167,20 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
   // proportional to weight R_i R_j (R_i + R_j); nothing changes while no bridge is present
   auto ray = [&]() {
     const int P_ = off[N];
-    double sV = 0.0, sR = 0.0, S_ = 0.0;
+    using A = typename Wide<T>::type;  // double (the dual type: itself)
+    A sV = 0.0, sR = 0.0, S_ = 0.0;
     for (int p = 0; p < P_; ++p) {
       if (!(bd[2 * p] > T(0))) continue;
       const T Ri = s.radius[rowof[p]], Rj = s.radius[jj[p]];
-      sV += double(bd[2 * p + 1]);
-      S_ += double(((wt[p] * Ri) * Rj) * (Ri + Rj));
+      sV += A(bd[2 * p + 1]);
+      S_ += A(((wt[p] * Ri) * Rj) * (Ri + Rj));
     }
-    for (int g = 0; g < N; ++g) sR += double(res[g]);
-    if (!(S_ > 0.0)) return;
-    const double tot = sV + sR;
+    for (int g = 0; g < N; ++g) sR += A(res[g]);
+    if (!(S_ > A(0.0))) return;
+    const A tot = sV + sR;
     for (int p = 0; p < P_; ++p) {
       const T Ri = s.radius[rowof[p]], Rj = s.radius[jj[p]];
-      const double ind = bd[2 * p] > T(0) ? double(((wt[p] * Ri) * Rj) * (Ri + Rj)) : 0.0;
+      const A ind = bd[2 * p] > T(0) ? A(((wt[p] * Ri) * Rj) * (Ri + Rj)) : A(0.0);
       bd[2 * p + 1] = T(ind / S_ * tot);
     }
     std::fill(res.begin(), res.end(), T(0));
@@ -1455,8 +1637,8 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
 // Every buffer against the declaration (engine_io.h): count, dtype and size, so that a
 // call built from another table is refused instead of read wrongly.
 ffi::Error check_fields(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::Attrs& at,
-                        ffi::DataType real) {
-  if (args.size() != dj_io::IN_COUNT || rets.size() != dj_io::OUT_COUNT)
+                        ffi::DataType real, size_t extra_in = 0, size_t extra_out = 0) {
+  if (args.size() != dj_io::IN_COUNT + extra_in || rets.size() != dj_io::OUT_COUNT + extra_out)
     return ffi::Error::InvalidArgument(
         "dem_jax native step: expected " + std::to_string(int(dj_io::IN_COUNT)) + " inputs, " +
         std::to_string(int(dj_io::OUT_COUNT)) + " outputs (interface " DJ_IO_SIGNATURE ")");
@@ -1497,8 +1679,7 @@ ffi::Error check_fields(ffi::RemainingArgs args, ffi::RemainingRets rets, const 
   return ffi::Error::Success();
 }
 
-ffi::Error dispatch(ffi::RemainingArgs args, ffi::RemainingRets rets, ffi::Dictionary attrs) {
-  dj_io::Attrs at;
+ffi::Error read_attrs(ffi::Dictionary attrs, dj_io::Attrs& at) {
 #define DJ_READ(name)                                                                      \
   {                                                                                        \
     auto v = attrs.get<int64_t>(#name);                                                    \
@@ -1511,6 +1692,16 @@ ffi::Error dispatch(ffi::RemainingArgs args, ffi::RemainingRets rets, ffi::Dicti
   if (attrs.size() != sizeof(dj_io::Attrs) / sizeof(int64_t))
     return ffi::Error::InvalidArgument("dem_jax native step: unknown attributes (interface "
                                        DJ_IO_SIGNATURE ")");
+  return ffi::Error::Success();
+}
+
+#ifndef DJ_JVP  // (the forward-mode library holds the dual kernels only)
+ffi::Error dispatch(ffi::RemainingArgs args, ffi::RemainingRets rets, ffi::Dictionary attrs) {
+  dj_io::Attrs at;
+  {
+    ffi::Error e = read_attrs(attrs, at);
+    if (e.failure()) return e;
+  }
   if (args.size() < 1) return ffi::Error::InvalidArgument("dem_jax native step: no inputs");
   auto x = args.get<ffi::AnyBuffer>(0);
   if (!x.has_value()) return ffi::Error::InvalidArgument("bad input 0");
@@ -1519,13 +1710,119 @@ ffi::Error dispatch(ffi::RemainingArgs args, ffi::RemainingRets rets, ffi::Dicti
     return ffi::Error::InvalidArgument("dem_jax native step: float32 or float64 only");
   ffi::Error e = check_fields(args, rets, at, real);
   if (e.failure()) return e;
-  return real == ffi::DataType::F64 ? run<double>(args, rets, at) : run<float>(args, rets, at);
+  const Io io = ffi_io(args, rets);
+  return real == ffi::DataType::F64 ? run<double>(io, at) : run<float>(io, at);
 }
+#endif
+
+#ifdef DJ_JVP
+// Forward mode (jax.jvp of the native run, dem_jax/native/__init__.py): the inputs of the
+// declaration (float64), then the tangents of its real ('T') inputs in their order, each of
+// the primal's shape + (NT,); the outputs, then the tangents of the real outputs likewise.
+// Runs the kernel on Dual<double, NT> copies of the buffers (NT = 1..4 directions).
+template <int NT>
+ffi::Error run_dual(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::Attrs& at) {
+  using D = Dual<double, NT>;
+  Io io;
+  std::vector<std::vector<D>> din(dj_io::IN_COUNT), dout(dj_io::OUT_COUNT);
+  int r = dj_io::IN_COUNT;  // the next tangent buffer
+  for (int k = 0; k < dj_io::IN_COUNT; ++k) {
+    auto b = args.get<ffi::AnyBuffer>(k).value();
+    const size_t n = b.element_count();
+    io.n_in[k] = n;
+    if (dj_io::IN_FIELDS[k].kind == 'I') {
+      io.in[k] = b.untyped_data();
+      continue;
+    }
+    const double* p = reinterpret_cast<const double*>(b.untyped_data());
+    const double* tp = reinterpret_cast<const double*>(args.get<ffi::AnyBuffer>(r++).value().untyped_data());
+    din[k].resize(n);
+    for (size_t e = 0; e < n; ++e) {
+      din[k][e].v = p[e];
+      for (int t = 0; t < NT; ++t) din[k][e].d[t] = tp[NT * e + t];
+    }
+    io.in[k] = din[k].data();
+  }
+  for (int k = 0; k < dj_io::OUT_COUNT; ++k) {
+    auto b = rets.get<ffi::AnyBuffer>(k).value();
+    if (dj_io::OUT_FIELDS[k].kind == 'I') {
+      io.out[k] = b->untyped_data();
+      continue;
+    }
+    dout[k].resize(b->element_count());
+    io.out[k] = dout[k].data();
+  }
+  ffi::Error e = run<D>(io, at);
+  if (e.failure()) return e;
+  r = dj_io::OUT_COUNT;
+  for (int k = 0; k < dj_io::OUT_COUNT; ++k) {
+    if (dj_io::OUT_FIELDS[k].kind == 'I') continue;
+    double* p = reinterpret_cast<double*>(rets.get<ffi::AnyBuffer>(k).value()->untyped_data());
+    double* tp = reinterpret_cast<double*>(rets.get<ffi::AnyBuffer>(r++).value()->untyped_data());
+    const std::vector<D>& o = dout[k];
+    for (size_t m = 0; m < o.size(); ++m) {
+      p[m] = o[m].v;
+      for (int t = 0; t < NT; ++t) tp[NT * m + t] = o[m].d[t];
+    }
+  }
+  return ffi::Error::Success();
+}
+
+ffi::Error dispatch_jvp(ffi::RemainingArgs args, ffi::RemainingRets rets, ffi::Dictionary attrs) {
+  dj_io::Attrs at;
+  {
+    ffi::Error e = read_attrs(attrs, at);
+    if (e.failure()) return e;
+  }
+  size_t nr_in = 0, nr_out = 0;
+  for (int k = 0; k < dj_io::IN_COUNT; ++k) nr_in += dj_io::IN_FIELDS[k].kind == 'T';
+  for (int k = 0; k < dj_io::OUT_COUNT; ++k) nr_out += dj_io::OUT_FIELDS[k].kind == 'T';
+  if (args.size() != dj_io::IN_COUNT + nr_in || rets.size() != dj_io::OUT_COUNT + nr_out)
+    return ffi::Error::InvalidArgument("dem_jax native jvp: expected the inputs and outputs "
+                                       "followed by the tangents of their real fields");
+  ffi::Error e = check_fields(args, rets, at, ffi::DataType::F64, nr_in, nr_out);
+  if (e.failure()) return e;
+  // NT from the pair table's tangent; every tangent: float64, its primal's size x NT
+  const size_t npt = args.get<ffi::AnyBuffer>(dj_io::IN_PAIR_TABLE).value().element_count();
+  size_t r = dj_io::IN_COUNT, rt = 0;
+  for (int k = 0; k < dj_io::IN_PAIR_TABLE; ++k) rt += dj_io::IN_FIELDS[k].kind == 'T';
+  const size_t NT = args.get<ffi::AnyBuffer>(dj_io::IN_COUNT + rt).value().element_count() / npt;
+  for (int k = 0; k < dj_io::IN_COUNT; ++k) {
+    if (dj_io::IN_FIELDS[k].kind != 'T') continue;
+    auto p = args.get<ffi::AnyBuffer>(k).value();
+    auto t = args.get<ffi::AnyBuffer>(r++).value();
+    if (t.element_type() != ffi::DataType::F64 || t.element_count() != NT * p.element_count())
+      return ffi::Error::InvalidArgument(std::string("dem_jax native jvp: the tangent of input '") +
+                                         dj_io::IN_FIELDS[k].name + "' has the wrong dtype or size");
+  }
+  r = dj_io::OUT_COUNT;
+  for (int k = 0; k < dj_io::OUT_COUNT; ++k) {
+    if (dj_io::OUT_FIELDS[k].kind != 'T') continue;
+    auto p = rets.get<ffi::AnyBuffer>(k).value();
+    auto t = rets.get<ffi::AnyBuffer>(r++).value();
+    if (t->element_type() != ffi::DataType::F64 || t->element_count() != NT * p->element_count())
+      return ffi::Error::InvalidArgument(std::string("dem_jax native jvp: the tangent of output '") +
+                                         dj_io::OUT_FIELDS[k].name + "' has the wrong dtype or size");
+  }
+  switch (NT) {
+    case 1: return run_dual<1>(args, rets, at);
+    case 2: return run_dual<2>(args, rets, at);
+    case 3: return run_dual<3>(args, rets, at);
+    case 4: return run_dual<4>(args, rets, at);
+  }
+  return ffi::Error::InvalidArgument("dem_jax native jvp: 1 to 4 tangent directions per call");
+}
+#endif
 
 }  // namespace
 
+#ifndef DJ_JVP
 XLA_FFI_DEFINE_HANDLER_SYMBOL(DemJaxNativeSteps, dispatch,
                               ffi::Ffi::Bind().RemainingArgs().RemainingRets().Attrs());
+#else
+XLA_FFI_DEFINE_HANDLER_SYMBOL(DemJaxNativeStepsJvp, dispatch_jvp,
+                              ffi::Ffi::Bind().RemainingArgs().RemainingRets().Attrs());
+#endif
 
 // the signature of the declaration this library was built from (checked at load)
 extern "C" const char* DemJaxNativeInterface() { return DJ_IO_SIGNATURE; }
