@@ -118,7 +118,9 @@ def test_dry_box_jacfwd_native_matches_jax(dry):
 
 def test_dry_box_dual_primal_is_the_native_run(dry):
     """engine: native. The primal of jax.jvp (the value part of the dual run) equals the
-    plain native run: the dual arithmetic does the same operations on the value."""
+    plain native run: the dual arithmetic does the same operations on the value; and each
+    direction's tangent does not depend on how many directions the run carries (jvp: 1,
+    jacfwd over the 3 parameters: 3)."""
     sim, theta, x0, v0, g = dry
     f = _rollout("native", sim, ("K_n", "mu", "K_t"))
     plain = jax.jit(f)(theta, x0, v0)
@@ -128,6 +130,10 @@ def test_dry_box_dual_primal_is_the_native_run(dry):
     for a, b in zip(plain[:3], prim[:3]):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert np.max(np.abs(np.asarray(tan[0]))) > 0
+    J = jax.jit(jax.jacfwd(lambda t: f(t, x0, v0)[:3]))(theta)
+    for a, b in zip(J, tan[:3]):
+        np.testing.assert_allclose(np.asarray(a[..., 0]), np.asarray(b), rtol=0,
+                                   atol=1e-12 * np.max(np.abs(np.asarray(b))))
 
 
 def test_float32_is_refused():

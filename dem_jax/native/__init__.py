@@ -367,8 +367,8 @@ def _dual(static):
     def _rule(axis_size, in_batched, primals, tans):
         pb, tb = in_batched
         bc = lambda a, b: a if b else jnp.broadcast_to(a, (axis_size,) + a.shape)
-        if any(pb):  # batched scenes: one dual run each
-            o, t = jax.lax.map(lambda pt: _dual_call(static, *pt),
+        if any(pb):  # batched scenes: one dual run each (an outer jacfwd: see below)
+            o, t = jax.lax.map(lambda pt: dual(*pt),
                                ([bc(a, b) for a, b in zip(primals, pb)],
                                 [bc(a, b) for a, b in zip(tans, tb)]))
             return (o, t), ([True] * len(o), [True] * len(t))

@@ -24,6 +24,7 @@
 #include <cstring>
 #include <limits>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 #include "engine_io.h"  // the interface, generated from interface.py
@@ -1060,7 +1061,8 @@ ffi::Error run(const Io& bufs, const dj_io::Attrs& at) {
   std::vector<T> ov_th(nt, T(0));
   std::vector<T> Gbuf(size_t(GS) * N + 64 / sizeof(T));
   T* G = Gbuf.data();
-  while (reinterpret_cast<uintptr_t>(G) % 64) ++G;
+  // (float and double only: a dual record need not reach a 64-byte boundary by steps of its size)
+  while (std::is_floating_point<T>::value && reinterpret_cast<uintptr_t>(G) % 64) ++G;
   for (int i = 0; i < N; ++i) {
     G[GS * i + 3] = s.radius[i];
     G[GS * i + 7] = s.kappa * s.mass[i];
