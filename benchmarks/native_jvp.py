@@ -1,10 +1,11 @@
 """Cost of one 3-parameter forward-mode pass (jax.jacfwd in K_n, μ, K_t: one dual run
-carrying 3 tangents) relative to one forward run, on the native engine, and the same on the
-JAX engine (jax.jacfwd of dem_jax.rollout), side by side in one process.
+carrying 3 tangents) and of one jax.jvp (1 tangent) relative to one forward run, on the
+native engine, and the same on the JAX engine (jax.jacfwd of dem_jax.rollout), side by side
+in one process.
 
 Scene: a dense jittered lattice of grains in a closed box with a lid driven down
 (linear contacts, damping, Coulomb friction; float64), ``steps`` steps. Times are the best
-of ``repeat`` calls after a warm-up (compile apart); the load average is printed with them
+of ``repeat`` rounds (forward, jvp, jacfwd called in turn) after a warm-up (compile apart); the load average is printed with them
 (the machine is shared: compare the ratios, taken in the same run).
 
 Run once: ``python benchmarks/native_jvp.py [n_grains] [steps]`` (default 343 grains,
@@ -49,17 +50,21 @@ def scene(n, seed=0, d=1e-3):
                                 dt=2e-7, skin=0.1e-3, engine="native", capacity_multiplier=2.0)
 
 
-def best(f, *a, repeat=3):
-    jax.block_until_ready(f(*a))  # compile + warm
-    ts = []
+def best(fs, *a, repeat=5):
+    """Best time of each function of ``fs`` over ``repeat`` rounds, the functions called in
+    turn within a round (a load change hits all of them alike)."""
+    for f in fs:
+        jax.block_until_ready(f(*a))  # compile + warm
+    ts = [[] for _ in fs]
     for _ in range(repeat):
-        t = time.perf_counter()
-        jax.block_until_ready(f(*a))
-        ts.append(time.perf_counter() - t)
-    return min(ts)
+        for f, t_ in zip(fs, ts):
+            t = time.perf_counter()
+            jax.block_until_ready(f(*a))
+            t_.append(time.perf_counter() - t)
+    return [min(t_) for t_ in ts]
 
 
-def main(n=343, steps=400, repeat=3):
+def main(n=343, steps=400, repeat=5):
     sim = scene(n)
     theta = jnp.asarray([float(sim.params.species[k][0]) for k in NAMES])
     rows = {"n_grains": n, "steps": steps, "threads": os.environ.get("DEM_JAX_THREADS", "auto"),
@@ -73,9 +78,11 @@ def main(n=343, steps=400, repeat=3):
             s, _ = roll(sim.model, p, sim.state, 1, steps, lambda s: s.t)
             return s.particles.v
 
-        fwd = best(jax.jit(f), theta, repeat=repeat)
-        jac = best(jax.jit(jax.jacfwd(f)), theta, repeat=repeat)
-        rows[engine] = {"forward_s": fwd, "jacfwd3_s": jac, "ratio": jac / fwd}
+        e0 = jnp.asarray([1.0, 0.0, 0.0])
+        fwd, jvp, jac = best([jax.jit(f), jax.jit(lambda t, f=f: jax.jvp(f, (t,), (e0,))[1]),
+                              jax.jit(jax.jacfwd(f))], theta, repeat=repeat)
+        rows[engine] = {"forward_s": fwd, "jvp1_s": jvp, "jacfwd3_s": jac,
+                        "jvp1_ratio": jvp / fwd, "ratio": jac / fwd}
         print(engine, rows[engine], flush=True)
     rows["native_jacfwd3_vs_jax_forward"] = rows["native"]["jacfwd3_s"] / rows["jax"]["forward_s"]
     rows["jax_jacfwd3_vs_native_jacfwd3"] = rows["jax"]["jacfwd3_s"] / rows["native"]["jacfwd3_s"]
