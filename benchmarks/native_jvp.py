@@ -10,6 +10,13 @@ of ``repeat`` rounds (forward, jvp, jacfwd called in turn) after a warm-up (comp
 
 Run once: ``python benchmarks/native_jvp.py [n_grains] [steps]`` (default 343 grains,
 400 steps).
+
+Measured once (``DEM_JAX_THREADS=1``, 343 grains, 400 steps, float64, 2-core CPU at load
+average 9.5, so absolute times are inflated): native forward 30 ms, jvp 168 ms (5.6×),
+jacfwd3 197 ms (6.5×); JAX engine forward 173 ms, jvp 450 ms (2.6×), jacfwd3 1.52 s (8.8×).
+Native jacfwd3 / JAX jacfwd3 = 1/7.7; native jacfwd3 / JAX forward = 1.14. A first run
+(3 calls, not interleaved) gave 15.6× for the native jacfwd3 under the same load: the
+spread of this machine.
 """
 
 import dataclasses
