@@ -136,6 +136,20 @@ def test_dry_box_dual_primal_is_the_native_run(dry):
                                    atol=1e-12 * np.max(np.abs(np.asarray(b))))
 
 
+def test_vmapped_scenes_jvp_equals_a_loop(dry):
+    """engine: native. jax.vmap over two parameter sets of jax.jacfwd (batched primals: one
+    dual run per scene, each carrying the directions) equals the loop of single calls."""
+    sim, theta, x0, v0, g = dry
+    f = _rollout("native", sim, ("K_n", "mu", "K_t"))
+    J = lambda t: jax.jacfwd(lambda u: f(u, x0, v0)[1])(t)
+    thetas = jnp.stack([theta, theta * jnp.asarray([1.2, 0.8, 1.0])])
+    batched = jax.jit(jax.vmap(J))(thetas)
+    for k in range(2):
+        np.testing.assert_allclose(np.asarray(batched[k]), np.asarray(jax.jit(J)(thetas[k])),
+                                   rtol=0, atol=1e-12 * np.max(np.abs(np.asarray(batched[k]))))
+    assert not np.allclose(np.asarray(batched[0]), np.asarray(batched[1]))
+
+
 def test_float32_is_refused():
     """engine: native. float32 grains: forward mode is float64 only, the error says so."""
     sim = _box(DRY, DRY_SP, n=8, dtype=jnp.float32)
@@ -152,6 +166,7 @@ WET_SP = dict(K_n=1e4, alpha_n=0.2, mu=0.5, K_t=3e3, theta=0.3, gamma=0.072, D_f
               V_b=2e-12)
 
 
+@pytest.mark.slow  # ~45 s on the loaded 2-core machine (the JAX engine's jvp compile)
 def test_wet_box_jvp_native_matches_jax():
     """engine: native against jax. jax.jvp in γ (capillary bridges forming and acting over
     300 steps) of x, v and the wall forces."""
