@@ -33,6 +33,8 @@ Gradients: forward mode (:meth:`ShearObjective.jacobian` with ``mode="fwd"``, ``
 one pass carrying k tangents, memory independent of the run length) or reverse mode
 (``mode="rev"``: ``jax.jacrev`` / ``jax.grad`` with every block of ``pre_every`` steps
 ``jax.checkpoint``-ed: memory ∝ blocks × one state + one block's steps).
+``engine="native"``: the runs on the native engine (one kernel call per block), forward mode
+only, float64 — the kernel's dual numbers carry the k tangents (dem_jax.native.steps).
 """
 
 from __future__ import annotations
@@ -84,12 +86,15 @@ class ShearObjective:
     observables: the entries of :meth:`vector` (from :data:`OBSERVABLES`); checkpoint:
     checkpoint each block in reverse mode; seeds: bridge-selection seeds (default
     ``sample.seed``): every σ is run once per seed (all in the one vmapped call) and the
-    per-σ observables are averaged over the seeds (variance reduction of a chaotic run).
+    per-σ observables are averaged over the seeds (variance reduction of a chaotic run);
+    engine: 'jax' (default) or 'native' (forward mode only, float64; refused where the
+    native engine does not cover the scene).
     """
 
     def __init__(self, cfg, texture, sigmas, names=("mu", "bridge_density", "K_n"),
                  temperature=DEFAULT_TEMPERATURE, pre_frames=6, pre_every=4,
-                 observables=("c", "tan_phi", "slope"), checkpoint=True, seeds=None):
+                 observables=("c", "tan_phi", "slope"), checkpoint=True, seeds=None,
+                 engine="jax"):
         sig = np.asarray(sigmas, float).ravel()
         if sig.size < 2 or len(set(sig.tolist())) < 2 or not np.all(sig > 0):
             raise ValueError(f"sigmas must hold >= 2 distinct normal stresses > 0 (Pa), got {sig}")
@@ -120,6 +125,17 @@ class ShearObjective:
         self.pre_frames, self.pre_every = int(pre_frames), int(pre_every)
         self.observables = tuple(observables)
         self.checkpoint = bool(checkpoint)
+        if engine not in ("jax", "native"):
+            raise ValueError(f"engine must be 'jax' or 'native', got {engine!r}")
+        if engine == "native":  # forward mode only (dual numbers in the kernel)
+            from dem_jax import native
+            why = native.unsupported(self.model, self.base)
+            if why:
+                raise ValueError(f"engine='native' does not cover this scene ({why})")
+            if self.base.particles.x.dtype != jnp.float64:
+                raise ValueError("engine='native' differentiates float64 runs only: enable "
+                                 "x64 (jax_enable_x64) or use engine='jax'")
+        self.engine = engine
         self.dtype = self.base.particles.x.dtype
         self.seeds = tuple(int(q) for q in (seeds if seeds is not None
                                             else (c["sample"]["seed"],)))
@@ -231,7 +247,12 @@ class ShearObjective:
             return jax.lax.scan(lambda q, _: (step(model, params, q), None), c, None,
                                 length=b)[0]
 
-        if self.checkpoint:
+        if self.engine == "native":
+            from dem_jax import native
+
+            def block(c):  # noqa: F811 (b steps in one kernel call)
+                return native.steps(model, params, c, b)
+        elif self.checkpoint:
             block = jax.checkpoint(block)
 
         def outer(c, held):
@@ -307,6 +328,7 @@ class ShearObjective:
         (m cotangents, checkpointed frames)."""
         if mode not in ("fwd", "rev"):
             raise ValueError(f"mode must be 'fwd' or 'rev', got {mode!r}")
+        self._check_mode(mode)
 
         def make():
             def f(q):
@@ -324,6 +346,11 @@ class ShearObjective:
         if details:
             return np.asarray(y), np.asarray(J), jax.tree_util.tree_map(np.asarray, e)
         return np.asarray(y), np.asarray(J)
+
+    def _check_mode(self, mode):
+        if mode == "rev" and self.engine == "native":
+            raise ValueError("mode='rev' needs engine='jax' (the native engine is "
+                             "differentiated in forward mode only): use mode='fwd'")
 
     def loss_terms(self, y, target, scale=None):
         """Residuals r_i = (y_i − target_i) / scale_i (scale: |target| by default)."""
@@ -347,6 +374,7 @@ class ShearObjective:
             return float(np.sum(r ** 2)), 2.0 * (J.T @ (r / sc)), y
         if mode != "rev":
             raise ValueError(f"mode must be 'fwd' or 'rev', got {mode!r}")
+        self._check_mode(mode)
 
         def make():
             def f(q, tt, ss):

@@ -182,3 +182,34 @@ def test_wet_box_jvp_native_matches_jax():
     for name, a, b in zip(("x", "v", "wall_force"), tn, tj):
         _assert_close(a, b, what=f"d{name}/dgamma")
     _assert_close(pn[0], pj[0], what="x")
+
+
+@pytest.mark.slow  # ~60 s on the loaded 2-core machine
+def test_shear_objective_native_forward_jacobian_matches_central_differences():
+    """engine: native. calibration.ShearObjective(engine="native"): the forward-mode
+    Jacobian of (c, tan φ, slope) in u = (softplus⁻¹ μ, logit p, log K_n) — through the
+    kernel's dual numbers, the bridge density through the RAY weights — equals central
+    finite differences of the native objective (steps crossing no contact or bond event),
+    ≤ 1e-4 relative to each observable's largest sensitivity; reverse mode is refused."""
+    from calibration import reduced
+    from calibration.objective import ShearObjective
+    cfg = reduced.config("tiny")
+    obj = ShearObjective(cfg, reduced.packed_texture(cfg), [300.0, 600.0], pre_frames=4,
+                         pre_every=4, engine="native")
+    u = np.asarray(obj.u_of({}))
+    y, J, e0 = obj.observables_and_jacobian(u, "fwd", details=True)
+    assert np.all(np.isfinite(J)) and np.all(np.abs(J).max(axis=1) > 0)
+    H = 1e-6
+    for k in range(len(u)):
+        du = np.zeros_like(u)
+        du[k] = H
+        up, dn = obj.observe(u + du), obj.observe(u - du)
+        assert np.array_equal(up["events"], e0["events"])
+        assert np.array_equal(dn["events"], e0["events"])
+        fd = np.array([(up[o] - dn[o]) / (2 * H) for o in obj.observables])
+        err = np.abs(fd - J[:, k]) / np.abs(J).max(axis=1)
+        assert err.max() <= 1e-4, (k, fd, J[:, k], err)
+    with pytest.raises(ValueError, match="mode='rev' needs engine='jax'"):
+        obj.value_and_grad(u, y, mode="rev")
+    with pytest.raises(ValueError, match="engine must be"):
+        ShearObjective(cfg, reduced.packed_texture(cfg), [300.0, 600.0], engine="cuda")
