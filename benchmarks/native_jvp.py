@@ -5,7 +5,8 @@ in one process.
 
 Scene: a dense jittered lattice of grains in a closed box with a lid driven down
 (linear contacts, damping, Coulomb friction; float64), ``steps`` steps. Times are the best
-of ``repeat`` rounds (forward, jvp, jacfwd called in turn) after a warm-up (compile apart); the load average is printed with them
+of ``repeat`` rounds (forward, jvp, jacfwd called in turn) after a warm-up (compile
+apart); the load average is printed with them
 (the machine is shared: compare the ratios, taken in the same run).
 
 Run once: ``python benchmarks/native_jvp.py [n_grains] [steps]`` (default 343 grains,

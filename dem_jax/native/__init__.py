@@ -7,7 +7,9 @@ pytree with a C++ kernel (``engine.cc``, an XLA FFI custom call, OpenMP threads)
 applies the same laws in the same order, rebuilds the same pair list with a cell list and
 carries the pair history by pair key. It is a drop-in replacement of
 :func:`dem_jax.integrate.run_frames` used by :meth:`dem_jax.Simulation.run`; ``rollout``
-(differentiable, vmappable) always uses the JAX engine.
+(differentiable, vmappable) always uses the JAX engine; :func:`rollout` here is its native
+twin, differentiable in forward mode (``jax.jvp``, ``jax.jacfwd``: the kernel on dual
+numbers, see :func:`steps`).
 
 Covered: 3D; normal 'linear' | 'hertz'; damping (clipped or attractive) or none;
 tangential None | 'coulomb' | 'spring_slider'; cohesion None | 'uniform' | 'affine' |
@@ -34,7 +36,8 @@ another table is refused at load (its signature differs).
 
 Development: ``$DEM_JAX_NATIVE_LIB`` loads a library built by hand instead, e.g. with
 ``-DDJ_PROF`` added to the flags of :func:`build`, which prints the time per step of each
-phase (contact test, kernel, scatter, walls, kick, drift) to stderr after every call.
+phase (contact test, kernel, scatter, walls, kick, drift) to stderr after every call;
+``$DEM_JAX_NATIVE_JVP_LIB`` the same for the forward-mode library (``-DDJ_JVP``).
 """
 
 from __future__ import annotations
