@@ -78,6 +78,7 @@ class Kinematics(NamedTuple):
     m_in: jax.Array  # κ_m m, the inertial mass
     nbrs: object
     walls: object
+    a: jax.Array | None = None  # a(t), the dashpot's velocity predictor (damped models)
 
 
 class PairGeometry(NamedTuple):
@@ -163,9 +164,23 @@ def update_list(model, params, state, d: Drift) -> ListUpdate:
     return ListUpdate(nbrs, pstate, rebuilt, released)
 
 
-def kinematics(model, params, P, x, v, w, nbrs, walls) -> Kinematics:
+def kinematics(model, params, P, x, v, w, nbrs, walls, a=None) -> Kinematics:
     P = dataclasses.replace(P, x=x)
-    return Kinematics(x, v, w, P, params.mass_factor * P.mass, nbrs, walls)
+    return Kinematics(x, v, w, P, params.mass_factor * P.mass, nbrs, walls, a)
+
+
+def predictor_acceleration(model, state):
+    """a(t) for the dashpot's end-of-step velocity v(t+dt/2) + a(t) dt/2 (laws/damping.py
+    viscous): the grains' accelerations of the previous step (0 for blocked grains), a clump
+    member's that of its clump; None for undamped models."""
+    if model.laws.damping is None:
+        return None
+    a = state.particles.a
+    cl = state.clumps
+    if cl is not None:
+        mem = cl.member >= 0
+        a = jnp.where(mem[:, None], cl.accel[jnp.maximum(cl.member, 0)], a)
+    return a
 
 
 def pair_geometry(model, params, state, k: Kinematics) -> PairGeometry:
@@ -179,16 +194,17 @@ def pair_geometry(model, params, state, k: Kinematics) -> PairGeometry:
     # One row gather per side of a packed [x, v, w, R, m] table: far cheaper on CPU than
     # ten separate gathers.
     d, r = P.x.shape[1], w.shape[1]
-    table = jnp.concatenate([P.x, v, w, P.radius[:, None], m_in[:, None]], axis=1)
+    acc = [] if k.a is None else [k.a]
+    table = jnp.concatenate([P.x, v, w, P.radius[:, None], m_in[:, None], *acc], axis=1)
     ti, tj = table[ic], table[jc]
-    cut = np.cumsum([0, d, d, r, 1, 1])
-    xi_, vi_, wi_, Ri_, mi_ = (ti[:, a:b] for a, b in zip(cut[:-1], cut[1:]))
-    xj_, vj_, wj_, Rj_, mj_ = (tj[:, a:b] for a, b in zip(cut[:-1], cut[1:]))
+    cut = np.cumsum([0, d, d, r, 1, 1] + [d] * len(acc))
+    xi_, vi_, wi_, Ri_, mi_, *ai_ = (ti[:, a:b] for a, b in zip(cut[:-1], cut[1:]))
+    xj_, vj_, wj_, Rj_, mj_, *aj_ = (tj[:, a:b] for a, b in zip(cut[:-1], cut[1:]))
     dr = model.space.displacement(xi_, xj_)
     # Padding pairs get a harmless geometry (far apart) so no law sees 0/0.
     dr = jnp.where(valid[:, None], dr, jnp.ones_like(dr) * (10.0 * model.cutoff + 1.0))
     g = jax.vmap(_pair_geometry)(dr, Ri_[:, 0], Rj_[:, 0], vi_, vj_, wi_, wj_, mi_[:, 0],
-                                 mj_[:, 0])
+                                 mj_[:, 0], *ai_, *aj_)
     if laws.needs_orientation:  # e.g. solid joints follow the grains' orientations
         g = dict(g, q_i=P.q[ic], q_j=P.q[jc])
     p = pair_params(laws.required_params(), params.species, P.species[ic], P.species[jc])
@@ -237,7 +253,7 @@ def wall_contacts(model, params, state, k: Kinematics, sums: Sums) -> Sums:
                              wall_torque=jnp.zeros((0, w.shape[1] if dim == 3 else 1), x.dtype),
                              wall_pair=state.wall_pair)
     Fw, Tw, wall_force, wstate, wall_torque, ov_w = wall_forces(
-        model, params, k.P, k.walls, k.m_in, k.v, w, state.wall_pair, with_overlap=True)
+        model, params, k.P, k.walls, k.m_in, k.v, w, state.wall_pair, with_overlap=True, a=k.a)
     T = sums.T + Tw if sums.T is not None else None
     return Sums(sums.F + Fw, T, jnp.maximum(sums.overlap, ov_w), wall_force, wall_torque,
                 wstate)
@@ -353,7 +369,7 @@ def step(model, params, state: SimState) -> SimState:
     d = drift(model, params, state)
     lst = update_list(model, params, state, d)
     k = kinematics(model, params, dataclasses.replace(state.particles, q=d.q), d.x, d.v, d.w,
-                   lst.nbrs, d.walls)
+                   lst.nbrs, d.walls, predictor_acceleration(model, state))
     st = dataclasses.replace(state, nbrs=lst.nbrs, pair=lst.pair, walls=d.walls)
     geo = pair_geometry(model, params, st, k)
     lw = pair_laws(model, params, st, geo, lst.pair)

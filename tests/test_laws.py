@@ -593,7 +593,8 @@ def expected_evaluate(model, g, p, s):
     F_el, K_eff, s, *F_adh = NORMAL_LAWS[model.normal].fn(g, p, s)  # F_adh: eq. 2.6
     F_n = F_el
     if model.damping is not None:
-        F_n = F_el + damping.viscous(g, p, K_eff)
+        F_n = F_el + damping.viscous(g, p, K_eff, DT, 0.25 if model.normal == "hertz" else 0.0,
+                                     model.damping.allow_attractive)
         if not model.damping.allow_attractive:
             F_n = max(F_n, 0.0)
     thr = max(F_n, 0.0)

@@ -7,6 +7,7 @@ Measured e = |v_rel,after| / |v_rel,before| of two equal spheres head-on (R = 1 
 α_n varied as a traced parameter.
 """
 
+import dataclasses
 import math
 
 import jax.numpy as jnp
@@ -15,6 +16,8 @@ import pytest
 
 import dem_jax as dj
 from dem_jax.laws import damping as D
+
+from _engines import both_engines, used
 
 R, RHO, V = 1e-3, 2500.0, 1.0
 SPECIES = {"linear": dict(K_n=1e4), "hertz": dict(E=1e8, nu=0.3)}
@@ -149,13 +152,105 @@ def test_float32_collision():
     assert abs(e_sim[0] - 0.5) < 2e-3
 
 
-@pytest.mark.xfail(strict=True, reason="issue 12 item 13 open: at the default dt the dashpot "
-                   "sees the half-step velocity and switches on at first overlap; the error "
-                   "is 3e-2 (linear, 5 % Δt_c) / 6e-3 (Hertz, 2 %), see README time step")
+# --- at the default dt (issue 12 item 13) ----------------------------------------------------
+# e over [0.15, 0.9] (clipped: reachable from 0.1353 linear, 0.1196 Hertz), three contact
+# phases. Max |e − e_req| measured (float64 and float32, both engines alike): linear 2.3e-3
+# at its default 5 % Δt_c, Hertz 2.7e-4 at 2 % (was 3.2e-2 / 6.0e-3 with the half-step
+# velocity over whole steps; README, time step).
+DEFAULT_TOL = {"linear": 3e-3, "hertz": 5e-4}
+SPACE = dj.free((-10 * R, -5 * R, -5 * R), (10 * R, 5 * R, 5 * R))  # one compile per law
+
+
+def _steps(laws):
+    """Steps of a collision run at the default dt: 1.6 contact durations."""
+    return int(math.ceil(1.6 / laws.dt_fraction))
+
+
+def _collide_default(normal, alphas, engine, dtype, phases=(0.1, 0.5, 0.9)):
+    """Measured e (len(phases), len(alphas)) at the default dt of ``Simulation.create``;
+    one simulation, its α_n and first gap replaced (one compile)."""
+    laws = dj.InteractionModel(normal, CONV["clipped"])
+    space = SPACE
+    vel = np.array([[V / 2, 0, 0], [-V / 2, 0, 0]], dtype)
+    x0 = np.array([[-R, 0, 0], [R, 0, 0]], dtype)
+    P = dj.make_particles(x0 * 1.01, R, density=RHO, velocity=vel, dtype=dtype)
+    sim = dj.Simulation.create(P, laws=laws, species=dict(SPECIES[normal], alpha_n=0.1),
+                               gravity=(0.0, 0.0, 0.0), space=space, engine=engine)
+    used(sim, engine)
+    params, state = sim.params, sim.state
+    dt = float(params.dt)  # the default dt (Hertz: impact at 1 m/s)
+    t_c = dt / laws.dt_fraction
+    n = _steps(laws)
+    out = np.zeros((len(phases), len(alphas)))
+    for k, ph in enumerate(phases):
+        gap = ph * V * dt  # first overlap `ph` of a step after the first drift
+        x = x0 + np.array([[-gap / 2, 0, 0], [gap / 2, 0, 0]], dtype)
+        st = dataclasses.replace(state, particles=dataclasses.replace(
+            state.particles, x=jnp.asarray(x)))
+        for m, a in enumerate(alphas):
+            sp = dict(params.species, alpha_n=jnp.full_like(params.species["alpha_n"], a))
+            sim.params, sim.state = dataclasses.replace(params, species=sp), st
+            if engine == "jax":
+                st_end, _ = dj.rollout_jit(sim.model, sim.params, st, 1, n, observe=_no_obs)
+                v = np.asarray(st_end.particles.v)
+            else:
+                v = sim.run(n, every=n, fields=("v",), progress=False)["v"][-1]
+            assert v.dtype == dtype
+            v = v.astype(float)
+            out[k, m] = (v[1, 0] - v[0, 0]) / V
+    return out, dt / t_c
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32], ids=["f64", "f32"])
 @pytest.mark.parametrize("normal", D.COVERED)
-def test_default_dt_reaches_1e_3(normal):
-    alpha = D.alpha_from_restitution(np.array([0.2, 0.5]), normal, CONV["clipped"])
-    frac = 0.05 if normal == "linear" else 0.02
-    errs = [np.abs(_collide(normal, "clipped", alpha, frac, phase=ph)[0] - [0.2, 0.5]).max()
-            for ph in (0.1, 0.5, 0.9)]
-    assert max(errs) < 1e-3
+@both_engines
+def test_default_dt_restitution(normal, dtype, engine):
+    """Clipped damping (the default) at the default dt: |e − e_req| below DEFAULT_TOL (the
+    half-step velocity over whole steps gave 3.2e-2 linear, 6.0e-3 Hertz)."""
+    e = np.array([0.15, 0.3, 0.5, 0.9])
+    alpha = D.alpha_from_restitution(e, normal, CONV["clipped"])
+    got, frac = _collide_default(normal, alpha, engine, dtype)
+    assert frac == pytest.approx(0.05 if normal == "linear" else 0.02)
+    err = np.abs(got - e).max()
+    print(f"{normal} {engine} {np.dtype(dtype).name}: max |e - e_req| {err:.2e}")
+    assert err < DEFAULT_TOL[normal]
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32], ids=["f64", "f32"])
+@pytest.mark.parametrize("normal", D.COVERED)
+@both_engines
+def test_static_contact_not_softened(normal, dtype, engine):
+    """A grain at rest on a fixed one under gravity, placed at the analytic equilibrium
+    overlap (m g = K_n δ, or (4/3)E*√R_eff δ^{3/2}), strongly damped (α_n = 0.6), default
+    dt, ≥ 200 steps: it stays there (the dashpot's velocity predictor uses the grains' total
+    acceleration, 0 at rest; a predictor from the pair's own force alone would soften the
+    contact by 1 + α_n π dt/Δt_c, 9 % here)."""
+    m = RHO * 4 / 3 * math.pi * R**3
+    g = 9.81
+    if normal == "linear":
+        sp = dict(K_n=10.0)
+        delta = m * g / sp["K_n"]
+    else:
+        sp = dict(E=1e5, nu=0.3)
+        Es = float(dj.laws.contact.hertz_modulus(1e5, 0.3, 1e5, 0.3))
+        delta = (3 * m * g / (4 * Es * math.sqrt(R / 2))) ** (2 / 3)
+    x = np.array([[0, 0, 0], [0, 2 * R - delta, 0]], dtype)
+    P = dj.make_particles(x, R, density=RHO, blocked=np.array([True, False]), dtype=dtype)
+    laws = dj.InteractionModel(normal, CONV["clipped"])
+    sim = dj.Simulation.create(P, laws=laws, species=dict(sp, alpha_n=0.6),
+                               gravity=(0.0, -g, 0.0), space=SPACE, engine=engine)
+    used(sim, engine)
+    n = _steps(laws)  # the collision test's run: the same compiled rollout
+    reps = int(math.ceil(200 / n))
+    if engine == "jax":
+        st = sim.state
+        for _ in range(reps):
+            st, _ = dj.rollout_jit(sim.model, sim.params, st, 1, n, observe=_no_obs)
+        xe, ve = np.asarray(st.particles.x, float), np.asarray(st.particles.v, float)
+    else:
+        res = sim.run(reps * n, every=reps * n, fields=("x", "v"), progress=False)
+        xe, ve = res["x"][-1].astype(float), res["v"][-1].astype(float)
+    d = 2 * R - (xe[1, 1] - xe[0, 1])
+    tol = 1e-9 if dtype == np.float64 else 2e-3
+    assert abs(d / delta - 1) < tol
+    assert abs(ve[1, 1]) < tol * delta / float(sim.params.dt)

@@ -27,7 +27,7 @@ reaches e = 0 only at α_n = 1, outside the accepted [0, 1); clipped laws keep e
 e(α_n → 1) = e^{−2} = 0.1353 (linear, x = t e^{−t}), 0.1196 (Hertz).
 
 The achieved restitution of a simulation also carries the time-step error of the
-integrator (the dashpot sees the half-step velocity): see README, time step.
+integrator, second order in dt with the dashpot of :func:`viscous` (README, time step).
 """
 
 from __future__ import annotations
@@ -38,14 +38,51 @@ import jax.numpy as jnp
 import numpy as np
 
 
-def viscous(g, p, K_eff):
+def viscous(g, p, K_eff, dt=None, q=0.0, exit_share=True):
     """F_dis = −α_n 2√(m_eff K_eff) v_n for D_n < 0, else 0 [N] (eqs. 2.3, 2.57).
 
     Parameters: alpha_n ∈ [0, 1) (dimensionless). Pair state: none.
+
+    With ``dt`` [s] (what the engines pass) the dashpot is second order in dt, stateless and
+    exact for a contact at rest:
+
+    * velocity: the predicted end-of-step velocity v_n⁺ = v_n + (a_n − K_eff v_n dt/m_eff)
+      dt/2, with ``v_n`` the half-step velocity the integrator passes, a_n = (a_i − a_j)·n
+      [m/s²] from the grains' total accelerations of the previous step (``g["a_n"]``, 0 when
+      absent) and −K_eff v_n dt the change of this pair's elastic force over the drift. At
+      rest (v_n = a_n = 0) the static force is untouched; at a steady v_n with the grains'
+      accelerations balanced (a_n = 0) the dashpot sees v_n (1 − K_eff dt²/(2 m_eff)),
+      1.2 % less at 5 % Δt_c;
+    * first and last step of a contact: with s = δ/(|v_d| dt) < 1 (δ = −D_n; the overlap
+      began within the last drift, v_d = v_n < 0, or, with ``exit_share`` (an attractive
+      end force: the clipped force already vanishes continuously), ends within the next
+      one, v_d = v_n + a_n dt > 0), ν is multiplied by w = (s + ½)^{1+q}/((1 + q) s^q), the
+      mean of (δ(t)/δ)^q over the part of the step [t − dt/2, t + dt/2] in contact for δ
+      linear in t; ``q`` = 0 (linear law: w = s + ½), ¼ (Hertz, K_eff ∝ δ^{1/2}).
+
+    Without them (half-step velocity over whole steps) e was off by O(dt): 3.2e-2 at
+    5 % Δt_c (linear, clipped, e = 0.2); with them 2.3e-3 (README, time step).
     """
     on = g["D_n"] < 0
     nu = p["alpha_n"] * 2.0 * jnp.sqrt(jnp.where(on, g["m_eff"] * K_eff, 1.0))
-    return jnp.where(on, -nu * g["v_n"], 0.0)
+    v_n = g["v_n"]
+    if dt is None:
+        return jnp.where(on, -nu * v_n, 0.0)
+    a_n = g.get("a_n", jnp.zeros_like(v_n))
+    m = jnp.where(on, g["m_eff"], 1.0)
+    v_end = v_n + 0.5 * dt * (a_n - dt * K_eff * v_n / m)
+    # share of the step in contact: the drift that brought the overlap (entry, exact) or,
+    # with an attractive end force, the next one, predicted (exit)
+    v_d = jnp.where(v_n < 0, v_n, v_n + dt * a_n if exit_share else 0.0)
+    travel = jnp.abs(v_d) * dt
+    edge = on & (-g["D_n"] < travel)
+    s = jnp.where(edge, -g["D_n"] / jnp.where(edge, travel, 1.0), 1.0)
+    if q == 0.0:
+        w = s + 0.5
+    else:  # q = 1/4: (s + ½)^{5/4} / ((5/4) s^{1/4})
+        w = (s + 0.5) * jnp.sqrt(jnp.sqrt(s + 0.5)) / (1.25 * jnp.sqrt(jnp.sqrt(s)))
+    w = jnp.where(edge, w, 1.0)
+    return jnp.where(on, -nu * w * v_end, 0.0)
 
 
 #: normal laws the mapping covers

@@ -54,7 +54,7 @@ def unit(v):
     return jnp.where(nz[..., None], v / jnp.where(nz, nrm, 1.0)[..., None], 0.0), nrm
 
 
-def pair_geometry(dr, R_i, R_j, v_i, v_j, w_i, w_j, m_i, m_j):
+def pair_geometry(dr, R_i, R_j, v_i, v_j, w_i, w_j, m_i, m_j, a_i=None, a_j=None):
     """Geometry of a grain pair.
 
     Args:
@@ -63,12 +63,17 @@ def pair_geometry(dr, R_i, R_j, v_i, v_j, w_i, w_j, m_i, m_j):
       m_*: inertial masses [kg].
     Returns a dict: D_n [m], n, v_rel (contact point of i minus that of j, eq. 2.50 with the
     opposite sign), v_n = v_rel·n = dD_n/dt [m/s], v_t (tangential part), w_rel = ω_i − ω_j,
-    m_eff = m_i m_j/(m_i + m_j) [kg], R_eff = R_i R_j/(R_i + R_j) [m], R_i, R_j.
+    m_eff = m_i m_j/(m_i + m_j) [kg], R_eff = R_i R_j/(R_i + R_j) [m], R_i, R_j; with the
+    centres' accelerations a_i, a_j [m/s²] also a_n = (a_i − a_j)·n (the dashpot's velocity
+    predictor, laws/damping.py viscous).
     """
     n, dist = unit(dr)
     v_rel = (v_i + cross_wr(w_i, -R_i * n)) - (v_j + cross_wr(w_j, R_j * n))
-    return _geometry(dist - R_i - R_j, n, v_rel, w_i - w_j, m_i * m_j / (m_i + m_j),
-                     R_i * R_j / (R_i + R_j), R_i, R_j)
+    g = _geometry(dist - R_i - R_j, n, v_rel, w_i - w_j, m_i * m_j / (m_i + m_j),
+                  R_i * R_j / (R_i + R_j), R_i, R_j)
+    if a_i is not None:
+        g["a_n"] = vdot(a_i - a_j, n)
+    return g
 
 
 def _geometry(D_n, n, v_rel, w_rel, m_eff, R_eff, R_i, R_j):
@@ -77,12 +82,16 @@ def _geometry(D_n, n, v_rel, w_rel, m_eff, R_eff, R_i, R_j):
                 w_rel=w_rel, m_eff=m_eff, R_eff=R_eff, R_i=R_i, R_j=R_j)
 
 
-def wall_geometry(D_n, n, R_i, v_i, w_i, v_wall, m_i):
+def wall_geometry(D_n, n, R_i, v_i, w_i, v_wall, m_i, a_i=None):
     """Geometry of a grain–wall pair (the wall plays j: infinite mass and radius; R_j is
     reported as 0 so that no moment is computed for the wall).
 
     D_n [m] and the unit normal ``n`` (from the wall to the grain) come from the wall shape;
-    ``v_wall`` is the velocity of the wall at the contact point [m/s].
+    ``v_wall`` is the velocity of the wall at the contact point [m/s]; with the grain's
+    acceleration a_i [m/s²] also a_n = a_i·n (the wall's own acceleration is not included).
     """
     v_rel = v_i + cross_wr(w_i, -R_i * n) - v_wall
-    return _geometry(D_n, n, v_rel, w_i, m_i, R_i, R_i, jnp.zeros_like(R_i))
+    g = _geometry(D_n, n, v_rel, w_i, m_i, R_i, R_i, jnp.zeros_like(R_i))
+    if a_i is not None:
+        g["a_n"] = vdot(a_i, n)
+    return g

@@ -132,7 +132,8 @@ class InteractionModel:
             F_el, K_eff, s = law_n.fn(g, p_n, s)
         F_rep = F_el
         if self.damping is not None:
-            F_rep = F_el + damping.viscous(g, p, K_eff)
+            q = 0.25 if self.normal == "hertz" else 0.0  # ν ∝ δ^q
+            F_rep = F_el + damping.viscous(g, p, K_eff, dt, q, self.damping.allow_attractive)
             if not self.damping.allow_attractive:
                 F_rep = jnp.maximum(F_rep, 0.0)
         F_coh = F_adh if law_n.adhesive else jnp.zeros_like(F_rep)

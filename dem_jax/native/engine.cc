@@ -207,12 +207,14 @@ void bodies(const Scene<T>& s, const T* reaction, T* vel, T* acc, T t_new) {
 
 // One contact (pair or wall) in the fixed evaluation order of laws/model.py. Inputs: D_n,
 // unit normal n (towards i), v_rel (contact point of i minus that of j), m_eff, R_eff,
-// parameters q = [K_n | E*, alpha_n, mu, K_t], history xi (3). Outputs F_n, the new history
+// parameters q = [K_n | E*, alpha_n, mu, K_t], history xi (3), a_n = (a_i - a_j).n of the
+// previous step (the dashpot's velocity predictor). Outputs F_n, the new history
 // xi_new (zero when apart) and the tangential force Ft on i.
 template <typename T, int NORMAL, int DAMP, int TANG>
 __attribute__((always_inline)) inline void contact(T D_n, const T* n, const T* v_rel, T m_eff,
                                                    T R_eff, const T* q, const T* xi, T* xi_new,
-                                                   T& F_n, T* Ft, T dt, T F_coh = T(0)) {
+                                                   T& F_n, T* Ft, T dt, T a_n,
+                                                   T F_coh = T(0)) {
   const bool on = D_n < T(0);
   T F_el, K_eff;
   if (NORMAL == 0) {
@@ -228,7 +230,17 @@ __attribute__((always_inline)) inline void contact(T D_n, const T* n, const T* v
   T F_rep = F_el;
   if (DAMP) {
     T nu = q[1] * T(2) * std::sqrt(on ? m_eff * K_eff : T(1));
-    F_rep = F_el + (on ? -nu * v_n : T(0));
+    // laws/damping.py viscous: end-of-step velocity, share of the step in contact
+    const T v_end = v_n + T(0.5) * dt * (a_n - dt * K_eff * v_n / (on ? m_eff : T(1)));
+    const T v_d = v_n < T(0) ? v_n : (DAMP == 2 ? v_n + dt * a_n : T(0));
+    const T travel = std::abs(v_d) * dt;
+    const bool edge = on && -D_n < travel;
+    const T sh = edge ? -D_n / (edge ? travel : T(1)) : T(1);
+    T wgt = sh + T(0.5);
+    if (NORMAL == 1)  // K_eff ~ delta^(1/4): (s + 1/2)^(5/4) / ((5/4) s^(1/4))
+      wgt = (sh + T(0.5)) * std::sqrt(std::sqrt(sh + T(0.5))) / (T(1.25) * std::sqrt(std::sqrt(sh)));
+    wgt = edge ? wgt : T(1);
+    F_rep = F_el + (on ? -nu * wgt * v_end : T(0));
     if (DAMP == 1) F_rep = std::max(F_rep, T(0));
   }
   F_n = F_rep + F_coh;  // F_coh <= 0: the cohesive term (eq. 2.16)
@@ -265,7 +277,7 @@ __attribute__((always_inline)) inline void contact(T D_n, const T* n, const T* v
 constexpr int TILE = 512;  // pairs per tile: the kernel's outputs stay in L1/L2
 constexpr int LD = TILE + 8;  // column stride (not a power of two: no cache-set conflicts)
 // per-grain record read by the pair loops, one 64-byte line in float32:
-// [x(3), R, v(t+dt/2)(3), kappa m, w(t+dt/2)(3), species, -(4)]
+// [x(3), R, v(t+dt/2)(3), kappa m, w(t+dt/2)(3), species, a(t)(3), -]
 constexpr int GS = 16;
 
 // Where the pair kernel reads its inputs: candidate pairs cand[k] (list positions), their
@@ -422,12 +434,15 @@ void pair_kernel(int n, const PairSrc<T>& src, T* __restrict out, T dt, int coh)
     const T m_eff = mi * mj / (mi + mj), R_eff = Ri * Rj / (Ri + Rj);
     const int ps = int(G[oi + 11]) * S + int(G[oj + 11]);  // species pair
     const T q[4] = {pp[4 * ps], pp[4 * ps + 1], pp[4 * ps + 2], pp[4 * ps + 3]};
+    T a_n = T(0);  // the dashpot's velocity predictor
+    if (DAMP)
+      for (int c = 0; c < 3; ++c) a_n += (G[oi + 12 + c] - G[oj + 12 + c]) * nn[c];
     const T xo[3] = {TANG == 2 ? xi[3 * pk] : T(0), TANG == 2 ? xi[3 * pk + 1] : T(0),
                      TANG == 2 ? xi[3 * pk + 2] : T(0)};
     T xnew[3] = {T(0), T(0), T(0)}, F_n, Ft[3], F_coh = T(0);
     if (COH) F_coh = fco[k];
     contact<T, NORMAL, DAMP, TANG>(D_n, nn, v_rel, m_eff, R_eff, q, xo, xnew, F_n, Ft, dt,
-                                   F_coh);
+                                   a_n, F_coh);
     T mFt[3] = {-Ft[0], -Ft[1], -Ft[2]}, ti[3], tj[3];
     cross3(rn_i, Ft, ti);
     cross3(rn_j, mFt, tj);
@@ -473,11 +488,11 @@ PairKernel<T> pick(int normal, int damp, int tang, bool coh) {
 // The same contact for a grain-wall pair (scalar; laws chosen at run time).
 template <typename T>
 inline void wall_contact(const Scene<T>& s, T D_n, const T* n, const T* v_rel, T m_eff, T R_eff,
-                         const T* q, T* xi, T& F_n, T* Ft, T dt) {
+                         const T* q, T* xi, T& F_n, T* Ft, T dt, T a_n) {
   T xnew[3] = {0, 0, 0};
 #define DJ_CASE(NO, DA, TA)                                                           \
   if (s.normal == NO && s.damping == DA && s.tangential == TA)                        \
-    contact<T, NO, DA, TA>(D_n, n, v_rel, m_eff, R_eff, q, xi, xnew, F_n, Ft, dt);
+    contact<T, NO, DA, TA>(D_n, n, v_rel, m_eff, R_eff, q, xi, xnew, F_n, Ft, dt, a_n);
 #define DJ_T(NO, DA) DJ_CASE(NO, DA, 0) DJ_CASE(NO, DA, 1) DJ_CASE(NO, DA, 2)
 #define DJ_D(NO) DJ_T(NO, 0) DJ_T(NO, 1) DJ_T(NO, 2)
   DJ_D(0) DJ_D(1)
@@ -559,15 +574,17 @@ __attribute__((noinline)) void wall_flags(int nb, const T* __restrict X, const T
   }
 }
 
-// x, v(t+dt/2), w(t+dt/2) of nb grains into their records (GS apart)
+// x, v(t+dt/2), w(t+dt/2), a(t) of nb grains into their records (GS apart)
 template <typename T>
 __attribute__((noinline)) void pack_block(int nb, const T* __restrict X, const T* __restrict VH,
-                                          const T* __restrict WH, T* __restrict G) {
+                                          const T* __restrict WH, const T* __restrict A,
+                                          T* __restrict G) {
   for (int q = 0; q < nb; ++q) {
     T* g = G + GS * q;
     g[0] = X[3 * q], g[1] = X[3 * q + 1], g[2] = X[3 * q + 2];
     g[4] = VH[3 * q], g[5] = VH[3 * q + 1], g[6] = VH[3 * q + 2];
     g[8] = WH[3 * q], g[9] = WH[3 * q + 1], g[10] = WH[3 * q + 2];
+    g[12] = A[3 * q], g[13] = A[3 * q + 1], g[14] = A[3 * q + 2];
   }
 }
 
@@ -887,7 +904,7 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
   }
   auto pack = [&](int i0, int i1) {
     pack_block(i1 - i0, x + 3 * size_t(i0), vh.data() + 3 * size_t(i0),
-               wh.data() + 3 * size_t(i0), G + GS * size_t(i0));
+               wh.data() + 3 * size_t(i0), a + 3 * size_t(i0), G + GS * size_t(i0));
   };
   // drift of grains [b0, b0 + nb) to x(t+dt), v(t+dt/2), w(t+dt/2) (eqs. 2.30-2.32), hop
   // check (> R/2), periodic wrap, record packing, and the list check (moved > skin/2 since
@@ -1345,7 +1362,8 @@ ffi::Error run(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_io::At
             for (int k = 0; k < 3; ++k) v_rel[k] = (vh[3 * i + k] + ci[k]) - wvel[3 * wI + k];
             const T* qq = s.wp + 4 * (size_t(s.species[i]) * W + wI);
             T F_n = T(0), Ft[3] = {T(0), T(0), T(0)};
-            wall_contact(s, D_n, n, v_rel, mi, Ri, qq, xw, F_n, Ft, dt);
+            const T a_n = dot3(a + 3 * i, n);  // the dashpot's velocity predictor
+            wall_contact(s, D_n, n, v_rel, mi, Ri, qq, xw, F_n, Ft, dt, a_n);
             T f[3] = {F_n * n[0] + Ft[0], F_n * n[1] + Ft[1], F_n * n[2] + Ft[2]};
             for (int k = 0; k < 3; ++k) acc[FS * q + k] += f[k];
             if (s.tangential) {

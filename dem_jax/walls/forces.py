@@ -63,13 +63,15 @@ def _distances(space, walls, x, R):
     return _over_pairs(walls, pair, (x, R))
 
 
-def wall_forces(model, params, P, walls, m_in, v, w, wall_state, with_overlap=False):
+def wall_forces(model, params, P, walls, m_in, v, w, wall_state, with_overlap=False, a=None):
     """Forces and moments of all walls on all grains.
 
     Returns (force (N, dim), torque (N, r) or None, force of the grains on each wall
     (W, dim) [N], new wall-pair state (N, W, ...), moment of the grains' forces on each wall
     about its ``point`` (W, r) [N·m], r = 3 in 3D, 1 (about Z) in 2D). The forces act at the
     contact points x_i − R_i n. ``with_overlap`` adds max(−D_n / R_i) (0 without contact).
+    ``a`` (N, dim): the grains' accelerations of the previous step, for the dashpot's velocity
+    predictor (laws/damping.py viscous; None: none).
     """
     laws = model.laws
     names = laws.required_params(walls=True)
@@ -77,11 +79,14 @@ def wall_forces(model, params, P, walls, m_in, v, w, wall_state, with_overlap=Fa
     N = P.n
     space = model.space
 
-    def geom(fn, x, R, vi, wi, mi, wpoint, wnormal, wedge, wsize, wvel):
+    def geom(fn, x, R, vi, wi, mi, *rest):
+        ai = rest[0] if a is not None else None
+        wpoint, wnormal, wedge, wsize, wvel = rest[-5:]
         D_n, n, dx = fn(space, x, R, wpoint, wnormal, wedge, wsize)
-        return wall_geometry(D_n, n, R, vi, wi, wvel, mi), dx
+        return wall_geometry(D_n, n, R, vi, wi, wvel, mi, ai), dx
 
-    g, dx = _over_pairs(walls, geom, (P.x, P.radius, v, w, m_in))
+    g, dx = _over_pairs(walls, geom, (P.x, P.radius, v, w, m_in)
+                        + ((a,) if a is not None else ()))
     p = wall_params(names, params.species, params.walls, P.species[:, None],
                     jnp.arange(W)[None, :])
     p = {k: jnp.broadcast_to(val, (N, W)) for k, val in p.items()}
