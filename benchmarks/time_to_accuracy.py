@@ -16,12 +16,13 @@ Scenes, each in float32 and float64 (separate processes):
   error = max(|δ_max/δ_ref − 1|, |t_c/t_ref − 1|, |e − 1|) (e = restitution, 1 exactly).
 * ``damped_<law>_<convention>`` — two spheres (as ``hertz_pair``; linear: K_n = 1e4 N/m)
   head-on at a relative 1 m/s with viscous damping (clipped or attractive), α_n from
-  ``dj.alpha_from_restitution(e, law, damping)`` for e = 0.2, 0.5, 0.8, each collision run
-  at 5 contact phases (the first overlap 0.1 … 0.9 of a step after a drift).
-  error = max |e_measured − e| over e and phases (``mean_err``: the signed mean, the bias
-  of the half-step velocity the dashpot sees; the rest is the phase spread of the dashpot
-  switching on at first overlap). dt_over_tc against π√(m_eff/K_n) (linear) or the Hertz
-  impact duration at 1 m/s. wall_s: the 15 collisions of a setting.
+  ``dj.alpha_from_restitution(e, law, damping)`` for e = 0.1, 0.2, 0.5, 0.8 (clipped: 0.15
+  for 0.1, below its e_min), each collision run at 5 contact phases (the first overlap
+  0.1 … 0.9 of a step after a drift), on both engines (``engine``; native where built).
+  error = max |e_measured − e| over e and phases (``mean_err``: the signed mean, the bias;
+  the rest is the spread with the contact's phase within a step). dt_over_tc against
+  π√(m_eff/K_n) (linear) or the Hertz impact duration at 1 m/s; the default dt is 5 %
+  (linear) and 2 % (Hertz). wall_s: the 20 collisions of a setting.
 * ``settled_bed`` — the peer pack (N = 1000 quick, 4000 full; peer model) run for a fixed
   physical time T (1 ms quick, 4 ms full) at several dt (skin 0.1 d) and skins (dt = 1e-6 s),
   wall forces recorded 160 times. error = |⟨Σ_walls F_y⟩ − W|/W, the mean over the second
@@ -148,10 +149,17 @@ def hertz_pair_rows(fractions, R=1e-3, E=1e8, nu=0.3, v=1.0):
 
 
 # -- damped collisions -----------------------------------------------------------------------
-def damped_pair_rows(fractions, es=(0.2, 0.5, 0.8), phases=(0.1, 0.3, 0.5, 0.7, 0.9),
-                     R=1e-3, rho=2500.0, v=1.0):
+DAMPED_E = (0.1, 0.2, 0.5, 0.8)  # clipped: 0.1 is below e_min (0.1353 linear, 0.1196 Hertz)
+DAMPED_E_CLIPPED_LOW = 0.15  # taken instead
+
+
+def damped_pair_rows(fractions, es=DAMPED_E, phases=(0.1, 0.3, 0.5, 0.7, 0.9),
+                     engines=("jax", "native"), scenes=None, R=1e-3, rho=2500.0, v=1.0):
+    import dataclasses
+
     import jax.numpy as jnp
     import dem_jax as dj
+    from dem_jax import native
     from dem_jax.laws.contact import hertz_modulus
     dtype = jnp.zeros(()).dtype
     m_eff = rho * 4 / 3 * np.pi * R**3 / 2
@@ -160,37 +168,58 @@ def damped_pair_rows(fractions, es=(0.2, 0.5, 0.8), phases=(0.1, 0.3, 0.5, 0.7, 
            "hertz": float(dj.hertz_contact_duration(m_eff, R / 2, float(hertz_modulus(
                1e8, 0.3, 1e8, 0.3)), v))}
     space = dj.free((-10 * R, -5 * R, -5 * R), (10 * R, 5 * R, 5 * R))
+    engines = [e for e in engines if e == "jax" or native.available()]
+    x0 = np.array([[-R, 0, 0], [R, 0, 0]], dtype)
+    vel = np.array([[v / 2, 0, 0], [-v / 2, 0, 0]], dtype)
     for normal in ("linear", "hertz"):
         for conv, damp in (("clipped", dj.Damping()), ("attractive", dj.Damping(True))):
+            if scenes is not None and f"damped_{normal}_{conv}" not in scenes:
+                continue
             laws = dj.InteractionModel(normal, damp)
-            alphas = dj.alpha_from_restitution(np.array(es), normal, damp)
-            for f in fractions:
-                dt = f * t_c[normal]
-                n = int(math.ceil(1.6 * t_c[normal] / dt))
+            lo = dj.laws.damping.restitution_range(normal, damp)[0]
+            e_run = np.array([e if e > lo else DAMPED_E_CLIPPED_LOW for e in es])
+            alphas = dj.alpha_from_restitution(e_run, normal, damp)
+            for engine in engines:
+                for f in fractions:
+                    dt = f * t_c[normal]
+                    n = int(math.ceil(1.6 * t_c[normal] / dt))
+                    with warnings.catch_warnings():
+                        warnings.simplefilter("ignore", RuntimeWarning)
+                        P = dj.make_particles(x0 * 1.01, R, density=rho, dtype=dtype,
+                                              velocity=vel)
+                        sim = dj.Simulation.create(P, laws=laws, species=dict(
+                            species[normal], alpha_n=0.1), dt=dt, gravity=(0.0, 0.0, 0.0),
+                            space=space, engine=engine)
+                    params, state = sim.params, sim.state
 
-                def one(alpha, ph):
-                    gap = ph * v * dt
-                    x = np.array([[-R - gap / 2, 0, 0], [R + gap / 2, 0, 0]])
-                    P = dj.make_particles(x, R, density=rho, dtype=dtype,
-                                          velocity=np.array([[v / 2, 0, 0], [-v / 2, 0, 0]],
-                                                            dtype))
-                    sim = dj.Simulation.create(P, laws=laws, species=dict(
-                        species[normal], alpha_n=float(alpha)), dt=dt,
-                        gravity=(0.0, 0.0, 0.0), space=space)
-                    st, _ = dj.rollout_jit(sim.model, sim.params, sim.state, 1, n,
-                                           observe=_nothing)
-                    V = np.asarray(st.particles.v, float)
-                    return (V[1, 0] - V[0, 0]) / v
+                    def one(alpha, ph):
+                        gap = ph * v * dt  # first overlap `ph` of a step after a drift
+                        x = x0 + np.array([[-gap / 2, 0, 0], [gap / 2, 0, 0]], dtype)
+                        st = dataclasses.replace(state, particles=dataclasses.replace(
+                            state.particles, x=jnp.asarray(x)))
+                        sp = dict(params.species,
+                                  alpha_n=jnp.full_like(params.species["alpha_n"], alpha))
+                        sim.params, sim.state = dataclasses.replace(params, species=sp), st
+                        if engine == "jax":
+                            st, _ = dj.rollout_jit(sim.model, sim.params, st, 1, n,
+                                                   observe=_nothing)
+                            V = np.asarray(st.particles.v, float)
+                        else:
+                            V = sim.run(n, every=n, fields=("v",),
+                                        progress=False)["v"][-1].astype(float)
+                        return (V[1, 0] - V[0, 0]) / v
 
-                one(alphas[0], 0.5)  # compile
-                t0 = time.perf_counter()
-                errs = np.array([[one(a, ph) - e for ph in phases] for a, e in zip(alphas, es)])
-                wall = time.perf_counter() - t0
-                yield dict(scene=f"damped_{normal}_{conv}", precision=_prec(), dt_s=dt,
-                           dt_over_tc=f, steps=n * errs.size, wall_s=round(wall, 4),
-                           error=float(np.abs(errs).max()), error_metric="max |e − e_req|",
-                           mean_err=float(errs.mean()),
-                           **{f"err_e{e}": float(np.abs(r).max()) for e, r in zip(es, errs)})
+                    one(alphas[0], 0.5)  # compile
+                    t0 = time.perf_counter()
+                    errs = np.array([[one(a, ph) - e for ph in phases]
+                                     for a, e in zip(alphas, e_run)])
+                    wall = time.perf_counter() - t0
+                    yield dict(scene=f"damped_{normal}_{conv}", precision=_prec(),
+                               engine=engine, dt_s=dt, dt_over_tc=f, steps=n * errs.size,
+                               wall_s=round(wall, 4), error=float(np.abs(errs).max()),
+                               error_metric="max |e − e_req|", mean_err=float(errs.mean()),
+                               **{f"err_e{e}": float(np.abs(r).max())
+                                  for e, r in zip(e_run, errs)})
 
 
 def _nothing(s):
@@ -249,24 +278,26 @@ def tta_rows(quick, packs):
 
 
 def best_rows(rows, target=TARGET):
-    """One row per (scene, precision): the cheapest setting with error ≤ target."""
+    """One row per (scene, precision, engine): the cheapest setting with error ≤ target."""
     out = []
-    for key in dict.fromkeys((r["scene"], r["precision"]) for r in rows if "scene" in r):
-        rs = [r for r in rows if (r.get("scene"), r.get("precision")) == key and "wall_s" in r]
+    for key in dict.fromkeys((r["scene"], r["precision"], r.get("engine", "jax"))
+                             for r in rows if "scene" in r):
+        rs = [r for r in rows if (r.get("scene"), r.get("precision"), r.get("engine", "jax"))
+              == key and "wall_s" in r]
         ok = [r for r in rs if r["error"] <= target]
         if ok:
             b = min(ok, key=lambda r: r["wall_s"])
             setting = f"dt = {b['dt_s']:.3g} s" + (f", skin = {b['skin_over_d']} d"
                                                    if "skin_over_d" in b else "")
-            out.append(dict(scene=key[0], precision=key[1], case="best", target=target,
-                            dt_s=b["dt_s"], skin_over_d=b.get("skin_over_d", ""),
+            out.append(dict(scene=key[0], precision=key[1], engine=key[2], case="best",
+                            target=target, dt_s=b["dt_s"], skin_over_d=b.get("skin_over_d", ""),
                             wall_s=b["wall_s"], error=b["error"],
                             verdict=f"{setting} reaches {target:g} fastest ({b['wall_s']:.3g} s, "
                                     f"error {b['error']:.2e})"))
         else:
             lo = min(rs, key=lambda r: r["error"]) if rs else None
-            out.append(dict(scene=key[0], precision=key[1], case="best", target=target,
-                            verdict=f"no setting reaches {target:g}" + (
+            out.append(dict(scene=key[0], precision=key[1], engine=key[2], case="best",
+                            target=target, verdict=f"no setting reaches {target:g}" + (
                                 f" (smallest error {lo['error']:.2e} at dt = {lo['dt_s']:.3g} s)"
                                 if lo else "")))
     return out
@@ -281,7 +312,7 @@ def run(quick: bool, *, out="out/bench", log=print, target=TARGET, **_) -> list[
                                dict(quick=quick, packs=str(packs) if packs else None), x64=x64,
                                cores=2, timeout=900 if quick else 3600)
         for r in got:
-            log(f"  {r['scene']:12s} {r['precision']} dt={r['dt_s']:.3g}"
+            log(f"  {r['scene']:12s} {r['precision']} {r.get('engine', 'jax')} dt={r['dt_s']:.3g}"
                 + (f" skin={r['skin_over_d']}d" if "skin_over_d" in r else "")
                 + f": error {r['error']:.3e}, wall {r.get('wall_s', float('nan')):.3f} s")
         rows += got
@@ -291,7 +322,7 @@ def run(quick: bool, *, out="out/bench", log=print, target=TARGET, **_) -> list[
                              case="failed", note=status))
     best = best_rows([r for r in rows if r.get("scene") != "harness"], target)
     for b in best:
-        log(f"  best {b['scene']:12s} {b['precision']}: {b['verdict']}")
+        log(f"  best {b['scene']:12s} {b['precision']} {b['engine']}: {b['verdict']}")
     return rows + best
 
 
@@ -307,6 +338,7 @@ def plot(rows, out_dir):
     for ax, s in zip(axes[0], scenes):
         for prec, mk in (("float32", "s--"), ("float64", "o-")):
             rs = [r for r in rows if r.get("scene") == s and r.get("precision") == prec
+                  and r.get("engine", "jax") == "jax"  # the native rows: the same errors
                   and r.get("case") != "best" and "wall_s" in r and np.isfinite(r["error"])]
             if s == "settled_bed":
                 rs = [r for r in rs if r["skin_over_d"] == 0.1]

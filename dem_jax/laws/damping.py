@@ -58,7 +58,10 @@ def viscous(g, p, K_eff, dt=None, q=0.0, exit_share=True):
       end force: the clipped force already vanishes continuously), ends within the next
       one, v_d = v_n + a_n dt > 0), ν is multiplied by w = (s + ½)^{1+q}/((1 + q) s^q), the
       mean of (δ(t)/δ)^q over the part of the step [t − dt/2, t + dt/2] in contact for δ
-      linear in t; ``q`` = 0 (linear law: w = s + ½), ¼ (Hertz, K_eff ∝ δ^{1/2}).
+      linear in t; ``q`` = 0 (linear law: w = s + ½), ¼ (Hertz, K_eff ∝ δ^{1/2}). The exit
+      is a guess: with q = 0 (where the dashpot is largest there) it is spread continuously
+      over the last two steps, w = 3s/2 for s < 1, 2 − s/2 for 1 ≤ s < 2 (the same total;
+      a step-function weight cost an O(dt) error whenever the guess was wrong).
 
     Without them (half-step velocity over whole steps) e was off by O(dt): 3.2e-2 at
     5 % Δt_c (linear, clipped, e = 0.2); with them 2.3e-3 (README, time step).
@@ -82,6 +85,10 @@ def viscous(g, p, K_eff, dt=None, q=0.0, exit_share=True):
     else:  # q = 1/4: (s + ½)^{5/4} / ((5/4) s^{1/4})
         w = (s + 0.5) * jnp.sqrt(jnp.sqrt(s + 0.5)) / (1.25 * jnp.sqrt(jnp.sqrt(s)))
     w = jnp.where(edge, w, 1.0)
+    if exit_share and q == 0.0:  # linear exit: continuous over two steps (below)
+        out = on & (v_n >= 0) & (-g["D_n"] < 2.0 * travel)
+        s2 = jnp.where(out, -g["D_n"] / jnp.where(out, travel, 1.0), 2.0)
+        w = jnp.where(out, jnp.where(s2 < 1.0, 1.5 * s2, 2.0 - 0.5 * s2), w)
     return jnp.where(on, -nu * w * v_end, 0.0)
 
 

@@ -237,9 +237,15 @@ __attribute__((always_inline)) inline void contact(T D_n, const T* n, const T* v
     const bool edge = on && -D_n < travel;
     const T sh = edge ? -D_n / (edge ? travel : T(1)) : T(1);
     T wgt = sh + T(0.5);
-    if (NORMAL == 1)  // K_eff ~ delta^(1/4): (s + 1/2)^(5/4) / ((5/4) s^(1/4))
-      wgt = (sh + T(0.5)) * std::sqrt(std::sqrt(sh + T(0.5))) / (T(1.25) * std::sqrt(std::sqrt(sh)));
+    if (NORMAL == 1)  // nu ~ delta^(1/4): (s + 1/2)^(5/4) / ((5/4) s^(1/4))
+      wgt = (sh + T(0.5)) * std::sqrt(std::sqrt(sh + T(0.5))) /
+            (T(1.25) * std::sqrt(std::sqrt(sh)));
     wgt = edge ? wgt : T(1);
+    if (DAMP == 2 && NORMAL == 0) {  // linear exit: continuous over two steps
+      const bool out = on && v_n >= T(0) && -D_n < T(2) * travel;
+      const T s2 = out ? -D_n / (out ? travel : T(1)) : T(2);
+      wgt = out ? (s2 < T(1) ? T(1.5) * s2 : T(2) - T(0.5) * s2) : wgt;
+    }
     F_rep = F_el + (on ? -nu * wgt * v_end : T(0));
     if (DAMP == 1) F_rep = std::max(F_rep, T(0));
   }
