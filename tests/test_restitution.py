@@ -154,10 +154,10 @@ def test_float32_collision():
 
 # --- at the default dt (issue 12 item 13) ----------------------------------------------------
 # e over [0.15, 0.9] (clipped: reachable from 0.1353 linear, 0.1196 Hertz), three contact
-# phases. Max |e − e_req| measured (float64 and float32, both engines alike): linear 2.3e-3
-# at its default 5 % Δt_c, Hertz 2.7e-4 at 2 % (was 3.2e-2 / 6.0e-3 with the half-step
+# phases. Max |e − e_req| measured (float64 and float32, both engines alike): linear 3.7e-3
+# at its default 5 % Δt_c, Hertz 1.5e-4 at 2 % (was 3.2e-2 / 6.0e-3 with the half-step
 # velocity over whole steps; README, time step).
-DEFAULT_TOL = {"linear": 3e-3, "hertz": 5e-4}
+DEFAULT_TOL = {"linear": 6e-3, "hertz": 4e-4}
 SPACE = dj.free((-10 * R, -5 * R, -5 * R), (10 * R, 5 * R, 5 * R))  # one compile per law
 
 

@@ -38,33 +38,59 @@ import jax.numpy as jnp
 import numpy as np
 
 
+def _edge_constants(q):
+    """(g1, k) of :func:`edge_weight` for ν ∝ δ^q: g1 = G(3/2), k = 2^q − G(5/2)."""
+    G = lambda x: x ** (1.0 + q) / (1.0 + q)
+    return G(1.5), 2.0**q - G(2.5)
+
+
+def edge_weight(s, q):
+    """Weight w(s) of the dashpot over the first (or, attractive, last) two steps of a
+    contact, s = δ/(|v_d| dt) > 0 the overlap in units of one drift's travel; ν ∝ δ^q,
+    q = 0 or ¼.
+
+    With g(s) = s^q w(s), G(x) = x^{1+q}/(1 + q), g1 = G(3/2), k = 2^q − G(5/2):
+    g = g1 s on [0, 1), G(s + ½) + k (s − 1) on [1, 2), w = 1 from s = 2 (q = 0: w = 3s/2,
+    then 2 − s/2). A contact that began s₀ of a step before its first step gets, over its
+    steps s₀ and s₀ + 1, ∫₀^{s₀+3/2} u^q du: the dashpot impulse of the time in contact to
+    the end of the second step's window (exact for q = 0; the k term spreads the 2e-3 of
+    one step's impulse the midpoint rule misses for q = ¼). w is continuous and w(0) = 0:
+    the dashpot force rises from 0 at first overlap, so an onset crossing a step boundary
+    makes no jump (smooth gradients).
+    """
+    g1, k = _edge_constants(q)
+    h = s + 0.5
+    if q == 0.0:
+        return jnp.where(s < 1.0, g1 * s, jnp.where(s < 2.0, h + k * (s - 1.0), 1.0))
+    r = jnp.sqrt(jnp.sqrt(s))  # s^{1/4}
+    g_hi = h * jnp.sqrt(jnp.sqrt(h)) / 1.25 + k * (s - 1.0)
+    return jnp.where(s < 1.0, g1 * s / r, jnp.where(s < 2.0, g_hi / r, 1.0))
+
+
 def viscous(g, p, K_eff, dt=None, q=0.0, exit_share=True):
     """F_dis = −α_n 2√(m_eff K_eff) v_n for D_n < 0, else 0 [N] (eqs. 2.3, 2.57).
 
     Parameters: alpha_n ∈ [0, 1) (dimensionless). Pair state: none.
 
-    With ``dt`` [s] (what the engines pass) the dashpot is second order in dt, stateless and
-    exact for a contact at rest:
+    With ``dt`` [s] (what the engines pass) the dashpot is second order in dt, stateless,
+    continuous in the state (the force rises from 0 at first overlap) and exact for a
+    contact at rest:
 
     * velocity: the predicted end-of-step velocity v_n⁺ = v_n + (a_n − K_eff v_n dt/m_eff)
       dt/2, with ``v_n`` the half-step velocity the integrator passes, a_n = (a_i − a_j)·n
       [m/s²] from the grains' total accelerations of the previous step (``g["a_n"]``, 0 when
       absent) and −K_eff v_n dt the change of this pair's elastic force over the drift. At
-      rest (v_n = a_n = 0) the static force is untouched; at a steady v_n with the grains'
-      accelerations balanced (a_n = 0) the dashpot sees v_n (1 − K_eff dt²/(2 m_eff)),
-      1.2 % less at 5 % Δt_c;
-    * first and last step of a contact: with s = δ/(|v_d| dt) < 1 (δ = −D_n; the overlap
-      began within the last drift, v_d = v_n < 0, or, with ``exit_share`` (an attractive
-      end force: the clipped force already vanishes continuously), ends within the next
-      one, v_d = v_n + a_n dt > 0), ν is multiplied by w = (s + ½)^{1+q}/((1 + q) s^q), the
-      mean of (δ(t)/δ)^q over the part of the step [t − dt/2, t + dt/2] in contact for δ
-      linear in t; ``q`` = 0 (linear law: w = s + ½), ¼ (Hertz, K_eff ∝ δ^{1/2}). The exit
-      is a guess: with q = 0 (where the dashpot is largest there) it is spread continuously
-      over the last two steps, w = 3s/2 for s < 1, 2 − s/2 for 1 ≤ s < 2 (the same total;
-      a step-function weight cost an O(dt) error whenever the guess was wrong).
+      rest (v_n = a_n = 0) the static force is untouched;
+    * first two steps of a contact (v_n < 0, δ = −D_n < 2 |v_n| dt) and, with
+      ``exit_share`` (attractive end force; the clipped force already vanishes
+      continuously), the last two (v_n ≥ 0, δ < 2 v_d dt, v_d = v_n + a_n dt the next
+      drift's velocity): ν is multiplied by :func:`edge_weight` (s = δ/(|v_d| dt)), which
+      gives those steps the impulse of the time actually in contact; ``q`` = 0 (linear),
+      ¼ (Hertz, ν ∝ δ^{1/4}).
 
-    Without them (half-step velocity over whole steps) e was off by O(dt): 3.2e-2 at
-    5 % Δt_c (linear, clipped, e = 0.2); with them 2.3e-3 (README, time step).
+    Max |e − e_req| of a head-on collision at the default dt, clipped, e ∈ [0.15, 0.9]:
+    linear (5 % Δt_c) 3.2e-2 → 4.5e-3, Hertz (2 %) 6.0e-3 → 1.6e-4 (README, time step);
+    the remaining error falls as dt².
     """
     on = g["D_n"] < 0
     nu = p["alpha_n"] * 2.0 * jnp.sqrt(jnp.where(on, g["m_eff"] * K_eff, 1.0))
@@ -74,21 +100,12 @@ def viscous(g, p, K_eff, dt=None, q=0.0, exit_share=True):
     a_n = g.get("a_n", jnp.zeros_like(v_n))
     m = jnp.where(on, g["m_eff"], 1.0)
     v_end = v_n + 0.5 * dt * (a_n - dt * K_eff * v_n / m)
-    # share of the step in contact: the drift that brought the overlap (entry, exact) or,
-    # with an attractive end force, the next one, predicted (exit)
+    # the drift that brought the overlap (entry, exact) or, attractive, the next (exit)
     v_d = jnp.where(v_n < 0, v_n, v_n + dt * a_n if exit_share else 0.0)
     travel = jnp.abs(v_d) * dt
-    edge = on & (-g["D_n"] < travel)
-    s = jnp.where(edge, -g["D_n"] / jnp.where(edge, travel, 1.0), 1.0)
-    if q == 0.0:
-        w = s + 0.5
-    else:  # q = 1/4: (s + ½)^{5/4} / ((5/4) s^{1/4})
-        w = (s + 0.5) * jnp.sqrt(jnp.sqrt(s + 0.5)) / (1.25 * jnp.sqrt(jnp.sqrt(s)))
-    w = jnp.where(edge, w, 1.0)
-    if exit_share and q == 0.0:  # linear exit: continuous over two steps (below)
-        out = on & (v_n >= 0) & (-g["D_n"] < 2.0 * travel)
-        s2 = jnp.where(out, -g["D_n"] / jnp.where(out, travel, 1.0), 2.0)
-        w = jnp.where(out, jnp.where(s2 < 1.0, 1.5 * s2, 2.0 - 0.5 * s2), w)
+    edge = on & (-g["D_n"] < 2.0 * travel)
+    s = jnp.where(edge, -g["D_n"] / jnp.where(edge, travel, 1.0), 2.0)
+    w = jnp.where(edge, edge_weight(s, q), 1.0)
     return jnp.where(on, -nu * w * v_end, 0.0)
 
 

@@ -230,22 +230,25 @@ __attribute__((always_inline)) inline void contact(T D_n, const T* n, const T* v
   T F_rep = F_el;
   if (DAMP) {
     T nu = q[1] * T(2) * std::sqrt(on ? m_eff * K_eff : T(1));
-    // laws/damping.py viscous: end-of-step velocity, share of the step in contact
+    // laws/damping.py viscous: end-of-step velocity; edge_weight over the first two steps
+    // (and, attractive, the last two): g = s^q w = g1 s on [0, 1), G(s + 1/2) + k (s - 1)
+    // on [1, 2), G(x) = x^(1+q)/(1+q), g1 = G(3/2), k = 2^q - G(5/2), q = 0 | 1/4
     const T v_end = v_n + T(0.5) * dt * (a_n - dt * K_eff * v_n / (on ? m_eff : T(1)));
     const T v_d = v_n < T(0) ? v_n : (DAMP == 2 ? v_n + dt * a_n : T(0));
     const T travel = std::abs(v_d) * dt;
-    const bool edge = on && -D_n < travel;
-    const T sh = edge ? -D_n / (edge ? travel : T(1)) : T(1);
-    T wgt = sh + T(0.5);
-    if (NORMAL == 1)  // nu ~ delta^(1/4): (s + 1/2)^(5/4) / ((5/4) s^(1/4))
-      wgt = (sh + T(0.5)) * std::sqrt(std::sqrt(sh + T(0.5))) /
-            (T(1.25) * std::sqrt(std::sqrt(sh)));
-    wgt = edge ? wgt : T(1);
-    if (DAMP == 2 && NORMAL == 0) {  // linear exit: continuous over two steps
-      const bool out = on && v_n >= T(0) && -D_n < T(2) * travel;
-      const T s2 = out ? -D_n / (out ? travel : T(1)) : T(2);
-      wgt = out ? (s2 < T(1) ? T(1.5) * s2 : T(2) - T(0.5) * s2) : wgt;
+    const bool edge = on && -D_n < T(2) * travel;
+    const T sh = edge ? -D_n / (edge ? travel : T(1)) : T(2);
+    const T h = sh + T(0.5);
+    T wgt;
+    if (NORMAL == 0) {
+      wgt = sh < T(1) ? T(1.5) * sh : (sh < T(2) ? h - T(1.5) * (sh - T(1)) : T(1));
+    } else {
+      const T r = std::sqrt(std::sqrt(sh));
+      const T g1 = T(1.3280183036403859), k = T(-1.32565974436315);
+      const T g_hi = h * std::sqrt(std::sqrt(h)) / T(1.25) + k * (sh - T(1));
+      wgt = sh < T(1) ? g1 * sh / r : (sh < T(2) ? g_hi / r : T(1));
     }
+    wgt = edge ? wgt : T(1);
     F_rep = F_el + (on ? -nu * wgt * v_end : T(0));
     if (DAMP == 1) F_rep = std::max(F_rep, T(0));
   }
