@@ -95,13 +95,20 @@ def shear_setup(n_regen=None, skin=0.1 * D, capacity_multiplier=1.5, dim=3, engi
 def test_trajectory_independent_of_rebuild_frequency(engine):
     a = used(shear_setup(engine=engine), engine)
     b = used(shear_setup(n_regen=1, engine=engine), engine)
-    ra = a.run(6000, every=1000, fields=("x", "v", "w"), progress=False)
-    rb = b.run(6000, every=1000, fields=("x", "v", "w"), progress=False)
+    # the collapsing lattice bounces: few grain pairs hold a friction history at a given
+    # instant (0 to 2 of them), so it is looked for at the end of every 500 steps
+    ra, rb, history = {"x": [], "w": []}, {"x": [], "w": []}, False
+    for _ in range(12):
+        for sim, rec in ((a, ra), (b, rb)):
+            r = sim.run(500, every=500, fields=("x", "w"), progress=False)
+            for k in rec:
+                rec[k].append(r[k][-1])
+        history |= bool(np.any(np.abs(np.asarray(a.state.pair["xi"])) > 0))
     assert int(b.state.n_rebuilds) >= 6000 > 10 * int(a.state.n_rebuilds)
     # friction history is carried: same trajectory to round-off
     np.testing.assert_allclose(ra["x"], rb["x"], rtol=0, atol=1e-12)
     np.testing.assert_allclose(ra["w"], rb["w"], rtol=1e-8, atol=1e-8)
-    assert np.any(np.abs(np.asarray(a.state.pair["xi"])) > 0)
+    assert history
 
 
 @pytest.mark.slow
