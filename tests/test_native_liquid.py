@@ -104,7 +104,8 @@ def _jax_stages(model, params, state):
     """One step by the JAX engine's stages, with the liquid exchange (integrate.step)."""
     d = I.drift(model, params, state)
     lst = I.update_list(model, params, state, d)
-    k = I.kinematics(model, params, state.particles, d.x, d.v, d.w, lst.nbrs, d.walls)
+    k = I.kinematics(model, params, state.particles, d.x, d.v, d.w, lst.nbrs, d.walls,
+                     I.predictor_acceleration(model, state))
     st = dataclasses.replace(state, nbrs=lst.nbrs, pair=lst.pair, walls=d.walls)
     geo = I.pair_geometry(model, params, st, k)
     lw = I.pair_laws(model, params, st, geo, lst.pair)
