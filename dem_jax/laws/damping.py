@@ -27,7 +27,7 @@ reaches e = 0 only at α_n = 1, outside the accepted [0, 1); clipped laws keep e
 e(α_n → 1) = e^{−2} = 0.1353 (linear, x = t e^{−t}), 0.1196 (Hertz).
 
 The achieved restitution of a simulation also carries the time-step error of the
-integrator (the dashpot sees the half-step velocity): see README, time step.
+integrator, second order in dt with the dashpot of :func:`viscous` (README, time step).
 """
 
 from __future__ import annotations
@@ -38,14 +38,75 @@ import jax.numpy as jnp
 import numpy as np
 
 
-def viscous(g, p, K_eff):
+def _edge_constants(q):
+    """(g1, k) of :func:`edge_weight` for ν ∝ δ^q: g1 = G(3/2), k = 2^q − G(5/2)."""
+    G = lambda x: x ** (1.0 + q) / (1.0 + q)
+    return G(1.5), 2.0**q - G(2.5)
+
+
+def edge_weight(s, q):
+    """Weight w(s) of the dashpot over the first (or, attractive, last) two steps of a
+    contact, s = δ/(|v_d| dt) > 0 the overlap in units of one drift's travel; ν ∝ δ^q,
+    q = 0 or ¼.
+
+    With g(s) = s^q w(s), G(x) = x^{1+q}/(1 + q), g1 = G(3/2), k = 2^q − G(5/2):
+    g = g1 s on [0, 1), G(s + ½) + k (s − 1) on [1, 2), w = 1 from s = 2 (q = 0: w = 3s/2,
+    then 2 − s/2). A contact that began s₀ of a step before its first step gets, over its
+    steps s₀ and s₀ + 1, ∫₀^{s₀+3/2} u^q du: the dashpot impulse of the time in contact to
+    the end of the second step's window (exact for q = 0; the k term spreads the 2e-3 of
+    one step's impulse the midpoint rule misses for q = ¼). w is continuous and w(0) = 0:
+    the dashpot force rises from 0 at first overlap, so an onset crossing a step boundary
+    makes no jump (smooth gradients).
+    """
+    g1, k = _edge_constants(q)
+    h = s + 0.5
+    if q == 0.0:
+        return jnp.where(s < 1.0, g1 * s, jnp.where(s < 2.0, h + k * (s - 1.0), 1.0))
+    r = jnp.sqrt(jnp.sqrt(s))  # s^{1/4}
+    g_hi = h * jnp.sqrt(jnp.sqrt(h)) / 1.25 + k * (s - 1.0)
+    return jnp.where(s < 1.0, g1 * s / r, jnp.where(s < 2.0, g_hi / r, 1.0))
+
+
+def viscous(g, p, K_eff, dt=None, q=0.0, exit_share=True):
     """F_dis = −α_n 2√(m_eff K_eff) v_n for D_n < 0, else 0 [N] (eqs. 2.3, 2.57).
 
     Parameters: alpha_n ∈ [0, 1) (dimensionless). Pair state: none.
+
+    With ``dt`` [s] (what the engines pass) the dashpot is second order in dt, stateless,
+    continuous in the state (the force rises from 0 at first overlap) and exact for a
+    contact at rest:
+
+    * velocity: the predicted end-of-step velocity v_n⁺ = v_n + (a_n − K_eff v_n dt/m_eff)
+      dt/2, with ``v_n`` the half-step velocity the integrator passes, a_n = (a_i − a_j)·n
+      [m/s²] from the grains' total accelerations of the previous step (``g["a_n"]``, 0 when
+      absent) and −K_eff v_n dt the change of this pair's elastic force over the drift. At
+      rest (v_n = a_n = 0) the static force is untouched;
+    * first two steps of a contact (v_n < 0, δ = −D_n < 2 |v_n| dt) and, with
+      ``exit_share`` (attractive end force; the clipped force already vanishes
+      continuously), the last two (v_n ≥ 0, δ < 2 v_d dt, v_d = v_n + a_n dt the next
+      drift's velocity): ν is multiplied by :func:`edge_weight` (s = δ/(|v_d| dt)), which
+      gives those steps the impulse of the time actually in contact; ``q`` = 0 (linear),
+      ¼ (Hertz, ν ∝ δ^{1/4}).
+
+    Max |e − e_req| of a head-on collision at the default dt, clipped, e ∈ [0.15, 0.9]:
+    linear (5 % Δt_c) 3.2e-2 → 4.5e-3, Hertz (2 %) 6.0e-3 → 1.6e-4 (README, time step);
+    the remaining error falls as dt².
     """
     on = g["D_n"] < 0
     nu = p["alpha_n"] * 2.0 * jnp.sqrt(jnp.where(on, g["m_eff"] * K_eff, 1.0))
-    return jnp.where(on, -nu * g["v_n"], 0.0)
+    v_n = g["v_n"]
+    if dt is None:
+        return jnp.where(on, -nu * v_n, 0.0)
+    a_n = g.get("a_n", jnp.zeros_like(v_n))
+    m = jnp.where(on, g["m_eff"], 1.0)
+    v_end = v_n + 0.5 * dt * (a_n - dt * K_eff * v_n / m)
+    # the drift that brought the overlap (entry, exact) or, attractive, the next (exit)
+    v_d = jnp.where(v_n < 0, v_n, v_n + dt * a_n if exit_share else 0.0)
+    travel = jnp.abs(v_d) * dt
+    edge = on & (-g["D_n"] < 2.0 * travel)
+    s = jnp.where(edge, -g["D_n"] / jnp.where(edge, travel, 1.0), 2.0)
+    w = jnp.where(edge, edge_weight(s, q), 1.0)
+    return jnp.where(on, -nu * w * v_end, 0.0)
 
 
 #: normal laws the mapping covers
