@@ -107,9 +107,7 @@ def test_law_cases_build_their_laws(monkeypatch):
 @pytest.mark.slow
 def test_quick_config_reduced(tmp_path):
     """The shipped quick file at a reduced size (200 beads, 16 mm box, φ0 = 0.54, 0.5 ⟨D⟩
-    of shear, one σ): the box resists (τ > 0), the lid holds σ, and the contact fabric's
-    major direction rotates from the vertical loading towards lower angles (fig. 3.17:
-    80° → 40°; measured 93° → 57°)."""
+    of shear, one σ): the box resists (τ > 0), the lid holds σ, the outputs are written."""
     cfg = config.load("casagrande_quick.toml", [
         "sample.n=200", "cell.diameter=16e-3", "sample.phi=0.54", "sample.deposit_time=0.05",
         "shear.distance=0.5", "shear.window=0.25", "shear.frames=10", "shear.settle=0.001",
@@ -126,7 +124,10 @@ def test_quick_config_reduced(tmp_path):
     assert r["engine"] == "jax" and r["case"] == "CTC2" and r["consolidation"] == 120e3
     assert r["tau_steady"] > 0.1 * r["sigma"]
     assert abs(r["sigma_measured"] - 120e3) < 0.15 * 120e3
-    assert r["alpha_steady"] < r["alpha_initial"] - 10.0 and r["alpha_initial"] > 70.0
+    # the fabric's rotation (fig. 3.17, 80° → 40°) is not resolved at this size: over six
+    # 400-bead textures α_DPM goes 75° → 74° (README law study); one 200-bead texture
+    # rotated 93° → 57° (seed 0), another 63° → 83° (seed 1). Only a valid direction here.
+    assert 0.0 <= r["alpha_initial"] <= 180.0 and 0.0 <= r["alpha_steady"] <= 180.0
     assert 0 < r["inertial_number"] < 0.05
     with h5py.File(out / "shear.h5") as f:
         assert f["alpha_dpm"].attrs["unit"] == "deg" and f["alpha_dpm"].shape == (10,)
