@@ -136,42 +136,37 @@ def build(verbose=False, jvp=False) -> str:
     return out
 
 
-def load():
-    """Build (if needed), load and register the kernel once per process."""
+def _load(jvp: bool):
+    """Build (if needed), load and register one of the two kernels once per process: the
+    float kernel (``DemJaxNativeSteps``) or the forward-mode one (``DemJaxNativeStepsJvp``)."""
+    key, err = ("jvp", "jvp_error") if jvp else ("lib", "error")
+    target, symbol = ((_TARGET_JVP, "DemJaxNativeStepsJvp") if jvp
+                      else (_TARGET, "DemJaxNativeSteps"))
     with _lock:
-        if _state["lib"] is not None:
-            return _state["lib"]
-        if _state["error"] is not None:
-            raise NativeUnavailable(_state["error"])
+        if _state.get(key) is not None:
+            return _state[key]
+        if _state.get(err) is not None:
+            raise NativeUnavailable(_state[err])
         try:
-            lib = ctypes.cdll.LoadLibrary(build())
+            lib = ctypes.cdll.LoadLibrary(build(jvp=True) if jvp else build())
             check_interface(lib)
-            jax.ffi.register_ffi_target(_TARGET, jax.ffi.pycapsule(lib.DemJaxNativeSteps),
+            jax.ffi.register_ffi_target(target, jax.ffi.pycapsule(getattr(lib, symbol)),
                                         platform="cpu")
         except (NativeUnavailable, OSError) as e:
-            _state["error"] = str(e)
+            _state[err] = str(e)
             raise NativeUnavailable(str(e)) from e
-        _state["lib"] = lib
+        _state[key] = lib
         return lib
+
+
+def load():
+    """Build (if needed), load and register the kernel once per process."""
+    return _load(False)
 
 
 def load_jvp():
     """Build (if needed), load and register the forward-mode kernel once per process."""
-    with _lock:
-        if _state.get("jvp") is not None:
-            return _state["jvp"]
-        if _state.get("jvp_error") is not None:
-            raise NativeUnavailable(_state["jvp_error"])
-        try:
-            lib = ctypes.cdll.LoadLibrary(build(jvp=True))
-            check_interface(lib)
-            jax.ffi.register_ffi_target(_TARGET_JVP, jax.ffi.pycapsule(lib.DemJaxNativeStepsJvp),
-                                        platform="cpu")
-        except (NativeUnavailable, OSError) as e:
-            _state["jvp_error"] = str(e)
-            raise NativeUnavailable(str(e)) from e
-        _state["jvp"] = lib
-        return lib
+    return _load(True)
 
 
 def check_interface(lib):
