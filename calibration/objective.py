@@ -42,6 +42,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import functools
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -137,6 +138,16 @@ class ShearObjective:
                                  "x64 (jax_enable_x64) or use engine='jax'")
         self.engine = engine
         self.dtype = self.base.particles.x.dtype
+        if self.dtype == np.float32:
+            # measured on the reduced box (tests/test_calibration_grad.py): observables within
+            # 2e-4 of float64 and the slope row of the Jacobian within 1.3e-3, but the rows of
+            # c and tan φ 5–50 % off (which contacts slide at the Coulomb cap, a discrete
+            # branch, follows round-off)
+            warnings.warn("ShearObjective in float32: the observables agree with float64 "
+                          "to ~1e-4, but the derivatives of c and tan_phi follow the "
+                          "stick/slip branches round-off picks (5-50 % off on the reduced "
+                          "box); calibrate in float64 (jax_enable_x64, float64 texture)",
+                          RuntimeWarning, stacklevel=2)
         self.seeds = tuple(int(q) for q in (seeds if seeds is not None
                                             else (c["sample"]["seed"],)))
         if not self.seeds or min(self.seeds) < 0:

@@ -101,3 +101,25 @@ def test_objective_refuses_bad_input():
     bad["contact"]["K_t"] = 1.0
     with pytest.raises(ValueError, match="contact.K_t"):
         ShearObjective(bad, tex, [300.0, 600.0])
+
+
+@pytest.mark.slow
+def test_objective_in_float32_and_its_warning(tiny):
+    """What a user gets with the library's default precision: a float32 texture gives a
+    float32 objective, with a warning at set-up. Its observables agree with float64 to 1e-3
+    (measured 2e-4) and the Jacobian row of the pre-peak slope (the K_n observable) to 1e-2
+    of the row's scale (measured 1.3e-3); the rows of c and tan φ follow the stick/slip
+    branches round-off picks (measured 5–50 % of their scale, e.g. dc/dμ 1.4 against −44),
+    which is what the warning says."""
+    obj64, u, y, J = tiny
+    cfg = tiny_cfg()
+    tex = packed_texture(cfg)
+    t32 = dict(tex, x=np.asarray(tex["x"], np.float32), R=np.asarray(tex["R"], np.float32))
+    with pytest.warns(RuntimeWarning, match="float32"):
+        obj = ShearObjective(cfg, t32, [300.0, 600.0], pre_frames=4, pre_every=4)
+    y32, J32 = obj.observables_and_jacobian(obj.u_of({}), "fwd")
+    assert obj.dtype == np.float32 and np.asarray(y32).dtype == np.float32
+    assert np.all(np.isfinite(np.asarray(J32)))
+    np.testing.assert_allclose(np.asarray(y32, float), y, rtol=1e-3)
+    r = obj.observables.index("slope")
+    assert np.max(np.abs(np.asarray(J32, float)[r] - J[r])) / np.abs(J[r]).max() < 1e-2
