@@ -234,6 +234,10 @@ def test_yield_locus_counts_the_weight_above_the_shear_plane(tmp_path):
     assert wet["c_th"] > 0 and dry["c_th"] == 0
     assert (tmp_path / "yield_loci.csv").read_text().splitlines()[0].endswith("c_lid_Pa,tan_phi_lid")
     assert (tmp_path / "yield_loci.png").exists() and (tmp_path / "shear_curves.png").exists()
+    # one applied σ (e.g. two bridge densities at 300 Pa): weights differ a little, no locus
+    one = [dict(results[3], sigma_weight=W + k) for k in (0.0, 1.5)]
+    (row,) = ds.summarize(cfg, one, str(tmp_path))["loci"]
+    assert "c" not in row and row["n"] == 2
 
 
 @pytest.mark.slow

@@ -511,7 +511,7 @@ def summarize(cfg, results, out) -> dict:
                    Z_L=float(np.mean([r["Z_L"] for r in rs])),
                    eta=float(np.mean([r["eta"] for r in rs])),
                    inertial_number=float(np.max([r["inertial_number"] for r in rs])))
-        if len(set(sig.tolist())) >= 2:
+        if len(set(sig_lid.tolist())) >= 2:  # a locus needs two applied stresses
             fit = analysis.mohr_coulomb_fit(sig, tau)
             c_se_tau, t_se_tau = propagated_se(sig, [r.get("tau_se_blocks", np.nan)
                                                      for r in rs])
