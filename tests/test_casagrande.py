@@ -104,29 +104,74 @@ def test_law_cases_build_their_laws(monkeypatch):
         cg.build(c, tex)
 
 
-@pytest.mark.slow
-def test_quick_config_reduced(tmp_path):
-    """The shipped quick file at a reduced size (200 beads, 16 mm box, φ0 = 0.54, 0.5 ⟨D⟩
-    of shear, one σ): the box resists (τ > 0), the lid holds σ, the outputs are written."""
+def _reduced_run():
+    """The run of the shipped quick file at a reduced size (200 beads, 16 mm box, φ0 =
+    0.54, 0.5 ⟨D⟩ of shear, σ = 120 kPa, seed 0)."""
     cfg = config.load("casagrande_quick.toml", [
         "sample.n=200", "cell.diameter=16e-3", "sample.phi=0.54", "sample.deposit_time=0.05",
         "shear.distance=0.5", "shear.window=0.25", "shear.frames=10", "shear.settle=0.001",
-        "output.progress=false", "output.engine=jax",
-        # seed 0's texture (prepared natively, float64) is thrown apart when μ is restored
-        # under 120 kPa (φ 0.54 → 0.23): the restoring phase is violent in every seed (grain
-        # velocities up to 0.8 m/s, before and after the second-order dashpot), and which
-        # realisation blows up is chaotic — an open defect of the preparation, not tested here
-        "sample.seed=1"])
+        "output.progress=false", "output.engine=jax", "sample.seed=0"])
     (_, run), *_ = config.runs(cfg)
     run["shear"]["sigma"] = 120e3
-    out = tmp_path / "run"
+    return run
+
+
+@pytest.fixture(scope="module")
+def reduced_texture(tmp_path_factory):
+    """The reduced run's texture (native preparation, float64), cached in a directory the
+    shear test reuses, with the :class:`~dem_jax.prepare.Compaction` of its preparation."""
+    import dem_jax.prepare.sample as smp
+    d = tmp_path_factory.mktemp("casagrande_reduced")
+    got, compact = [], smp.compact
+    smp.compact = lambda *a, **kw: got.append(compact(*a, **kw)) or got[-1]
+    try:
+        tex = cg.prepare_texture(_reduced_run(), cache_dir=str(d), progress=False)
+    finally:
+        smp.compact = compact
+    return d, tex, got[0]
+
+
+def test_preparation_restores_friction_quietly(reduced_texture):
+    """The preparation's last phase (μ restored under the 120 kPa consolidation) stays
+    bounded for seed 0 at 200 beads: the lid's inertia is scaled by κ_m like the grains'
+    (its weight the true one, the applied force making up the difference). With the
+    unscaled lid (m̄ n^(2/3), lighter than one grain's κ_m m) the lid–grain dashpots were
+    beyond their explicit bound (n_c ν_n δt/m_lid ≈ 3 > 2): the lid was thrown off when μ
+    was restored (φ 0.54 → 0.22, grains at 2.5 m/s, float32), or chattered on it (lid
+    force 0.1–1.3 × the load). Now (seeds 0–2, float32 and float64) φ rises by ≤ 0.0025
+    over that phase and the grains, still moving from the frictionless collapse
+    (≤ 0.35 m/s), only slow down (≤ 0.17 m/s, 0.01 m/s at the end)."""
+    _, tex, c = reduced_texture
+    P = c.sim.state.particles
+    m_true = P.n ** (2.0 / 3.0) * float(np.mean(np.asarray(P.mass)))
+    assert float(np.asarray(c.sim.state.walls.mass)[c.lid]) == pytest.approx(150.0 * m_true)
+    assert c.lid_weight == pytest.approx(m_true * 9.81)
+    assert c.lid_force == pytest.approx(c.load + c.lid_weight, rel=0.03)
+    assert c.load == pytest.approx(120e3 * np.pi * 8e-3**2)
+    last = c.phase == 2
+    before = c.phi[~last][-1]
+    assert c.reached and abs(c.phi[last][-1] - before) < 0.01
+    assert c.phi[last].min() > before - 0.01  # the lid never lifts off
+    assert c.v_max[last].max() < 0.3 and c.v_max[-1] < 0.05  # m/s
+    assert tex["phi"] == pytest.approx(0.54, abs=0.01)
+
+
+@pytest.mark.slow
+def test_quick_config_reduced(reduced_texture):
+    """The shipped quick file at a reduced size (200 beads, 16 mm box, φ0 = 0.54, 0.5 ⟨D⟩
+    of shear, one σ, seed 0): the box resists (τ > 0), the lid holds σ, the outputs are
+    written."""
+    d, _, _ = reduced_texture
+    run = _reduced_run()
+    out = d / "run"
     r = cg.run_config(run, str(out), progress=False)
     assert r["engine"] == "jax" and r["case"] == "CTC2" and r["consolidation"] == 120e3
     assert r["tau_steady"] > 0.1 * r["sigma"]
     assert abs(r["sigma_measured"] - 120e3) < 0.15 * 120e3
     # the fabric's rotation (fig. 3.17, 80° → 40°) is not resolved at this size: over six
     # 400-bead textures α_DPM goes 75° → 74° (README law study); one 200-bead texture
-    # rotated 93° → 57° (seed 0), another 63° → 83° (seed 1). Only a valid direction here.
+    # rotated 93° → 57° (seed 0, before the lid fix), another 63° → 83° (seed 1). Only a
+    # valid direction here.
     assert 0.0 <= r["alpha_initial"] <= 180.0 and 0.0 <= r["alpha_steady"] <= 180.0
     assert 0 < r["inertial_number"] < 0.05
     with h5py.File(out / "shear.h5") as f:
@@ -250,3 +295,29 @@ def test_summary_pairs_each_texture_with_its_reference(tmp_path):
     assert locus["tan_phi"] == pytest.approx(115e3 / 2 / 70e3)  # means 57.5, 115 kPa
     text = (tmp_path / "casagrande.csv").read_text()
     assert "# means over the textures" in text and "CTC2_soft" in text
+
+
+def test_loci_against_the_shear_plane_stress(tmp_path):
+    """The yield loci are fitted against the normal stress on the shear plane, the lid's σ
+    plus the weight of the grains above it (``sigma_weight``, eq. 3.12), as the low-stress
+    scene's: exact points τ = c + tan φ (σ + σ_w) give c and tan φ back; against the lid's
+    σ the intercept is c + σ_w tan φ (``c_lid``), the slope unchanged. With the weight ×
+    κ_m (``contact.weight_scaled``, σ_w ≈ 150 × larger) the locus is a group of its own and
+    the shift of c_lid is 150 × larger."""
+    c, t = 10e3, 0.6
+    sig = [50e3, 86e3, 120e3, 155e3]
+    rs = []
+    for heavy, W in ((False, 221.0), (True, 221.0 * 150)):
+        rs += [dict(_result("CTC2", 0, c + t * (s + W), scaled=heavy, sigma=s), run=f"{s}_{heavy}",
+                    sigma_weight=W) for s in sig]
+    cfg = config.load("casagrande_quick.toml", ["output.plots=false"])
+    out = cg.summarize(cfg, rs, str(tmp_path))
+    loci = {r["weight_scaled"]: r for r in out["loci"]}
+    for heavy, W in ((False, 221.0), (True, 221.0 * 150)):
+        L = loci[heavy]
+        assert L["c"] == pytest.approx(c, abs=1e-6) and L["tan_phi"] == pytest.approx(t)
+        assert L["c_lid"] == pytest.approx(c + t * W) and L["tan_phi_lid"] == pytest.approx(t)
+        assert L["sigma"] == pytest.approx([s + W for s in sig])
+        assert L["sigma_lid"] == sig
+    assert loci[True]["c_lid"] - c == pytest.approx(150 * (loci[False]["c_lid"] - c))
+    assert "c_lid_Pa,tan_phi_lid" in (tmp_path / "casagrande.csv").read_text()

@@ -75,7 +75,8 @@ class Compaction:
     [s], the lid compacity (eq. 3.7) and the grain–grain μ; phase: 0 loading, 1 friction
     reduction, 2 hold; phi_held: φ at the end of the hold; reached: whether the target was
     reached; lid_force: the Y force of the grains on the lid at the end [N], to compare with
-    load + lid_weight [N]."""
+    load + lid_weight [N]; v_max, spin_max: histories of the largest grain speed |v| and
+    rotation speed |ω| R [m/s]."""
 
     sim: object
     t: np.ndarray
@@ -88,6 +89,8 @@ class Compaction:
     load: float
     lid_weight: float
     lid_force: float
+    v_max: np.ndarray
+    spin_max: np.ndarray
 
 
 def compact(sim, target_phi, load, lid=None, section=None, floor_y=None, lid_mass=None,
@@ -98,8 +101,17 @@ def compact(sim, target_phi, load, lid=None, section=None, floor_y=None, lid_mas
     (thesis §3.2.2.2, fig. 3.10).
 
     The lid (the plane wall of normal −Y, or index ``lid``) is put on the highest grain and
-    made force-driven: Y = :func:`dem_jax.drivers.force` (−F), X/Z fixed, of mass
-    ``lid_mass`` [kg] (default n^(2/3) × the mean grain mass). Phases, checked every
+    made force-driven along Y, X/Z fixed, pressing with ``load`` + its weight. Its mass:
+    ``lid_mass`` [kg] (weight ``lid_mass`` g) or, by default, the inertia κ_m m̄ n^(2/3)
+    with the true weight m̄ n^(2/3) g (m̄ the mean grain mass, κ_m the mass factor: the
+    lid is scaled like the grains, whose inertia is κ_m m and weight m g, §2.3.6.3; the
+    applied force makes up the difference). An unscaled lid (m̄ n^(2/3), lighter than one
+    grain's inertia κ_m m) on the n_c stiff, damped contacts of a dense loaded sample is an
+    explicit oscillator beyond its stability bound, n_c ν_n δt / m_lid > 2 (ν_n = 2α_n
+    √(κ_m m K_n), eq. 2.57): with table 3.1 (κ_m = 150, α_n = 0.2, K_n = 1e6 N/m) and δt =
+    8e-6 s, 200 beads in 16 mm (n_c ≈ 16) give 3.1 and 400 beads in 20 mm (n_c ≈ 24) 2.9;
+    the lid was then thrown off the sample when μ was restored under 120 kPa (φ 0.54 →
+    0.22 and back, grains at 2.5 m/s). Scaled, the ratio is 0.02. Phases, checked every
     ``check_every`` steps:
       0. F ramps from 0 to ``load`` over ``ramp_time`` [s], then the sample settles (kinetic
          energy criterion ``ke_tol`` as :func:`deposit`) with the initial friction μ_0;
@@ -137,21 +149,30 @@ def compact(sim, target_phi, load, lid=None, section=None, floor_y=None, lid_mas
                             velocity=W.velocity.at[lid].set(0.0), accel=W.accel.at[lid].set(0.0))
     axes = dict(zip("xyz"[:dim], ["fixed"] * dim))
     axes["y"] = drivers.force(0.0)
-    W = drivers.drive(W, lid, mass=lid_mass, **axes)
-    W = drivers.default_masses(W, P)
-    m_lid = float(np.asarray(W.mass)[lid])
     g = float(-np.asarray(sim.params.gravity)[1])
+    kappa = float(sim.params.mass_factor)
+    if lid_mass is None:
+        # inertia scaled like the grains' (κ_m m̄ n^(2/3)), weight the true one: a light
+        # lid on stiff contacts is an unstable explicit oscillator (see the docstring)
+        m_true = float(P.n) ** (2.0 / 3.0) * float(np.mean(np.asarray(P.mass)))
+        lid_mass, lid_weight = kappa * m_true, m_true * g
+        # the applied force F_a that makes the lid press with F + its true weight:
+        # F_a + κ_m m_true g = F + m_true g
+        weight_offset = (1.0 - kappa) * m_true * g
+    else:
+        lid_weight, weight_offset = float(lid_mass) * g, 0.0
+    W = drivers.default_masses(drivers.drive(W, lid, mass=lid_mass, **axes), P)
     sim.state = refresh_accelerations(sim.model, sim.params, dataclasses.replace(st, walls=W))
 
     dt = float(sim.params.dt)
     chunk = check_every * dt
     ke_ref = _ke_reference(sim, ke_tol)
-    hist = dict(t=[], phi=[], mu=[], phase=[])
+    hist = dict(t=[], phi=[], mu=[], phase=[], v_max=[], spin_max=[])
 
     def set_load(F):
         W = sim.state.walls
         sim.state = dataclasses.replace(sim.state, walls=dataclasses.replace(
-            W, drive=W.drive.at[lid, 1, 0].set(-F)))
+            W, drive=W.drive.at[lid, 1, 0].set(-(F + weight_offset))))
 
     mu0_walls = sim.params.walls.get("mu")
 
@@ -166,6 +187,11 @@ def compact(sim, target_phi, load, lid=None, section=None, floor_y=None, lid_mas
         phi = float(lid_compacity(float(sim.state.walls.point[lid, 1]), floor_y, section, V_s))
         hist["t"].append(float(sim.state.t)); hist["phi"].append(phi)
         hist["mu"].append(mu_now); hist["phase"].append(phase)
+        hist["v_max"].append(float(np.max(np.linalg.norm(np.asarray(sim.state.particles.v,
+                                                                   float), axis=1))))
+        Pn = sim.state.particles
+        hist["spin_max"].append(float(np.max(np.linalg.norm(np.asarray(Pn.w, float), axis=1)
+                                             * np.asarray(Pn.radius, float))))
         if bar is not None:
             bar.update(check_every)
             bar.set_postfix(phase=phase, phi=f"{phi:.4f}", mu=f"{mu_now:.3g}")
@@ -226,5 +252,6 @@ def compact(sim, target_phi, load, lid=None, section=None, floor_y=None, lid_mas
     lid_force = float(np.asarray(sim.state.wall_force)[lid, 1])
     return Compaction(sim=sim, t=np.array(hist["t"]), phi=np.array(hist["phi"]),
                       mu=np.array(hist["mu"]), phase=np.array(hist["phase"]), phi_held=phi,
-                      reached=reached, lid=lid, load=float(load), lid_weight=m_lid * g,
-                      lid_force=lid_force)
+                      reached=reached, lid=lid, load=float(load), lid_weight=lid_weight,
+                      lid_force=lid_force, v_max=np.array(hist["v_max"]),
+                      spin_max=np.array(hist["spin_max"]))

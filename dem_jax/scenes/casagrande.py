@@ -14,7 +14,9 @@ this test:
 * preparation (§3.2.2.2): deposition with friction, compression *under the test's normal
   stress* (``sample.consolidation`` = 0: σ of the run) while μ is lowered to 0 until the
   compacity φ0 = ``sample.phi`` (0.590–0.605; 0.605 closest to experiment, fig. 3.13), μ
-  restored;
+  restored; the compaction's lid has the inertia κ_m n^(2/3) m̄ like the shear box's and
+  its true weight (:func:`dem_jax.prepare.compact`: unscaled, it was an unstable explicit
+  oscillator on the stiff contacts and was thrown off when μ was restored);
 * the **lower** half is driven at constant velocity, the upper half is fixed; τ = T/S with T
   the X force of the grains on the upper half, σ = N/S (constant section, no area
   correction); Δh the lid displacement; α_DPM the major principal direction of the contact
@@ -338,8 +340,15 @@ def run_config(cfg, out, progress=True) -> dict:
 
 
 def summarize(cfg, results, out) -> dict:
-    """A campaign's tables: per law case with ≥ 2 normal stresses, the Mohr–Coulomb fit of
-    the steady τ (the dry yield locus for CTC2); per normal stress with several cases, the
+    """A campaign's tables: per law case, φ0 and weight convention with ≥ 2 applied (lid)
+    normal stresses, the Mohr–Coulomb fit of the steady τ (the dry yield locus for CTC2)
+    against the normal stress on the shear plane σ_p = σ + σ_w (the lid's σ plus the
+    weight of the grains above the plane, ``sigma_weight`` of each run, as eq. 3.12 counts
+    it and as :func:`dem_jax.scenes.direct_shear.summarize` does; ``c``, ``tan_phi``) and
+    against the lid's σ alone (``c_lid``, ``tan_phi_lid``). A weight σ_w the same for every
+    run shifts only the intercept, c = c_lid − σ_w tan φ: with the true weight σ_w ≈
+    0.22 kPa at mid-height of the full sample (0.2–0.4 % of 50–155 kPa); with
+    ``contact.weight_scaled`` it is κ_m times that, ≈ 33 kPa; per normal stress with several cases, the
     law-insensitivity table (steady τ, its window scatter, Δh, α_DPM at the start and in the
     steady state, and the change of τ against the reference compared with the scatter; the
     reference: CTC2 with the true weight on the same texture, i.e. the same ``seed`` and φ0);
@@ -359,16 +368,22 @@ def summarize(cfg, results, out) -> dict:
             phi0 = sorted({r["phi0"] for r in rs})
             for p0 in phi0:
                 sub = [r for r in rs if r["phi0"] == p0]
-                s = np.array([r["sigma"] for r in sub])
-                if len(set(s.tolist())) < 2:
+                s_lid = np.array([r["sigma"] for r in sub])
+                if len(set(s_lid.tolist())) < 2:  # a locus needs two applied stresses
                     continue
-                fit = analysis.mohr_coulomb_fit(s, [r["tau_steady"] for r in sub])
+                weight = np.array([r.get("sigma_weight", 0.0) for r in sub])
+                s = s_lid + weight  # normal stress on the shear plane (eq. 3.12)
+                tau = [r["tau_steady"] for r in sub]
+                fit = analysis.mohr_coulomb_fit(s, tau)
+                lid = analysis.mohr_coulomb_fit(s_lid, tau)
                 c_se_tau, t_se_tau = ds.propagated_se(s, [r["tau_se_blocks"] for r in sub])
                 loci.append(dict(case=case, phi0=p0, weight_scaled=heavy, sigma=s.tolist(),
-                                 tau=[r["tau_steady"] for r in sub], c=fit.c, c_se=fit.c_se,
+                                 sigma_lid=s_lid.tolist(), sigma_weight=weight.tolist(),
+                                 tau=tau, c=fit.c, c_se=fit.c_se,
                                  tan_phi=fit.tan_phi, tan_phi_se=fit.tan_phi_se,
                                  phi_deg=fit.phi_deg, c_se_tau=c_se_tau,
-                                 tan_phi_se_tau=t_se_tau))
+                                 tan_phi_se_tau=t_se_tau, c_lid=lid.c, c_lid_se=lid.c_se,
+                                 tan_phi_lid=lid.tan_phi))
     for sigma in sorted({r["sigma"] for r in results}):
         rs = [r for r in results if r["sigma"] == sigma]
         if len({(r.get("case"), r.get("phi0"), ws(r)) for r in rs}) < 2:
@@ -400,12 +415,15 @@ def summarize(cfg, results, out) -> dict:
             "within_scatter", "dh_final", "alpha_before_shear", "alpha_initial", "alpha_steady",
             "eta")
     with open(os.path.join(out, "casagrande.csv"), "w") as f:
-        f.write("# yield loci: case,phi0,c_Pa,c_se_Pa,tan_phi,tan_phi_se,c_se_tau_Pa,"
-                "tan_phi_se_tau (errors from the fit's residuals, then from each tau's)\n")
+        f.write("# yield loci against the normal stress on the shear plane (lid + weight "
+                "above): case,phi0,weight_scaled,c_Pa,c_se_Pa,tan_phi,tan_phi_se,c_se_tau_Pa,"
+                "tan_phi_se_tau (errors from the fit's residuals, then from each tau's),"
+                "c_lid_Pa,tan_phi_lid (against the lid's sigma)\n")
         for r in loci:
-            f.write(f"# {r['case']},{r['phi0']:g},{r['c']:.6g},{r['c_se']:.6g},"
-                    f"{r['tan_phi']:.6g},{r['tan_phi_se']:.6g},{r['c_se_tau']:.6g},"
-                    f"{r['tan_phi_se_tau']:.6g}\n")
+            f.write(f"# {r['case']},{r['phi0']:g},{r['weight_scaled']},{r['c']:.6g},"
+                    f"{r['c_se']:.6g},{r['tan_phi']:.6g},{r['tan_phi_se']:.6g},"
+                    f"{r['c_se_tau']:.6g},{r['tan_phi_se_tau']:.6g},{r['c_lid']:.6g},"
+                    f"{r['tan_phi_lid']:.6g}\n")
         mcols = ("sigma", "case", "phi0", "weight_scaled", "n", "tau", "tau_se", "tau_scatter",
                  "tau_change", "tau_change_se", "dh", "dh_std", "alpha_initial", "alpha_steady",
                  "sigma_plane", "sigma_plane_change", "sigma_plane_change_se",
@@ -495,7 +513,8 @@ def _plot(results, loci, out):
         s = np.linspace(0, sg.max() * 1.1, 10)
         ax[3].plot(s, (r["c"] + r["tan_phi"] * s * 1e3) / 1e3, "-", lw=0.8,
                    c=ax[3].lines[-1].get_color(), label=f"{r['case']} φ0={r['phi0']:g}")
-    ax[3].set(xlabel="σ [kPa]", ylabel="steady τ [kPa]", title="yield locus")
+    ax[3].set(xlabel="σ on the shear plane (lid + weight above) [kPa]",
+              ylabel="steady τ [kPa]", title="yield locus")
     if loci:
         ax[3].legend(fontsize=7)
     fig.tight_layout()
