@@ -125,6 +125,9 @@ def prepare_texture(cfg, cache_dir=None, progress=True, psd=None, load=None,
         extra = dict(psd=repr(psd), load=load)
         if deposit_time != 0.4:
             extra["deposit_time"] = deposit_time
+        if cfg["contact"].get("mass_factor", 1.0) != 1.0:
+            # the compaction lid carries κ_m since 2026-12-22: older caches are not reused
+            extra["lid"] = "kappa_m"
         key = cache_key(cfg, ("sample", "cell", "contact"), extra)
         path = os.path.join(cache_dir, f"texture_{key}.npz")
         tex = load_texture(path)
