@@ -23,6 +23,20 @@ Observables (differentiable functions of the parameters):
   so the slope is what identifies K_n (:mod:`calibration.identify` shows it);
 * ``dh`` [m]: the lid displacement at the end of the shear (dilatancy Δh), mean over σ_k.
 
+With ``dry=True`` every σ_k is also run dry (no bridge: p = 0 and no liquid; one run per σ,
+the bridge seed changes nothing), in the same batched call, which adds
+
+* (``c_dry`` [Pa], ``tan_phi_dry``): the Mohr–Coulomb line of the dry τ_ss(σ_k) — friction
+  only: depends on μ (and weakly K_n), not on p;
+* ``excess`` [Pa]: the capillary excess ⟨τ_ss,wet(σ_k) − τ_ss,dry(σ_k)⟩_k, the wet-minus-dry
+  steady stress: ∝ the bridge count (∝ p) × the friction it mobilises;
+* ``compression`` [m]: the dry lid's settlement y_lid(0) − y_lid(end of rest) under σ_k, mean
+  over σ_k: the elastic compression of the contact network, ∝ σ ⟨D⟩ / K_n (for a packing
+  that carries the load from the first step; the rest is a damped, non-chaotic response).
+
+Dry and wet targets together separate the parameters (a triangular Jacobian: tan φ_dry → μ,
+compression → K_n, excess → p given μ), where c and tan φ of wet runs alone mix K_n and p.
+
 Parameters: in unconstrained coordinates u (:class:`calibration.transforms.Unconstrained`):
 log K_n, logit p, softplus μ by default. μ is the grain–grain friction (the walls keep
 ``contact.mu_wall``); K_n is the normal stiffness of every contact, grain–grain and
@@ -56,8 +70,23 @@ from .sweep import stack_states
 from .transforms import Unconstrained
 
 PARAMETERS = ("mu", "bridge_density", "K_n", "K_t", "alpha_n")
-OBSERVABLES = ("c", "tan_phi", "slope", "dh")
+OBSERVABLES = ("c", "tan_phi", "slope", "dh", "c_dry", "tan_phi_dry", "excess", "compression")
+DRY_OBSERVABLES = ("c_dry", "tan_phi_dry", "excess", "compression")
 DEFAULT_TEMPERATURE = 0.05
+
+
+TANGENTIAL = (None, "coulomb", "spring_slider")
+
+
+def scene_model(wet, tangential=None):
+    """The direct-shear InteractionModel (:func:`dem_jax.scenes.direct_shear.laws`) with the
+    tangential law ``tangential`` (None or 'coulomb': the scene's regularized Coulomb
+    F_t = −min(K_t|v_t|, μF_n) v̂_t, eq. 2.16; 'spring_slider': −K_t ξ capped at μF_n)."""
+    from dem_jax.laws.model import Damping, InteractionModel
+    if tangential not in TANGENTIAL:
+        raise ValueError(f"tangential must be one of {TANGENTIAL}, got {tangential!r}")
+    return InteractionModel("linear", Damping(), tangential=tangential or "coulomb",
+                            cohesion="capillary_liquid" if wet else None)
 
 
 def mohr_coulomb_lsq(sigma, tau):
@@ -89,13 +118,18 @@ class ShearObjective:
     ``sample.seed``): every σ is run once per seed (all in the one vmapped call) and the
     per-σ observables are averaged over the seeds (variance reduction of a chaotic run);
     engine: 'jax' (default) or 'native' (forward mode only, float64; refused where the
-    native engine does not cover the scene).
+    native engine does not cover the scene); dry: also run every σ dry (default: when an
+    observable of :data:`DRY_OBSERVABLES` is asked for); tangential: the tangential law —
+    None keeps the scene's regularized Coulomb law (``contact.K_t`` a viscosity [N·s/m]),
+    ``"spring_slider"`` an elastic spring capped at μF_n (``contact.K_t`` a stiffness [N/m]):
+    static friction without creep, rate-independent pre-peak response (see
+    :func:`scene_model`).
     """
 
     def __init__(self, cfg, texture, sigmas, names=("mu", "bridge_density", "K_n"),
                  temperature=DEFAULT_TEMPERATURE, pre_frames=6, pre_every=4,
                  observables=("c", "tan_phi", "slope"), checkpoint=True, seeds=None,
-                 engine="jax"):
+                 engine="jax", dry=None, tangential=None):
         sig = np.asarray(sigmas, float).ravel()
         if sig.size < 2 or len(set(sig.tolist())) < 2 or not np.all(sig > 0):
             raise ValueError(f"sigmas must hold >= 2 distinct normal stresses > 0 (Pa), got {sig}")
@@ -111,6 +145,11 @@ class ShearObjective:
         bad = [o for o in observables if o not in OBSERVABLES]
         if bad or not observables:
             raise ValueError(f"observables: {bad or 'none'}; accepted: {OBSERVABLES}")
+        needs_dry = any(o in DRY_OBSERVABLES for o in observables)
+        self.dry = needs_dry if dry is None else bool(dry)
+        if needs_dry and not self.dry:
+            raise ValueError(f"observables {[o for o in observables if o in DRY_OBSERVABLES]} "
+                             "need the dry runs: dry=True (or leave dry unset)")
         if int(pre_frames) < 2 or int(pre_every) < 1:
             raise ValueError(f"pre_frames must be >= 2 and pre_every >= 1, got {pre_frames}, "
                              f"{pre_every}")
@@ -119,7 +158,8 @@ class ShearObjective:
             raise ValueError(f"liquid.w must be > 0 (a wet sample), got {w}")
         c = copy.deepcopy(cfg)
         c["output"]["engine"] = "jax"
-        sim, self.info = ds.build(c, texture)
+        self.tangential = tangential
+        sim, self.info = ds.build(c, texture, model=scene_model(True, tangential))
         self.cfg, self.texture, self.sigmas = c, texture, sig
         self.model, self.params, self.base = sim.model, sim.params, sim.state
         self.temperature = float(temperature)
@@ -158,7 +198,7 @@ class ShearObjective:
         m = np.asarray(self.base.particles.mass) * float(self.params.mass_factor)
         kt = float(np.max(np.asarray(self.params.species["K_t"])))
         ratio = kt * float(self.params.dt) / (0.5 * float(m.min()))
-        if ratio > 1.0:
+        if ratio > 1.0 and tangential is None:
             raise ValueError(f"contact.K_t = {kt} N.s/m gives K_t dt / m_red = {ratio:.3g} > 1 "
                              "for the lightest pair: the tangential viscosity is explicitly "
                              "unstable in the gradient; lower contact.K_t or contact.dt (or "
@@ -227,6 +267,10 @@ class ShearObjective:
             st = dliq.distribute(self.model, self.base, self.V_total, bridge_density=p,
                                  seed=seed, temperature=self.temperature, theta=lq["theta"])
             runs += [ds.set_load(st, self.info, float(s)) for s in self.sigmas]
+        if self.dry:  # no bridge and no liquid: friction only (runs after the wet ones)
+            st = dliq.distribute(self.model, self.base, 0.0, bridge_density=0.0,
+                                 seed=self.seeds[0], temperature=0.0, theta=lq["theta"])
+            runs += [ds.set_load(st, self.info, float(s)) for s in self.sigmas]
         return jax.vmap(lambda s: refresh_accelerations(self.model, params, s))(
             stack_states(runs))
 
@@ -294,17 +338,29 @@ class ShearObjective:
         dl = obs["x"] - x0[:, None]
         P = self.pre_frames
         nS = len(self.sigmas)
-        seed_mean = lambda a: jnp.mean(a.reshape(len(self.seeds), nS), axis=0)
-        slope_k = seed_mean(jax.vmap(_slope)(dl[:, :P], tau[:, :P]))
+        nw = len(self.seeds) * nS  # wet runs first, then (dry=True) one dry run per σ
+        seed_mean = lambda a: jnp.mean(a[:nw].reshape(len(self.seeds), nS), axis=0)
+        slopes = jax.vmap(_slope)(dl[:, :P], tau[:, :P])
+        slope_k = seed_mean(slopes)
         st = np.concatenate([np.zeros(P, bool), self.steady])
-        tau_ss = seed_mean(jnp.sum(jnp.where(jnp.asarray(st), tau, 0.0), axis=1)
-                           / float(st.sum()))
-        c, tan_phi = mohr_coulomb_lsq(jnp.asarray(self.sigmas, self.dtype), tau_ss)
+        tau_run = jnp.sum(jnp.where(jnp.asarray(st), tau, 0.0), axis=1) / float(st.sum())
+        tau_ss = seed_mean(tau_run)
+        sig = jnp.asarray(self.sigmas, self.dtype)
+        c, tan_phi = mohr_coulomb_lsq(sig, tau_ss)
         dh_k = seed_mean(obs["y"][:, -1] - y0)
-        return dict(c=c, tan_phi=tan_phi, slope=jnp.mean(slope_k), dh=jnp.mean(dh_k),
-                    tau_ss=tau_ss, slope_k=slope_k, dh_k=dh_k, tau=tau, dl=dl,
-                    events=jnp.stack([jnp.sum(obs["contacts"]), jnp.sum(obs["bonds"][:, -1])]),
-                    overflow=jnp.any(over))
+        out = dict(c=c, tan_phi=tan_phi, slope=jnp.mean(slope_k), dh=jnp.mean(dh_k),
+                   tau_ss=tau_ss, slope_k=slope_k, dh_k=dh_k, tau=tau, dl=dl,
+                   events=jnp.stack([jnp.sum(obs["contacts"]), jnp.sum(obs["bonds"][:, -1])]),
+                   overflow=jnp.any(over))
+        if self.dry:
+            tau_dry = tau_run[nw:]
+            c_dry, tan_phi_dry = mohr_coulomb_lsq(sig, tau_dry)
+            y_init = self.base.walls.point[self.info["lid"], 1]
+            comp_k = y_init - y0[nw:]
+            out.update(c_dry=c_dry, tan_phi_dry=tan_phi_dry, tau_ss_dry=tau_dry,
+                       excess=jnp.mean(tau_ss - tau_dry), compression=jnp.mean(comp_k),
+                       compression_k=comp_k, slope_dry_k=slopes[nw:])
+        return out
 
     def vector(self, u):
         """The observables of ``self.observables`` at u, one vector (traceable)."""
@@ -317,8 +373,13 @@ class ShearObjective:
             self._jit[key] = jax.jit(make())
         return self._jit[key]
 
+    @property
+    def runs_per_evaluation(self):
+        """Simulations of one evaluation: len(sigmas) × len(seeds) wet (+ len(sigmas) dry)."""
+        return len(self.sigmas) * (len(self.seeds) + int(self.dry))
+
     def _count(self, out):
-        self.n_simulations += len(self.sigmas) * len(self.seeds)
+        self.n_simulations += self.runs_per_evaluation
         if bool(out["overflow"]):
             raise RuntimeError("the pair list overflowed during the objective's runs: raise "
                                "the neighbour-list capacity of the scene (fewer grains per "

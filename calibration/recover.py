@@ -1,20 +1,28 @@
-"""Synthetic recovery (issue 14, item 2): targets produced by the simulator at known μ, p,
-K_n on the reduced shear scene (:mod:`calibration.reduced`), a start ±40 % away, a
-gradient-based fit (forward-mode Jacobian; Levenberg–Marquardt by default, or Adam / L-BFGS)
-and a gradient-free baseline (scipy's Nelder–Mead) on the same simulation budget.
+"""Synthetic recovery (issue 14, item 2): targets produced by the simulator at known μ = 0.4,
+p = 0.6, K_n = 1000 N/m on a reduced shear scene (:mod:`calibration.reduced`), a start ±40 %
+away, a gradient-based fit (forward-mode Jacobian; Levenberg–Marquardt by default, or Adam /
+L-BFGS) and a gradient-free baseline (scipy's Nelder–Mead) on the same number of simulations.
 
-``python -m calibration.recover [--size small] [--method gauss_newton] [--steps 50]
-[--out DIR]``; also :func:`recover` (used by notebooks/fit_cohesion.ipynb). Prints and
-writes ``recovery.json`` (and the fit's ``history.npz``) in ``out``.
+``python -m calibration.recover [--size recovery] [--method gauss_newton] [--steps 50]
+[--out DIR]``; also :func:`recover`. Prints and writes ``recovery.json`` (and the fit's
+``history.npz``) in ``out``.
 
-Measured (size small, 40 grains, 1068 steps per run, float64, 2-core CPU under heavy load):
-NOT recovered. Levenberg–Marquardt stalled after 11 steps at loss 0.078 (μ +42 %, p −31 %,
-K_n +41 %; 50 steps, 102 runs, 967 s); Nelder–Mead on the same 102 runs ended at loss 0.089
-(μ +40 %, p −41 %, K_n +44 %, 354 s). The Jacobian there has rank 2 (σ = 11.5, 0.46,
-0.0015): −0.56 μ + 0.83 p is not identified, and the loss is rugged at Δu ≈ 0.1 (loss 0.08 →
-6 between neighbouring steps): on this reduced scene the shear (0.12 ⟨D⟩) is too short for a
-steady state and the derivative of the runs is dominated by their chaos
-(:mod:`calibration.chaos`).
+The scene (size ``recovery``, the default): 200 grains of diameters 1.08–1.2 mm relaxed under
+the lid (:func:`calibration.reduced.relaxed_texture`), sheared over 0.3 ⟨D⟩ on the native
+engine (forward mode, float64) at σ = 300 and 600 Pa, wet (w = 1 %, bridge seeds 0 and 1) and
+dry (:class:`calibration.objective.ShearObjective` with ``dry=True``). Observables: the dry
+friction tan φ_dry (μ), the capillary excess ⟨τ_wet − τ_dry⟩ (p and μ), the dry lid
+compression under σ (K_n), and the wet c and tan φ. Common random numbers: one texture and
+fixed bridge seeds for every evaluation, so the loss is a deterministic function of θ and is
+zero at the truth.
+
+Why K_t = 0.03 N·s/m (not the 0.1 of the gradient tests): the regularized Coulomb law's stick
+branch F_t = −K_t v_t is explicit in v; counting the grains' rotation (1/m + R²/I = 3.5/m per
+grain) and several contacts per grain, K_t dt / m is close to its stability limit at 0.1 on
+this scene, and the tangents of a run grow by ×100 within the 444 rest steps although the
+primal stays bounded (the "chaos" of the earlier 40-grain fit). At 0.03 the tangents stay of
+the size of the observables over the whole run (measured: |∂y/∂ log K_n| of the lid ≈ 6–20 µm
+for 2–6 µm compressions), and the Jacobian matches secants of the smooth observables.
 """
 
 from __future__ import annotations
@@ -29,20 +37,35 @@ import numpy as np
 TRUE = dict(mu=0.4, bridge_density=0.6, K_n=1e3)
 START = dict(mu=0.4 * 1.4, bridge_density=0.6 * 0.6, K_n=1e3 * 1.4)  # ±40 %
 SIGMAS = (300.0, 600.0)
+OBSERVABLES = ("tan_phi_dry", "excess", "compression", "c", "tan_phi")
+#: per size: bridge seeds of the wet runs, relaxation time of the texture [s]
+SETUPS = {"recovery": dict(seeds=(0, 1), relax=0.4),
+          "recovery_tiny": dict(seeds=(0,), relax=0.1)}
 
 
-def recover(size="small", method="gauss_newton", steps=50, out=None, baseline=True,
-            progress=True, lr=None, true=TRUE, start=START):
+def objective(size="recovery", cache_dir=None, observables=OBSERVABLES):
+    """The ShearObjective of the recovery at ``size`` (native engine, dry + wet runs)."""
+    from . import reduced
+    from .objective import ShearObjective
+    if size not in SETUPS:
+        raise ValueError(f"size must be one of {sorted(SETUPS)}, got {size!r}")
+    su = SETUPS[size]
+    cfg = reduced.config(size)
+    tex = reduced.relaxed_texture(cfg, sigma=SIGMAS[0], duration=su["relax"],
+                                  cache_dir=cache_dir)
+    return ShearObjective(cfg, tex, SIGMAS, engine="native", observables=observables,
+                          seeds=su["seeds"], pre_frames=4, pre_every=4)
+
+
+def recover(size="recovery", method="gauss_newton", steps=50, out=None, baseline=True,
+            progress=True, lr=None, true=TRUE, start=START, obj=None):
     """Run the recovery; returns a dict of the results (see the module docstring)."""
     import jax
-    from . import identify, reduced
+    from . import identify
     from .fit import fit
-    from .objective import ShearObjective
 
-    cfg = reduced.config(size)
-    tex = reduced.texture(cfg, size, cache_dir=out, progress=progress)
-    obj = ShearObjective(cfg, tex, SIGMAS)
     t0 = time.perf_counter()
+    obj = obj if obj is not None else objective(size, cache_dir=out)
     e = obj.observe(obj.u_of(true))
     target = np.array([float(e[k]) for k in obj.observables])
     scale = np.abs(target)
@@ -57,23 +80,31 @@ def recover(size="small", method="gauss_newton", steps=50, out=None, baseline=Tr
     hist = os.path.join(out, "history.npz") if out else None
     if out:
         os.makedirs(out, exist_ok=True)
+        if hist and os.path.exists(hist):
+            os.remove(hist)  # a fresh fit (the wall time is part of the result)
     sims0 = obj.n_simulations
     t1 = time.perf_counter()
     r = fit(fun, np.asarray(obj.u_of(start)), method=method, steps=steps,
-            lr=lr or dict(adam=0.05, lbfgs=0.5).get(method, 1.0), history=hist, tol=1e-10,
+            lr=lr or dict(adam=0.05, lbfgs=0.5).get(method, 1.0), history=hist, tol=1e-12,
             names=obj.names, to_theta=obj.space.to_params, residuals=residuals,
             progress=progress, count=lambda: obj.n_simulations)
     wall = time.perf_counter() - t1
     rel = {n: r.theta[n] / true[n] - 1.0 for n in obj.names}
-    ok = abs(rel["mu"]) <= 0.05 and abs(rel["bridge_density"]) <= 0.05 and abs(rel["K_n"]) <= 0.1
+    # first step at which all three tolerances hold (μ, p within 5 %, K_n within 10 %)
+    th_hist = [{n: float(v) for n, v in obj.space.to_params(u).items()} for u in r.history["u"]]
+    ok_at = next((k for k, th in enumerate(th_hist) if _ok(th, true)), None)
+    ok = _ok(r.theta, true)
     rep = identify.identify(obj, r.u)
-    res = dict(size=size, steps_per_run=obj.steps, sigmas=list(SIGMAS), true=true, start=start,
+    res = dict(size=size, grains=int(obj.base.particles.n), steps_per_run=obj.steps,
+               sigmas=list(obj.sigmas), seeds=list(obj.seeds),
+               runs_per_evaluation=obj.runs_per_evaluation, true=true, start=start,
                target=dict(zip(obj.observables, target.tolist())), method=method,
                fitted=r.theta, relative_error=rel, success=bool(ok), loss=r.loss,
-               optimiser_steps=r.steps, stop=r.reason, wall_s=wall,
-               simulations=obj.n_simulations - sims0, setup_s=t1 - t0,
+               optimiser_steps=r.steps, first_step_within_tolerance=ok_at, stop=r.reason,
+               wall_s=wall, simulations=obj.n_simulations - sims0, setup_s=t1 - t0,
                singular_values=rep.singular_values.tolist(), combinations=rep.V.tolist(),
-               identifiability=rep.report(), device=str(jax.devices()[0]))
+               identifiability=rep.report(), device=str(jax.devices()[0]),
+               loss_history=np.asarray(r.history["loss"]).tolist())
     if baseline:
         res["baseline"] = nelder_mead(obj, target, scale, start, true,
                                       budget=res["simulations"])
@@ -83,42 +114,49 @@ def recover(size="small", method="gauss_newton", steps=50, out=None, baseline=Tr
     return res
 
 
+def _ok(th, true):
+    return (abs(th["mu"] / true["mu"] - 1) <= 0.05
+            and abs(th["bridge_density"] / true["bridge_density"] - 1) <= 0.05
+            and abs(th["K_n"] / true["K_n"] - 1) <= 0.10)
+
+
 def nelder_mead(obj, target, scale, start, true, budget):
     """scipy's Nelder–Mead on the same loss and the same number of simulations (runs)."""
     from scipy.optimize import minimize
-    ev = obj.observe
-    per = len(obj.sigmas)
+    per = obj.runs_per_evaluation
     t = time.perf_counter()
+    trace = []
 
     def loss(u):
-        e = ev(u)
+        e = obj.observe(u)
         y = np.array([float(e[k]) for k in obj.observables])
-        return float(np.sum(((y - target) / scale) ** 2))
+        L = float(np.sum(((y - target) / scale) ** 2))
+        trace.append(L)
+        return L
 
     m = minimize(loss, np.asarray(obj.u_of(start)), method="Nelder-Mead",
                  options=dict(maxfev=max(1, budget // per), xatol=1e-8, fatol=1e-14))
     th = {n: float(v) for n, v in obj.space.to_params(m.x).items()}
     return dict(method="Nelder-Mead", fitted=th, loss=float(m.fun), evaluations=int(m.nfev),
                 simulations=int(m.nfev) * per, wall_s=time.perf_counter() - t,
-                relative_error={n: th[n] / true[n] - 1.0 for n in obj.names})
+                relative_error={n: th[n] / true[n] - 1.0 for n in obj.names},
+                success=bool(_ok(th, true)), loss_history=trace)
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--size", default=os.environ.get("DEM_JAX_NOTEBOOK_SIZE", "small"),
-                    choices=("tiny", "small"))
+    ap.add_argument("--size", default="recovery", choices=sorted(SETUPS))
     ap.add_argument("--method", default="gauss_newton", choices=("gauss_newton", "adam", "lbfgs"))
     ap.add_argument("--steps", type=int, default=50)
     ap.add_argument("--out", default="recovery_out")
     ap.add_argument("--no-baseline", action="store_true")
-    ap.add_argument("--float32", action="store_true", help="run in float32 (default float64)")
     a = ap.parse_args(argv)
     import jax
-    jax.config.update("jax_enable_x64", not a.float32)
+    jax.config.update("jax_enable_x64", True)  # the native forward mode is float64 only
     res = recover(a.size, a.method, a.steps, a.out, baseline=not a.no_baseline)
     print(res["identifiability"])
-    print(json.dumps({k: v for k, v in res.items() if k not in ("identifiability", "combinations")},
-                     indent=1, default=float))
+    print(json.dumps({k: v for k, v in res.items()
+                      if k not in ("identifiability", "combinations")}, indent=1, default=float))
 
 
 if __name__ == "__main__":

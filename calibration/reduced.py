@@ -22,6 +22,12 @@ from dem_jax.scenes import direct_shear as ds
 SIZES = {
     "tiny": dict(n=40, diameter=8e-3, distance=0.04, window=0.02, frames=2, settle=1e-4),
     "small": dict(n=40, diameter=8e-3, distance=0.12, window=0.06, frames=4, settle=2e-4),
+    # the synthetic recovery (calibration.recover): relaxed texture, native engine, K_t low
+    # enough that the tangents of the regularized Coulomb law stay bounded (see recover.py)
+    "recovery_tiny": dict(n=60, diameter=8e-3, distance=0.06, window=0.02, frames=4,
+                          settle=1e-3, K_t=0.03),
+    "recovery": dict(n=200, diameter=12e-3, distance=0.3, window=0.1, frames=15,
+                     settle=2e-3, K_t=0.03),
 }
 
 
@@ -31,7 +37,7 @@ def config(size="tiny", **contact):
         raise ValueError(f"size must be one of {sorted(SIZES)}, got {size!r}")
     z = SIZES[size]
     raw = {"scene": "direct_shear", "sample": {"n": z["n"]}, "cell": {"diameter": z["diameter"]},
-           "contact": dict({"K_t": 0.1}, **contact),
+           "contact": dict({"K_t": z.get("K_t", 0.1)}, **contact),
            "liquid": {"w": 0.01, "bridge_density": 0.6},
            "shear": dict(velocity=0.05, distance=z["distance"], window=z["window"],
                          frames=z["frames"], settle=z["settle"]),
@@ -68,3 +74,63 @@ def texture(cfg, size="tiny", cache_dir=None, progress=False):
     if size == "tiny":
         return packed_texture(cfg)
     return ds.prepare_texture(cfg, cache_dir=cache_dir, progress=progress)
+
+
+def relaxed_texture(cfg, sigma=300.0, duration=0.02, d=1.2e-3, spread=0.1, seed=2,
+                    cache_dir=None, tangential=None):
+    """A texture at rest under the lid: grains of diameters d × U(1 − ``spread``, 1) [m] on
+    the hexagonal lattice of spacing d (the gaps, up to ``spread`` d, make the packing
+    disordered), then ``duration`` [s] of the dry scene on the native engine with the driven
+    half held, gravity and the lid loaded by ``sigma`` [Pa] (μ, K_n, α_n of ``cfg``): the
+    grains fall into contact and the lid comes to rest on them. Overlaps are then those of
+    the load (≈ σ d / K_n), not the lattice's imposed ones, so a run at another σ or K_n
+    starts with a smooth, damped elastic response of the lid (the ``compression``
+    observable, :class:`calibration.objective.ShearObjective`).
+
+    tangential: the tangential law (:func:`calibration.objective.scene_model`).
+    Deterministic (one fixed run); cached in ``cache_dir`` as an .npz when given. Returns a
+    texture dict as :func:`dem_jax.scenes.direct_shear.prepare_texture`."""
+    import copy
+    import json
+    import os
+    import hashlib
+
+    if not 0.0 <= spread < 0.5:
+        raise ValueError(f"spread must be in [0, 0.5), got {spread}")
+    if not (sigma > 0 and duration > 0 and d > 0):
+        raise ValueError(f"sigma, duration and d must be > 0, got {sigma}, {duration}, {d}")
+    key = hashlib.sha256(json.dumps([cfg["sample"], cfg["cell"], cfg["contact"], sigma,
+                                     duration, d, spread, seed, tangential], sort_keys=True,
+                                    default=str).encode()).hexdigest()[:12]
+    path = os.path.join(cache_dir, f"relaxed_{key}.npz") if cache_dir else None
+    if path and os.path.exists(path):
+        with np.load(path) as z:
+            return {k: (z[k] if z[k].ndim else float(z[k])) for k in z.files}
+    import jax.numpy as jnp
+
+    from dem_jax import native
+
+    tex = packed_texture(cfg, d=d, seed=seed)
+    R = 0.5 * d * (1.0 - spread * np.random.default_rng(seed).random(len(tex["x"])))
+    x = tex["x"].copy()
+    x[:, 1] += R - tex["R"]  # the bottom layer on the floor
+    tex = dict(tex, x=x, R=R)
+    c = copy.deepcopy(cfg)
+    c["liquid"]["w"] = 0.0
+    c["shear"]["sigma"] = float(sigma)
+    c["output"]["engine"] = "jax"
+    from .objective import scene_model
+    sim, info = ds.build(c, tex, model=scene_model(False, tangential))
+    s, _ = ds.hold(sim.state)
+    n = int(np.ceil(duration / float(sim.params.dt)))
+    s = native.steps(sim.model, sim.params, s, n)
+    xf = np.asarray(s.particles.x, float)
+    lid = float(np.asarray(s.walls.point)[info["lid"], 1])
+    V_s = float(np.sum(4.0 / 3.0 * np.pi * R ** 3))
+    out = dict(x=xf, R=R, floor=0.0, lid=lid, radius=tex["radius"],
+               phi=V_s / (np.pi * tex["radius"] ** 2 * lid),
+               v_max=float(jnp.max(jnp.linalg.norm(s.particles.v, axis=-1))))
+    if path:
+        os.makedirs(cache_dir, exist_ok=True)
+        np.savez(path, **out)
+    return out
