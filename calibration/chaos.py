@@ -14,6 +14,17 @@ derivative is dominated by the Lyapunov growth and the mean is not the secant.
 
 ``python -m calibration.chaos [--size small] [--seeds 4] [--distance 0.3]``.
 
+:func:`tangents` (``python -m calibration.chaos --tangents [--kt 0.1]``): the size of the
+forward-mode tangents ∂y_lid/∂u and ∂T/∂u of one dry run (σ = 600 Pa) of the recovery scene
+(:mod:`calibration.recover`, native engine) block by block through the rest and the shear, at
+a given K_t [N·s/m] — the regularized Coulomb stick branch F_t = −K_t v_t is explicit in v
+and its tangent dynamics diverge before the primal does.
+Measured (120 grains, 10 mm cell, relaxed texture, 444 rest steps then 0.3 ⟨D⟩ of shear,
+blocks of 4 steps, |∂y_lid/∂log K_n| [m]): K_t = 0.1: 5.5e-6 at block 60, 2.8e-4 at the end of
+the rest (block 110), 7e-2 at block 400 — for a compression of 4 µm, i.e. exponential growth
+×100 within the rest; K_t = 0.03: 6.4e-6, 7.2e-6, 1.9e-5 at the same blocks (bounded, the size
+of the observable), and |∂T/∂u| ≤ 3e-2 N over the whole shear (T ≈ 1e-2 N).
+
 Measured (size tiny, shear 0.2 ⟨D⟩ = 964 steps per run, 10 frames, 4 bridge seeds, σ = 300 Pa,
 ∂τ̄/∂log K_n [Pa]): the largest tangent grows from 58 (frame 1) to 8.1e3 (frame 10); over the
 first 2–5 frames the seed-mean gradient (−29 ± 37, −8 ± 39) agrees with the secant (−18 ± 26,
@@ -72,15 +83,57 @@ def study(size="small", seeds=4, distance=None, param="K_n", delta=0.05, sigma=3
                 delta_u=delta, tangent_max_per_frame=growth.tolist(), windows=rows)
 
 
+def tangents(size="recovery", kt=0.03, sigma_index=1, blocks=(10, 30, 60, 110, 200, 300, 400)):
+    """{parameter: {"lid": |∂y_lid/∂u| [m], "T": |∂T/∂u| [N]} at the given blocks} for the
+    dry run at ``sigmas[sigma_index]`` of the recovery objective at ``size`` with
+    contact.K_t = kt (see the module docstring)."""
+    import jax
+    import jax.numpy as jnp
+    from . import recover, reduced
+    from .objective import ShearObjective
+
+    cfg = reduced.config(size)
+    cfg["contact"]["K_t"] = float(kt)
+    su = recover.SETUPS[size]
+    tex = reduced.relaxed_texture(cfg, sigma=recover.SIGMAS[0], duration=su["relax"])
+    obj = ShearObjective(cfg, tex, recover.SIGMAS, engine="native", seeds=su["seeds"],
+                         observables=("compression",), pre_frames=4, pre_every=4)
+    u0 = jnp.asarray(obj.u_of({}))
+    run = len(obj.seeds) * len(obj.sigmas) + int(sigma_index)  # a dry run
+
+    def series(u):
+        th = obj.theta(u)
+        params = obj._params(th)
+        obs, _ = jax.vmap(lambda s: obj._run_one(params, s))(obj._initial(th, params))
+        return obs["y"][run], obs["T"][run]
+
+    n = len(obj._held)
+    b = [k for k in blocks if k < n]
+    out = dict(K_t=float(kt), blocks=b, rest_blocks=int(obj._n_settle_blocks))
+    for k, name in enumerate(obj.names):
+        _, (dy, dT) = jax.jit(lambda q: jax.jvp(series, (q,), (jnp.eye(len(u0))[k],)))(u0)
+        out[name] = dict(lid=np.abs(np.asarray(dy)[b]).tolist(),
+                         T=np.abs(np.asarray(dT)[b]).tolist())
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description="gradient of the steady τ vs window and horizon")
-    ap.add_argument("--size", default="small", choices=("tiny", "small"))
+    ap.add_argument("--size", default="small",
+                    choices=("tiny", "small", "recovery", "recovery_200", "recovery_200_long"))
     ap.add_argument("--seeds", type=int, default=4)
     ap.add_argument("--distance", type=float, default=None, help="shear distance [⟨D⟩]")
     ap.add_argument("--param", default="K_n", choices=("mu", "bridge_density", "K_n"))
+    ap.add_argument("--tangents", action="store_true",
+                    help="tangent growth of the recovery scene at --kt (size recovery*)")
+    ap.add_argument("--kt", type=float, default=0.03, help="contact.K_t [N.s/m] (--tangents)")
     a = ap.parse_args(argv)
     import jax
     jax.config.update("jax_enable_x64", True)
+    if a.tangents:
+        size = a.size if a.size.startswith("recovery") else "recovery"
+        print(json.dumps(tangents(size, a.kt), indent=1))
+        return
     print(json.dumps(study(a.size, a.seeds, a.distance, a.param), indent=1))
 
 

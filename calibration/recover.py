@@ -39,8 +39,9 @@ START = dict(mu=0.4 * 1.4, bridge_density=0.6 * 0.6, K_n=1e3 * 1.4)  # ±40 %
 SIGMAS = (300.0, 600.0)
 OBSERVABLES = ("tan_phi_dry", "excess", "compression", "c", "tan_phi")
 #: per size: bridge seeds of the wet runs, relaxation time of the texture [s]
-SETUPS = {"recovery": dict(seeds=(0, 1), relax=0.4),
-          "recovery_tiny": dict(seeds=(0,), relax=0.1)}
+SETUPS = {"recovery": dict(seeds=(0,), relax=0.1),
+          "recovery_200": dict(seeds=(0, 1), relax=0.4),
+          "recovery_200_long": dict(seeds=(0, 1), relax=0.4)}
 
 
 def objective(size="recovery", cache_dir=None, observables=OBSERVABLES):
@@ -150,10 +151,16 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=50)
     ap.add_argument("--out", default="recovery_out")
     ap.add_argument("--no-baseline", action="store_true")
+    ap.add_argument("--start", default="1.4,0.6,1.4",
+                    help="start / truth for mu, bridge_density, K_n (default +40 %%, -40 %%, +40 %%)")
     a = ap.parse_args(argv)
+    f = [float(q) for q in a.start.split(",")]
+    if len(f) != 3 or not all(q > 0 for q in f):
+        raise SystemExit(f"--start needs three factors > 0 (mu, bridge_density, K_n), got {a.start}")
+    start = {n: TRUE[n] * q for n, q in zip(("mu", "bridge_density", "K_n"), f)}
     import jax
     jax.config.update("jax_enable_x64", True)  # the native forward mode is float64 only
-    res = recover(a.size, a.method, a.steps, a.out, baseline=not a.no_baseline)
+    res = recover(a.size, a.method, a.steps, a.out, baseline=not a.no_baseline, start=start)
     print(res["identifiability"])
     print(json.dumps({k: v for k, v in res.items()
                       if k not in ("identifiability", "combinations")}, indent=1, default=float))

@@ -9,7 +9,11 @@ for the lightest pair, see :class:`calibration.objective.ShearObjective`);
 the scene's prepared (fallen, compacted) texture for ``small``.
 
 sizes: ``"tiny"`` 40 grains, 8 mm cell, ≈ 550 steps per run (tests);
-``"small"`` 40 grains, 8 mm cell, ≈ 1250 steps (the recovery script).
+``"small"`` 40 grains, 8 mm cell, ≈ 1250 steps (the former recovery scene: too short a shear,
+not recovered); ``"recovery"`` 60 grains, 8 mm cell, 544 steps per run (the synthetic
+recovery, :mod:`calibration.recover`, recovered); ``"recovery_200"`` / ``"recovery_200_long"``
+200 grains, 12 mm cell, sheared over 0.1 / 0.3 ⟨D⟩ (measured: the fit stalls, see recover.py);
+all three K_t = 0.03 N·s/m, on :func:`relaxed_texture`.
 """
 
 from __future__ import annotations
@@ -24,10 +28,12 @@ SIZES = {
     "small": dict(n=40, diameter=8e-3, distance=0.12, window=0.06, frames=4, settle=2e-4),
     # the synthetic recovery (calibration.recover): relaxed texture, native engine, K_t low
     # enough that the tangents of the regularized Coulomb law stay bounded (see recover.py)
-    "recovery_tiny": dict(n=60, diameter=8e-3, distance=0.06, window=0.02, frames=4,
-                          settle=1e-3, K_t=0.03),
-    "recovery": dict(n=200, diameter=12e-3, distance=0.3, window=0.1, frames=15,
-                     settle=2e-3, K_t=0.03),
+    "recovery": dict(n=60, diameter=8e-3, distance=0.06, window=0.02, frames=4,
+                     settle=1e-3, K_t=0.03),
+    "recovery_200": dict(n=200, diameter=12e-3, distance=0.1, window=0.03, frames=6,
+                         settle=2e-3, K_t=0.03),
+    "recovery_200_long": dict(n=200, diameter=12e-3, distance=0.3, window=0.1, frames=15,
+                              settle=2e-3, K_t=0.03),
 }
 
 

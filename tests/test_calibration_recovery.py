@@ -1,0 +1,70 @@
+"""The synthetic recovery (calibration.recover) at size ``recovery_tiny``. Engine: native
+(forward mode, float64).
+
+60 grains relaxed under the lid, dry and wet runs at σ = 300 and 600 Pa (4 runs of 544 steps
+per evaluation). The forward-mode Jacobian of the recovery's observables (tan φ_dry, the
+capillary excess, the lid compression, c, tan φ) equals central finite differences at steps
+that cross no contact or bond event; Levenberg–Marquardt from ±40 % recovers μ, p within 5 %
+and K_n within 10 % in ≤ 15 steps, and the result reports the Nelder–Mead baseline on the
+same number of simulations. One objective (one compile per entry point) for the file."""
+
+import json
+
+import jax
+import numpy as np
+import pytest
+
+from dem_jax import native
+
+pytestmark = [pytest.mark.slow,
+              pytest.mark.skipif(not native.available(), reason="native kernel unavailable")]
+
+
+@pytest.fixture(scope="module")
+def obj(tmp_path_factory):
+    from calibration import recover
+    jax.config.update("jax_enable_x64", True)
+    return recover.objective("recovery", cache_dir=str(tmp_path_factory.mktemp("tex")))
+
+
+def test_dry_and_wet_observables(obj):
+    assert obj.dry and obj.runs_per_evaluation == 4
+    e = obj.observe(obj.u_of({}))
+    # the dry runs carry no bridge; the wet ones do
+    assert e["tau_ss_dry"].shape == (2,) and e["tau_ss"].shape == (2,)
+    assert 0 < e["tan_phi_dry"] < 1.5 and e["excess"] > 0      # bridges add shear strength
+    assert np.all(e["compression_k"][1] > e["compression_k"][0])  # more load, more settlement
+
+
+def test_recovery_jacobian_matches_central_differences(obj):
+    u = np.asarray(obj.u_of({}))
+    y, J, e0 = obj.observables_and_jacobian(u, "fwd", details=True)
+    assert np.all(np.isfinite(J)) and np.all(np.abs(J).max(axis=1) > 0)
+    H = 1e-6
+    for k in range(len(u)):
+        du = np.zeros_like(u)
+        du[k] = H
+        up, dn = obj.observe(u + du), obj.observe(u - du)
+        assert np.array_equal(up["events"], e0["events"])
+        assert np.array_equal(dn["events"], e0["events"])
+        fd = np.array([(up[o] - dn[o]) / (2 * H) for o in obj.observables])
+        err = np.abs(fd - J[:, k]) / np.abs(J).max(axis=1)
+        assert err.max() <= 1e-4, (k, fd, J[:, k], err)
+    # the dry observables do not depend on the bridge density
+    i = [obj.observables.index(o) for o in ("tan_phi_dry", "compression")]
+    assert np.all(J[i, obj.names.index("bridge_density")] == 0)
+
+
+def test_recovery_from_40_percent(obj, tmp_path):
+    from calibration import recover
+    res = recover.recover("recovery", steps=15, out=str(tmp_path), progress=False,
+                          obj=obj)
+    assert res["success"], res["relative_error"]
+    assert res["first_step_within_tolerance"] <= 15
+    assert abs(res["relative_error"]["mu"]) <= 0.05
+    assert abs(res["relative_error"]["bridge_density"]) <= 0.05
+    assert abs(res["relative_error"]["K_n"]) <= 0.10
+    b = res["baseline"]
+    assert b["method"] == "Nelder-Mead" and b["simulations"] <= res["simulations"]
+    with open(tmp_path / "recovery.json") as f:
+        assert json.load(f)["simulations"] == res["simulations"]
