@@ -19,8 +19,9 @@ forward-mode tangents ∂y_lid/∂u and ∂T/∂u of one dry run (σ = 600 Pa) o
 (:mod:`calibration.recover`, native engine) block by block through the rest and the shear, at
 a given K_t [N·s/m] — the regularized Coulomb stick branch F_t = −K_t v_t is explicit in v
 and its tangent dynamics diverge before the primal does.
-Measured (120 grains, 10 mm cell, relaxed texture, 444 rest steps then 0.3 ⟨D⟩ of shear,
-blocks of 4 steps, |∂y_lid/∂log K_n| [m]): K_t = 0.1: 5.5e-6 at block 60, 2.8e-4 at the end of
+Measured (``--tangents --size recovery_200_long --n 120 --diameter 0.01``: 120 grains, 10 mm
+cell, relaxed texture, 444 rest steps then 0.3 ⟨D⟩ of shear, blocks of 4 steps,
+|∂y_lid/∂log K_n| [m]): K_t = 0.1: 5.5e-6 at block 60, 2.8e-4 at the end of
 the rest (block 110), 7e-2 at block 400 — for a compression of 4 µm, i.e. exponential growth
 ×100 within the rest; K_t = 0.03: 6.4e-6, 7.2e-6, 1.9e-5 at the same blocks (bounded, the size
 of the observable), and |∂T/∂u| ≤ 3e-2 N over the whole shear (T ≈ 1e-2 N).
@@ -83,10 +84,12 @@ def study(size="small", seeds=4, distance=None, param="K_n", delta=0.05, sigma=3
                 delta_u=delta, tangent_max_per_frame=growth.tolist(), windows=rows)
 
 
-def tangents(size="recovery", kt=0.03, sigma_index=1, blocks=(10, 30, 60, 110, 200, 300, 400)):
+def tangents(size="recovery", kt=0.03, sigma_index=1, blocks=(10, 30, 60, 110, 200, 300, 400),
+             n=None, diameter=None):
     """{parameter: {"lid": |∂y_lid/∂u| [m], "T": |∂T/∂u| [N]} at the given blocks} for the
     dry run at ``sigmas[sigma_index]`` of the recovery objective at ``size`` with
-    contact.K_t = kt (see the module docstring)."""
+    contact.K_t = kt [N·s/m] (see the module docstring); n, diameter [m]: overrides of the
+    grain count and the cell."""
     import jax
     import jax.numpy as jnp
     from . import recover, reduced
@@ -94,6 +97,10 @@ def tangents(size="recovery", kt=0.03, sigma_index=1, blocks=(10, 30, 60, 110, 2
 
     cfg = reduced.config(size)
     cfg["contact"]["K_t"] = float(kt)
+    if n is not None:
+        cfg["sample"]["n"] = int(n)
+    if diameter is not None:
+        cfg["cell"]["diameter"] = float(diameter)
     su = recover.SETUPS[size]
     tex = reduced.relaxed_texture(cfg, sigma=recover.SIGMAS[0], duration=su["relax"])
     obj = ShearObjective(cfg, tex, recover.SIGMAS, engine="native", seeds=su["seeds"],
@@ -127,12 +134,14 @@ def main(argv=None):
     ap.add_argument("--tangents", action="store_true",
                     help="tangent growth of the recovery scene at --kt (size recovery*)")
     ap.add_argument("--kt", type=float, default=0.03, help="contact.K_t [N.s/m] (--tangents)")
+    ap.add_argument("--n", type=int, default=None, help="grains (--tangents)")
+    ap.add_argument("--diameter", type=float, default=None, help="cell diameter [m] (--tangents)")
     a = ap.parse_args(argv)
     import jax
     jax.config.update("jax_enable_x64", True)
     if a.tangents:
         size = a.size if a.size.startswith("recovery") else "recovery"
-        print(json.dumps(tangents(size, a.kt), indent=1))
+        print(json.dumps(tangents(size, a.kt, n=a.n, diameter=a.diameter), indent=1))
         return
     print(json.dumps(study(a.size, a.seeds, a.distance, a.param), indent=1))
 

@@ -32,7 +32,11 @@ the bridge seed changes nothing), in the same batched call, which adds
   steady stress: ∝ the bridge count (∝ p) × the friction it mobilises;
 * ``compression`` [m]: the dry lid's settlement y_lid(0) − y_lid(end of rest) under σ_k, mean
   over σ_k: the elastic compression of the contact network, ∝ σ ⟨D⟩ / K_n (for a packing
-  that carries the load from the first step; the rest is a damped, non-chaotic response).
+  that carries the load from the first step; the rest is a damped, non-chaotic response);
+* ``pull`` [m]: the capillary settlement, wet minus dry lid settlement at the end of the
+  rest, mean over σ_k (and seeds): the bridges pull the grains together with
+  Σ_k w_k F_cap,k (F_cap ≈ 2πRγ cos θ at contact, nearly independent of the bridge volume),
+  so it grows with the bridge weights Σ w_k ≈ p n_eligible where the shear excess saturates.
 
 Dry and wet targets together separate the parameters (a triangular Jacobian: tan φ_dry → μ,
 compression → K_n, excess → p given μ), where c and tan φ of wet runs alone mix K_n and p.
@@ -70,8 +74,9 @@ from .sweep import stack_states
 from .transforms import Unconstrained
 
 PARAMETERS = ("mu", "bridge_density", "K_n", "K_t", "alpha_n")
-OBSERVABLES = ("c", "tan_phi", "slope", "dh", "c_dry", "tan_phi_dry", "excess", "compression")
-DRY_OBSERVABLES = ("c_dry", "tan_phi_dry", "excess", "compression")
+OBSERVABLES = ("c", "tan_phi", "slope", "dh", "c_dry", "tan_phi_dry", "excess", "compression",
+               "pull")
+DRY_OBSERVABLES = ("c_dry", "tan_phi_dry", "excess", "compression", "pull")
 DEFAULT_TEMPERATURE = 0.05
 
 
@@ -357,8 +362,10 @@ class ShearObjective:
             c_dry, tan_phi_dry = mohr_coulomb_lsq(sig, tau_dry)
             y_init = self.base.walls.point[self.info["lid"], 1]
             comp_k = y_init - y0[nw:]
+            pull_k = seed_mean(y_init - y0) - comp_k
             out.update(c_dry=c_dry, tan_phi_dry=tan_phi_dry, tau_ss_dry=tau_dry,
                        excess=jnp.mean(tau_ss - tau_dry), compression=jnp.mean(comp_k),
+                       pull=jnp.mean(pull_k), pull_k=pull_k,
                        compression_k=comp_k, slope_dry_k=slopes[nw:])
         return out
 

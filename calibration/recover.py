@@ -7,22 +7,55 @@ L-BFGS) and a gradient-free baseline (scipy's Nelder–Mead) on the same number 
 [--out DIR]``; also :func:`recover`. Prints and writes ``recovery.json`` (and the fit's
 ``history.npz``) in ``out``.
 
-The scene (size ``recovery``, the default): 200 grains of diameters 1.08–1.2 mm relaxed under
-the lid (:func:`calibration.reduced.relaxed_texture`), sheared over 0.3 ⟨D⟩ on the native
-engine (forward mode, float64) at σ = 300 and 600 Pa, wet (w = 1 %, bridge seeds 0 and 1) and
-dry (:class:`calibration.objective.ShearObjective` with ``dry=True``). Observables: the dry
-friction tan φ_dry (μ), the capillary excess ⟨τ_wet − τ_dry⟩ (p and μ), the dry lid
-compression under σ (K_n), and the wet c and tan φ. Common random numbers: one texture and
-fixed bridge seeds for every evaluation, so the loss is a deterministic function of θ and is
-zero at the truth.
+The scene (size ``recovery``, the default): 60 grains of diameters 1.08–1.2 mm relaxed under
+the lid in an 8 mm cell (:func:`calibration.reduced.relaxed_texture`), 1 ms of rest under σ
+then 0.06 ⟨D⟩ of shear at 5 cm/s (544 steps per run), on the native engine (forward mode,
+float64) at σ = 300 and 600 Pa, wet (w = 1 %, bridge seed 0) and dry
+(:class:`calibration.objective.ShearObjective` with ``dry=True``): 4 runs per evaluation.
+Observables (:data:`OBSERVABLES`): the dry friction tan φ_dry (μ), the capillary shear excess
+⟨τ_wet − τ_dry⟩ (p and μ), the dry lid compression under σ (K_n) and the capillary
+settlement ``pull`` (wet minus dry compression: p, K_n). Common random numbers: one texture
+and fixed bridge seeds for every evaluation, so the loss is a deterministic function of θ
+and is zero at the truth. At the truth the scaled Jacobian's singular vectors are nearly
+the parameters themselves: K_n (σ = 3.33), p (0.63), μ (0.15); condition 22.
+
+Measured (2-core machine shared with other jobs, load 14–17, 1 thread; LM stops at loss
+≤ 1e-12):
+
+* start +40 %, −40 %, +40 % (μ, p, K_n): Levenberg–Marquardt within tolerance from step 7,
+  stopped after 11 steps at loss 3e-17 (errors < 1e-6 %), 48 runs, 74 s (setup with
+  compilation 84 s); Nelder–Mead on the same 48 runs: μ +39 %, p −41 %, K_n −2.5 % (loss
+  0.22).
+* start −40 %, +40 %, −40 %: within tolerance from step 9, stopped after 13 steps (loss 4e-16),
+  56 runs, 78 s; Nelder–Mead (56 runs): μ −36 %, p +37 %, K_n +2.3 % (loss 0.21).
+
+What did not work (measured, same machine):
+
+* without ``pull`` (tan φ_dry, excess, compression, wet c and tan φ): recovered from
+  +40/−40/+40 (15 steps, 64 runs) but not from −40/+40/−40 (LM stalls at μ −21 %, p +45 %,
+  K_n −0.5 %, loss 0.010): at p ≈ 0.87 the shear observables no longer depend on p
+  (∂excess/∂u_p = −0.03 against 0.45 at p = 0.6: the water volume is fixed, more bridges share
+  it). Adding ``pull`` but keeping c and tan φ: one start recovered (μ −3.4 %), the other
+  stalled at μ +7.5 %, p −6.5 % (the wet c, a two-point intercept, is the noisiest row).
+* 200 grains, 12 mm (sizes ``recovery_200`` / ``recovery_200_long``, seeds 0 and 1, 6 runs per
+  evaluation, the observables without ``pull``): not recovered from +40/−40/+40. Over
+  0.3 ⟨D⟩ (1960 steps) LM stalls from step 11 at μ +15 %, p −30 %, K_n +7 % (loss 0.030,
+  306 runs, 777 s; Nelder–Mead on 306 runs +40 %, −42 %, −0.9 %, loss 0.0082): the shear rows
+  of the Jacobian are 20–35 (relative) where the secants are ≈ 0.5, the tangents have grown
+  again. Over 0.1 ⟨D⟩ the tangents stay bounded but LM stalls at μ +10 %, p −53 %, K_n −2 %
+  (loss 0.13 after 24 steps): the pre-peak dry τ hardly depends on μ
+  (∂ ln tan φ_dry/∂u_μ = −0.14), the excess and c move along μ − p.
+
+K_n is identified in every case (the lid compression: its Jacobian equals its secants to
+1 %, independent of p and within 2 % of μ).
 
 Why K_t = 0.03 N·s/m (not the 0.1 of the gradient tests): the regularized Coulomb law's stick
 branch F_t = −K_t v_t is explicit in v; counting the grains' rotation (1/m + R²/I = 3.5/m per
-grain) and several contacts per grain, K_t dt / m is close to its stability limit at 0.1 on
-this scene, and the tangents of a run grow by ×100 within the 444 rest steps although the
-primal stays bounded (the "chaos" of the earlier 40-grain fit). At 0.03 the tangents stay of
-the size of the observables over the whole run (measured: |∂y/∂ log K_n| of the lid ≈ 6–20 µm
-for 2–6 µm compressions), and the Jacobian matches secants of the smooth observables.
+grain) and several contacts per grain, K_t dt / m is close to its stability limit at 0.1, and
+the tangents of a run grow although the primal stays bounded (the "chaos" of the earlier
+40-grain fit). Measured by :func:`calibration.chaos.tangents` (120 grains, 10 mm cell,
+444 rest steps then 0.3 ⟨D⟩): |∂y_lid/∂log K_n| grows ×50 within the rest at K_t = 0.1
+(5.5e-6 → 2.8e-4 m for a 4 µm compression) and stays 6e-6–2e-5 m at 0.03.
 """
 
 from __future__ import annotations
@@ -37,7 +70,7 @@ import numpy as np
 TRUE = dict(mu=0.4, bridge_density=0.6, K_n=1e3)
 START = dict(mu=0.4 * 1.4, bridge_density=0.6 * 0.6, K_n=1e3 * 1.4)  # ±40 %
 SIGMAS = (300.0, 600.0)
-OBSERVABLES = ("tan_phi_dry", "excess", "compression", "c", "tan_phi")
+OBSERVABLES = ("tan_phi_dry", "excess", "compression", "pull")
 #: per size: bridge seeds of the wet runs, relaxation time of the texture [s]
 SETUPS = {"recovery": dict(seeds=(0,), relax=0.1),
           "recovery_200": dict(seeds=(0, 1), relax=0.4),

@@ -3,7 +3,7 @@
 
 60 grains relaxed under the lid, dry and wet runs at σ = 300 and 600 Pa (4 runs of 544 steps
 per evaluation). The forward-mode Jacobian of the recovery's observables (tan φ_dry, the
-capillary excess, the lid compression, c, tan φ) equals central finite differences at steps
+capillary excess, the lid compression, the capillary settlement "pull") equals central finite differences at steps
 that cross no contact or bond event; Levenberg–Marquardt from ±40 % recovers μ, p within 5 %
 and K_n within 10 % in ≤ 15 steps, and the result reports the Nelder–Mead baseline on the
 same number of simulations. One objective (one compile per entry point) for the file."""
@@ -34,6 +34,7 @@ def test_dry_and_wet_observables(obj):
     assert e["tau_ss_dry"].shape == (2,) and e["tau_ss"].shape == (2,)
     assert 0 < e["tan_phi_dry"] < 1.5 and e["excess"] > 0      # bridges add shear strength
     assert np.all(e["compression_k"][1] > e["compression_k"][0])  # more load, more settlement
+    assert np.all(e["pull_k"] > 0)  # the bridges pull the wet sample down further
 
 
 def test_recovery_jacobian_matches_central_differences(obj):
@@ -51,7 +52,7 @@ def test_recovery_jacobian_matches_central_differences(obj):
         err = np.abs(fd - J[:, k]) / np.abs(J).max(axis=1)
         assert err.max() <= 1e-4, (k, fd, J[:, k], err)
     # the dry observables do not depend on the bridge density
-    i = [obj.observables.index(o) for o in ("tan_phi_dry", "compression")]
+    i = [obj.observables.index(o) for o in ("tan_phi_dry", "compression")]  # dry runs only
     assert np.all(J[i, obj.names.index("bridge_density")] == 0)
 
 
