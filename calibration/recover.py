@@ -28,6 +28,13 @@ Measured (2-core machine shared with other jobs, load 14–17, 1 thread; LM stop
   0.22).
 * start −40 %, +40 %, −40 %: within tolerance from step 9, stopped after 13 steps (loss 4e-16),
   56 runs, 78 s; Nelder–Mead (56 runs): μ −36 %, p +37 %, K_n +2.3 % (loss 0.21).
+* start +40 %, +40 %, +40 %: within tolerance from step 10, stopped after 15 steps (loss 5e-14,
+  errors < 1e-4 %), 64 runs, 40 s; Nelder–Mead (64 runs): +38 %, +39 %, +10 % (loss 0.23).
+* start −40 %, −40 %, −40 %: NOT recovered — after 30 steps (124 runs, 107 s) μ −24 %,
+  p −5.2 %, K_n −0.13 % (loss 0.013; λ of LM grown to 10: steps refused on a rugged stretch
+  of the weak μ direction); Nelder–Mead (124 runs) −38 %, −39 %, −3.6 % (loss 0.093). With 4
+  normal stresses (``--sigmas 300,400,500,600``) no better: μ −37 %, p −9 %, K_n +0.2 %
+  (loss 0.0049, 30 steps, 248 runs).
 
 What did not work (measured, same machine):
 
@@ -77,29 +84,30 @@ SETUPS = {"recovery": dict(seeds=(0,), relax=0.1),
           "recovery_200_long": dict(seeds=(0, 1), relax=0.4)}
 
 
-def objective(size="recovery", cache_dir=None, observables=OBSERVABLES):
-    """The ShearObjective of the recovery at ``size`` (native engine, dry + wet runs)."""
+def objective(size="recovery", cache_dir=None, observables=OBSERVABLES, sigmas=SIGMAS):
+    """The ShearObjective of the recovery at ``size`` (native engine, dry + wet runs at the
+    normal stresses ``sigmas`` [Pa]; the texture is relaxed at the first)."""
     from . import reduced
     from .objective import ShearObjective
     if size not in SETUPS:
         raise ValueError(f"size must be one of {sorted(SETUPS)}, got {size!r}")
     su = SETUPS[size]
     cfg = reduced.config(size)
-    tex = reduced.relaxed_texture(cfg, sigma=SIGMAS[0], duration=su["relax"],
+    tex = reduced.relaxed_texture(cfg, sigma=sigmas[0], duration=su["relax"],
                                   cache_dir=cache_dir)
-    return ShearObjective(cfg, tex, SIGMAS, engine="native", observables=observables,
+    return ShearObjective(cfg, tex, sigmas, engine="native", observables=observables,
                           seeds=su["seeds"], pre_frames=4, pre_every=4)
 
 
 def recover(size="recovery", method="gauss_newton", steps=50, out=None, baseline=True,
-            progress=True, lr=None, true=TRUE, start=START, obj=None):
+            progress=True, lr=None, true=TRUE, start=START, obj=None, sigmas=SIGMAS):
     """Run the recovery; returns a dict of the results (see the module docstring)."""
     import jax
     from . import identify
     from .fit import fit
 
     t0 = time.perf_counter()
-    obj = obj if obj is not None else objective(size, cache_dir=out)
+    obj = obj if obj is not None else objective(size, cache_dir=out, sigmas=sigmas)
     e = obj.observe(obj.u_of(true))
     target = np.array([float(e[k]) for k in obj.observables])
     scale = np.abs(target)
@@ -184,6 +192,8 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=50)
     ap.add_argument("--out", default="recovery_out")
     ap.add_argument("--no-baseline", action="store_true")
+    ap.add_argument("--sigmas", default=",".join(f"{q:g}" for q in SIGMAS),
+                    help="normal stresses [Pa], comma-separated (>= 2)")
     ap.add_argument("--start", default="1.4,0.6,1.4",
                     help="start / truth for mu, bridge_density, K_n (default +40 %%, -40 %%, +40 %%)")
     a = ap.parse_args(argv)
@@ -193,7 +203,9 @@ def main(argv=None):
     start = {n: TRUE[n] * q for n, q in zip(("mu", "bridge_density", "K_n"), f)}
     import jax
     jax.config.update("jax_enable_x64", True)  # the native forward mode is float64 only
-    res = recover(a.size, a.method, a.steps, a.out, baseline=not a.no_baseline, start=start)
+    sig = tuple(float(q) for q in a.sigmas.split(","))
+    res = recover(a.size, a.method, a.steps, a.out, baseline=not a.no_baseline, start=start,
+                  sigmas=sig)
     print(res["identifiability"])
     print(json.dumps({k: v for k, v in res.items()
                       if k not in ("identifiability", "combinations")}, indent=1, default=float))

@@ -1,12 +1,13 @@
-"""The synthetic recovery (calibration.recover) at size ``recovery_tiny``. Engine: native
-(forward mode, float64).
+"""The synthetic recovery (calibration.recover) at its default size ``recovery``. Engine:
+native (forward mode, float64).
 
 60 grains relaxed under the lid, dry and wet runs at σ = 300 and 600 Pa (4 runs of 544 steps
 per evaluation). The forward-mode Jacobian of the recovery's observables (tan φ_dry, the
-capillary excess, the lid compression, the capillary settlement "pull") equals central finite differences at steps
-that cross no contact or bond event; Levenberg–Marquardt from ±40 % recovers μ, p within 5 %
-and K_n within 10 % in ≤ 15 steps, and the result reports the Nelder–Mead baseline on the
-same number of simulations. One objective (one compile per entry point) for the file."""
+capillary excess, the lid compression, the capillary settlement ``pull``) equals central
+finite differences at steps that cross no contact or bond event; Levenberg–Marquardt from
+±40 % recovers μ, p within 5 % and K_n within 10 % in ≤ 15 steps, and the result reports the
+Nelder–Mead baseline on the same number of simulations. One objective (one compile per
+entry point) for the file."""
 
 import json
 
