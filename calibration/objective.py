@@ -327,9 +327,12 @@ class ShearObjective:
 
     def evaluate(self, u) -> dict:
         """All observables at u (traceable): c, tan_phi, slope, dh (scalars); tau_ss, slope_k,
-        dh_k (per σ, means over the seeds); the time series tau, dl (seeds × σ, frames); events (contacts summed over
-        frames, bonds at the end; integers, for checking that a finite-difference step does
-        not cross a contact event); overflow (the pair list overflowed in some run)."""
+        dh_k (per σ, means over the seeds); the time series tau, dl (runs × frames: the wet
+        runs seed-major, then the dry ones); events (contacts summed over frames, bonds at the
+        end; integers, for checking that a finite-difference step does not cross a contact
+        event); overflow (the pair list overflowed in some run). With ``dry``: also c_dry,
+        tan_phi_dry, excess [Pa], compression, pull [m] (scalars); tau_ss_dry,
+        compression_k, pull_k, slope_dry_k (per σ)."""
         th = self.theta(u)
         params = self._params(th)
         s0 = self._initial(th, params)

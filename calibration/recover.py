@@ -195,11 +195,13 @@ def main(argv=None):
     ap.add_argument("--sigmas", default=",".join(f"{q:g}" for q in SIGMAS),
                     help="normal stresses [Pa], comma-separated (>= 2)")
     ap.add_argument("--start", default="1.4,0.6,1.4",
-                    help="start / truth for mu, bridge_density, K_n (default +40 %%, -40 %%, +40 %%)")
+                    help="start / truth for mu, bridge_density, K_n "
+                         "(default +40 %%, -40 %%, +40 %%)")
     a = ap.parse_args(argv)
     f = [float(q) for q in a.start.split(",")]
     if len(f) != 3 or not all(q > 0 for q in f):
-        raise SystemExit(f"--start needs three factors > 0 (mu, bridge_density, K_n), got {a.start}")
+        raise SystemExit("--start needs three factors > 0 (mu, bridge_density, K_n), "
+                         f"got {a.start}")
     start = {n: TRUE[n] * q for n, q in zip(("mu", "bridge_density", "K_n"), f)}
     import jax
     jax.config.update("jax_enable_x64", True)  # the native forward mode is float64 only
