@@ -30,9 +30,10 @@ Measured (2-core machine shared with other jobs, load 14–17, 1 thread; LM stop
   56 runs, 78 s; Nelder–Mead (56 runs): μ −36 %, p +37 %, K_n +2.3 % (loss 0.21).
 * start +40 %, +40 %, +40 %: within tolerance from step 10, stopped after 15 steps (loss 5e-14,
   errors < 1e-4 %), 64 runs, 40 s; Nelder–Mead (64 runs): +38 %, +39 %, +10 % (loss 0.23).
-* start −40 %, −40 %, −40 %: NOT recovered — after 30 steps (124 runs, 107 s) μ −24 %,
-  p −5.2 %, K_n −0.13 % (loss 0.013; λ of LM grown to 10: steps refused on a rugged stretch
-  of the weak μ direction); Nelder–Mead (124 runs) −38 %, −39 %, −3.6 % (loss 0.093). With 4
+* start −40 %, −40 %, −40 %: NOT recovered — after 50 steps (204 runs, 50 s at load 7.9)
+  μ −23 %, p −4.9 %, K_n −0.08 % (loss 0.013; stalled from step ≈ 30, λ of LM grown to 10:
+  steps refused on a rugged stretch of the weak μ direction); Nelder–Mead (204 runs) −37 %,
+  −39 %, −2.8 % (loss 0.090). With 4
   normal stresses (``--sigmas 300,400,500,600``) no better: μ −37 %, p −9 %, K_n +0.2 %
   (loss 0.0049, 30 steps, 248 runs).
 
