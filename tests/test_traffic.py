@@ -67,3 +67,17 @@ def test_shipped_traffic_configs_validate(name, n_runs):
     for _, c in runs:
         traffic.check(c)
     assert cfg["shoe"]["N"] == 1000.0 and cfg["shoe"]["velocity"] == 0.1
+
+
+def test_shoe_cohesion_key():
+    """cohesion.shoe: F° between the shoe (species 1) and the soil (species 0), never
+    between the shoe's own disks; off by default; a non-boolean is refused by name."""
+    from dem_jax import config
+    cfg = config.load("traffic_quick.toml", [("cohesion.f0", 10.0)])
+    assert cfg["cohesion"]["shoe"] is False
+    np.testing.assert_allclose(traffic.species(cfg, 10.0)["f0"], [[10.0, 0.0], [0.0, 0.0]])
+    cfg = config.load("traffic_quick.toml", [("cohesion.shoe", True)])
+    np.testing.assert_allclose(traffic.species(cfg, 10.0)["f0"], [[10.0, 10.0], [10.0, 0.0]])
+    assert traffic.species(cfg, 10.0, shoe=False)["f0"] == 10.0
+    with pytest.raises(config.ConfigError, match="cohesion.shoe"):
+        config.load("traffic_quick.toml", [("cohesion.shoe", 3)])

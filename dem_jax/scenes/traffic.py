@@ -20,7 +20,8 @@ the default and its reason stated):
    K_t δt/m_eff ≈ 1, slip regularisation below 5 % of the shoe speed), δt = 5 % of the
    critical step. Uniform cohesion F° = ``cohesion.f0`` for D_n < D° = ``cohesion.D0``
    (default 0.1 mm ≈ 1 % of d, no hysteresis, eq. 2.4) between soil grains and with the
-   base; the shoe is not cohesive (its grains are a second species with F° = 0).
+   base; the shoe is not cohesive (its grains are a second species with F° = 0) unless
+   ``cohesion.shoe`` (then F° acts between the shoe and the soil too).
 3. *Shoe* (a clump of disks of diameter ``shoe.d``, rigid and translating only, so its
    rotation is blocked): a plate of touching disks spanning the period (the periodic images
    make a continuous track) with one grouser of ``shoe.grouser`` disks below its middle.
@@ -73,6 +74,8 @@ SCHEMA = {
     "cohesion": {
         "f0": Key(float, 0.0, "uniform cohesion F° (thesis: 0, 1, 10, 20 N)", "N", lo=0),
         "D0": Key(float, 1e-4, "cohesion distance D°", "m", lo=0),
+        "shoe": Key(bool, False, "F° also between the shoe's disks and the soil (default: "
+                    "the shoe is not cohesive)"),
     },
     "shoe": {
         "N": Key(float, 1000.0, "vertical load incl. the shoe's weight (thesis: 1000 N)", "N",
@@ -109,9 +112,11 @@ def laws():
 
 
 def species(cfg, f0, shoe=True):
-    """Species 0 soil (and base), 1 shoe: F° between soil grains only."""
+    """Species 0 soil (and base), 1 shoe: F° [N] between soil grains, and between the shoe
+    and the soil if ``cohesion.shoe`` (never between the shoe's own disks)."""
     k, c = cfg["contact"], cfg["cohesion"]
-    F = np.array([[f0, 0.0], [0.0, 0.0]]) if shoe else f0
+    fs = f0 if c.get("shoe", False) else 0.0
+    F = np.array([[f0, fs], [fs, 0.0]]) if shoe else f0
     return dict(K_n=k["K_n"], alpha_n=k["alpha_n"], mu=k["mu"], K_t=k["K_t"], f0=F,
                 D_form=c["D0"], D_rupt=c["D0"])
 
