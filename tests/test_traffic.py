@@ -55,6 +55,9 @@ def test_fit_K_and_validation():
     with pytest.raises(config.ConfigError, match="shoe.velocity"):
         config.load("traffic_quick.toml", [("shoe.velocity", -1.0)])
     np.testing.assert_allclose(traffic.moving_average([0, 0, 3, 0, 0], 3), [0, 1, 1, 1, 0])
+    # blocks [1, 3] (the trailing 5 left out): std 1.414 / sqrt(2)
+    assert traffic.block_sem([1, 1, 3, 3, 5], 2) == pytest.approx(1.0)
+    assert np.isnan(traffic.block_sem([1, 2, 3], 2))
 
 
 @pytest.mark.parametrize("name, n_runs", [("traffic.toml", 12), ("traffic_quick.toml", 3)])

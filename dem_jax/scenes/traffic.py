@@ -32,7 +32,9 @@ the default and its reason stated):
 4. *Outputs* per frame (every ``shoe.frame`` s): travel x, R_h = the X force of the grains
    on the shoe (sign: > 0 resists the motion), its moving average over ``shoe.window`` [m]
    of travel, Δh = the shoe's vertical displacement since the travel began (> 0 up), η.
-   ⟨R_h⟩ is the mean of R_h over the travel beyond ``shoe.steady`` [m].
+   ⟨R_h⟩ is the mean of R_h over the travel beyond ``shoe.steady`` [m], with two standard
+   errors: over frames (``R_h_sem``, frames taken as independent) and over blocks of
+   ``shoe.window`` of travel (``R_h_sem_block``, for correlated frames).
    The campaign summary fits ⟨R_h⟩ = K F° + R_0 (slope K, intercept R_0 [N]).
 """
 
@@ -260,6 +262,19 @@ def moving_average(y, n):
     return (c[hi] - c[lo]) / (hi - lo)
 
 
+def block_sem(y, n):
+    """Standard error of the mean of correlated samples y from the means of consecutive
+    blocks of n samples: std(block means, ddof=1) / sqrt(n_blocks) (a trailing partial
+    block is left out); nan with fewer than 2 blocks."""
+    y = np.asarray(y, float)
+    n = max(1, int(n))
+    nb = len(y) // n
+    if nb < 2:
+        return float("nan")
+    b = y[:nb * n].reshape(nb, n).mean(axis=1)
+    return float(b.std(ddof=1) / np.sqrt(nb))
+
+
 def drive(sim, info, cfg, progress=True) -> TrafficResult:
     from .. import analysis
     sh = cfg["shoe"]
@@ -285,12 +300,14 @@ def drive(sim, info, cfg, progress=True) -> TrafficResult:
     a = np.array(rows, float)
     xt, Rh, dh, eta = a.T
     step_x = every * dt * sh["velocity"]
-    avg = moving_average(Rh, int(round(sh["window"] / step_x)))
+    n_win = int(round(sh["window"] / step_x))
+    avg = moving_average(Rh, n_win)
     steady = xt >= sh["steady"]
     c = cfg["cohesion"]
     summary = dict(f0=c["f0"], D0=c["D0"], fixed_fraction=cfg["soil"]["fixed_fraction"],
                    R_h_mean=float(Rh[steady].mean()), R_h_std=float(Rh[steady].std()),
                    R_h_sem=float(Rh[steady].std() / np.sqrt(steady.sum())),
+                   R_h_sem_block=block_sem(Rh[steady], n_win),
                    dh_final=float(dh[-1]), eta=float(eta[steady].mean()),
                    mobile_height=float(info["h0"] - info["base_top"])
                    * (1 - cfg["soil"]["fixed_fraction"]), h0=info["h0"],
@@ -362,6 +379,7 @@ def summarize(cfg, results, out) -> dict:
         rs = sorted((r for r in results if r["fixed_fraction"] == q), key=lambda r: r["f0"])
         row = dict(fixed_fraction=q, f0=[r["f0"] for r in rs],
                    R_h_mean=[r["R_h_mean"] for r in rs], R_h_sem=[r["R_h_sem"] for r in rs],
+                   R_h_sem_block=[r.get("R_h_sem_block", float("nan")) for r in rs],
                    dh_final=[r["dh_final"] for r in rs],
                    mobile_height=float(np.mean([r["mobile_height"] for r in rs])))
         if len(set(row["f0"])) >= 2:
