@@ -84,3 +84,13 @@ def test_shoe_cohesion_key():
     assert traffic.species(cfg, 10.0, shoe=False)["f0"] == 10.0
     with pytest.raises(config.ConfigError, match="cohesion.shoe"):
         config.load("traffic_quick.toml", [("cohesion.shoe", 3)])
+
+
+def test_tangential_stability():
+    """S = 3 K_t dt (1/m1 + 1/m2) for disks; the quick defaults' lightest pair (two 6 mm
+    disks, 70.7 g each, dt = 9.38e-6 s, K_t = 5e3 N.s/m) is beyond the explicit bound 2."""
+    m = 2500.0 * np.pi * 0.003**2
+    assert traffic.tangential_stability(5e3, 9.38e-6, m, m) == pytest.approx(3.98, abs=0.01)
+    assert traffic.tangential_stability(1.25e3, 9.38e-6, m, m) < 1.0
+    with pytest.raises(ValueError, match="K_t"):
+        traffic.tangential_stability(0.0, 1e-6, m, m)

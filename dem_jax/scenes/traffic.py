@@ -230,9 +230,26 @@ def build(cfg, tex):
     sim = Simulation.create(P, laws=laws(), species=species(cfg, cfg["cohesion"]["f0"]),
                             space=space(cfg, h0 + 0.1 * h0 + 2 * sh["d"]), clumps=cl,
                             dt_fraction=kc["dt_fraction"], engine=cfg["output"]["engine"])
-    return sim, dict(n_soil=int(np.sum(~fixed)), n_fixed=int(fixed.sum()), h0=h0,
+    m = np.sort(np.asarray(P.mass, float)[:n_soil][~fixed])
+    S_t = float(tangential_stability(kc["K_t"], float(sim.params.dt), m[0], m[1]))
+    return sim, dict(n_soil=int(np.sum(~fixed)), n_fixed=int(fixed.sum()), h0=h0, S_t=S_t,
                      base_top=base_top, shoe_mass=M, removed=int(np.sum(~keep)),
                      n=int(P.n))
+
+
+def tangential_stability(K_t, dt, m1, m2):
+    """Explicit-step number of the regularized Coulomb law (eq. 2.16) on a pair of disks:
+
+    S = K_t δt (1/m_1 + 1/m_2 + R_1²/I_1 + R_2²/I_2) = 3 K_t δt (1/m_1 + 1/m_2)
+
+    (disks, I = m R²/2: the rotations triple the tangential compliance). In the sliding
+    velocity's update v_t ← (1 − S) v_t the law is monotone for S < 1 and stable for S < 2;
+    beyond, |v_t| grows until F_t is capped at μ F_rep and the force flips sign every step
+    (chatter). K_t [N·s/m], δt [s], masses [kg]; S [-]."""
+    for name, v in (("K_t", K_t), ("dt", dt), ("m1", m1), ("m2", m2)):
+        if not v > 0:
+            raise ValueError(f"tangential_stability: {name} must be > 0, got {v!r}")
+    return 3.0 * K_t * dt * (1.0 / m1 + 1.0 / m2)
 
 
 def set_shoe_velocity(sim, v):
@@ -325,7 +342,7 @@ def run_config(cfg, out, progress=True) -> dict:
     sim, info = build(cfg, tex)
     res = drive(sim, info, cfg, progress=progress)
     wall = time.perf_counter() - t1
-    res.summary.update(n=info["n"], n_soil=info["n_soil"], wall_s=wall,
+    res.summary.update(n=info["n"], n_soil=info["n_soil"], wall_s=wall, S_t=info["S_t"],
                        texture_s=float(tex["time_s"]), total_s=time.perf_counter() - t0,
                        particle_steps_per_s=info["n"] * res.summary["steps"] / max(wall, 1e-9))
     os.makedirs(out, exist_ok=True)
