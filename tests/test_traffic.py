@@ -60,7 +60,8 @@ def test_fit_K_and_validation():
     assert np.isnan(traffic.block_sem([1, 2, 3], 2))
 
 
-@pytest.mark.parametrize("name, n_runs", [("traffic.toml", 12), ("traffic_quick.toml", 3)])
+@pytest.mark.parametrize("name, n_runs", [("traffic.toml", 12), ("traffic_quick.toml", 3),
+                                          ("traffic_sens.toml", 2), ("traffic_thickness.toml", 3)])
 def test_shipped_traffic_configs_validate(name, n_runs):
     from dem_jax import config
     cfg = config.load(name)

@@ -232,6 +232,13 @@ def build(cfg, tex):
                             dt_fraction=kc["dt_fraction"], engine=cfg["output"]["engine"])
     m = np.sort(np.asarray(P.mass, float)[:n_soil][~fixed])
     S_t = float(tangential_stability(kc["K_t"], float(sim.params.dt), m[0], m[1]))
+    if S_t > 2:
+        import warnings
+        warnings.warn(f"traffic: the regularized Coulomb law chatters on the lightest pair "
+                      f"(S = 3 K_t dt (1/m1 + 1/m2) = {S_t:.2f} > 2): lower contact.K_t or "
+                      f"contact.dt_fraction (S <= 1 for contact.K_t <= {kc['K_t'] / S_t:.3g} "
+                      f"N.s/m); the means of R_h moved by < 1.5 s.e. at S = 4 (quick soil), its "
+                      f"fluctuations 2x", stacklevel=2)
     return sim, dict(n_soil=int(np.sum(~fixed)), n_fixed=int(fixed.sum()), h0=h0, S_t=S_t,
                      base_top=base_top, shoe_mass=M, removed=int(np.sum(~keep)),
                      n=int(P.n))
