@@ -88,10 +88,12 @@ def test_shoe_cohesion_key():
 
 
 def test_tangential_stability():
-    """S = 3 K_t dt (1/m1 + 1/m2) for disks; the quick defaults' lightest pair (two 6 mm
-    disks, 70.7 g each, dt = 9.38e-6 s, K_t = 5e3 N.s/m) is beyond the explicit bound 2."""
+    """S = 3 K_t dt (1/m1 + 1/m2) for disks: the lightest pair of the defaults (two 6 mm
+    disks, 70.7 g each, dt = 9.38e-6 s) is monotone (S < 1) at the default K_t; the
+    former 5e3 N.s/m was beyond the explicit bound 2."""
     m = 2500.0 * np.pi * 0.003**2
     assert traffic.tangential_stability(5e3, 9.38e-6, m, m) == pytest.approx(3.98, abs=0.01)
-    assert traffic.tangential_stability(1.25e3, 9.38e-6, m, m) < 1.0
+    K_t = traffic.SCHEMA["contact"]["K_t"].default
+    assert traffic.tangential_stability(K_t, 9.38e-6, m, m) < 1.0
     with pytest.raises(ValueError, match="K_t"):
         traffic.tangential_stability(0.0, 1e-6, m, m)
