@@ -11,7 +11,10 @@ from dem_jax.scenes import traffic
 
 QUICK = [("soil.n", 100), ("soil.max_time", 0.5), ("shoe.travel", 0.03), ("shoe.steady", 0.01),
          ("shoe.settle", 0.02), ("output.engine", "jax"), ("output.vtu", False),
-         ("output.progress", False)]
+         ("output.progress", False),
+         # half the default cost at the same tangential step number S ~ 1 (the default
+         # K_t = 2.5e3 at dt_fraction 0.025): the test checks the machinery, not K
+         ("contact.K_t", 1.25e3), ("contact.dt_fraction", 0.05)]
 
 
 @pytest.fixture(scope="module")
@@ -89,11 +92,13 @@ def test_shoe_cohesion_key():
 
 def test_tangential_stability():
     """S = 3 K_t dt (1/m1 + 1/m2) for disks: the lightest pair of the defaults (two 6 mm
-    disks, 70.7 g each, dt = 9.38e-6 s) is monotone (S < 1) at the default K_t; the
-    former 5e3 N.s/m was beyond the explicit bound 2."""
+    disks, 70.7 g each; dt = dt_fraction x 1.876e-4 s, the critical step pi sqrt(m/2/K_n))
+    is monotone (S < 1); the former K_t = 5e3 N.s/m at 5 % was beyond the bound 2."""
     m = 2500.0 * np.pi * 0.003**2
-    assert traffic.tangential_stability(5e3, 9.38e-6, m, m) == pytest.approx(3.98, abs=0.01)
-    K_t = traffic.SCHEMA["contact"]["K_t"].default
-    assert traffic.tangential_stability(K_t, 9.38e-6, m, m) < 1.0
+    dt_c = np.pi * np.sqrt(0.5 * m / 1e7)
+    assert traffic.tangential_stability(5e3, 0.05 * dt_c, m, m) == pytest.approx(3.96, abs=0.02)
+    c = traffic.SCHEMA["contact"]
+    S = traffic.tangential_stability(c["K_t"].default, c["dt_fraction"].default * dt_c, m, m)
+    assert S < 1.0
     with pytest.raises(ValueError, match="K_t"):
         traffic.tangential_stability(0.0, 1e-6, m, m)

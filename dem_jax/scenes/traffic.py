@@ -16,12 +16,14 @@ the default and its reason stated):
    thickness 46, 23, 12 cm for fractions 0, ½, ¾).
 2. *Contact* (defaults): linear K_n = 1e7 N/m (overlap ≈ 1e−3 d under the ≈ 60 N contact
    forces of a 6 kPa load on 9 mm grains), α_n = 0.5 (tables 4.3–4.4), μ = 0.5 (a sand-like
-   friction; grain–shoe the same), regularized Coulomb K_t = 1.25e3 N·s/m, δt = 5 % of the
+   friction; grain–shoe the same), regularized Coulomb K_t = 2.5e3 N·s/m, δt = 2.5 % of the
    critical step: the explicit-step number S = 3 K_t δt (1/m_1 + 1/m_2) of the lightest pair
-   (:func:`tangential_stability`) is then ≈ 1 (monotone); the earlier K_t = 5e3 gave S ≈ 4,
-   beyond the bound 2, and the small grains' contacts chattered (one texture's ⟨R_h⟩ at
-   F° = 20 N fell from 339 N to 109 N). Slip regularisation: contacts of ≈ 56 N creep
-   below μF/K_t ≈ 2 cm/s (20 % of the shoe's speed). Uniform cohesion F° = ``cohesion.f0`` for D_n < D° = ``cohesion.D0``
+   (:func:`tangential_stability`) is then ≈ 1 (monotone); the earlier K_t = 5e3 at 5 % gave
+   S ≈ 4, beyond the bound 2, and the small grains' contacts chattered (one texture's
+   ⟨R_h⟩ at F° = 20 N fell from 455 N to 109 N). Slip regularisation: contacts of ≈ 56 N
+   creep below μF/K_t ≈ 1.1 cm/s (11 % of the shoe's speed); K = d⟨R_h⟩/dF° is then near
+   its Coulomb limit (K_t = 5e3 at δt/4 gives the same within its error; K_t = 1.25e3 at
+   5 % gives K 5× lower). Uniform cohesion F° = ``cohesion.f0`` for D_n < D° = ``cohesion.D0``
    (default 0.1 mm ≈ 1 % of d, no hysteresis, eq. 2.4) between soil grains and with the
    base; the shoe is not cohesive (its grains are a second species with F° = 0) unless
    ``cohesion.shoe`` (then F° acts between the shoe and the soil too).
@@ -72,9 +74,9 @@ SCHEMA = {
         "K_n": Key(float, 1e7, "normal stiffness", "N/m", lo=0, open_lo=True),
         "alpha_n": Key(float, 0.5, "damping ratio (eq. 2.57)", lo=0, hi=1, open_hi=True),
         "mu": Key(float, 0.5, "friction (grains and shoe)", lo=0),
-        "K_t": Key(float, 1.25e3, "regularized Coulomb viscosity (eq. 2.16)", "N.s/m", lo=0,
+        "K_t": Key(float, 2.5e3, "regularized Coulomb viscosity (eq. 2.16)", "N.s/m", lo=0,
                    open_lo=True),
-        "dt_fraction": Key(float, 0.05, "dt / critical time step", lo=0, hi=0.2, open_lo=True),
+        "dt_fraction": Key(float, 0.025, "dt / critical time step", lo=0, hi=0.2, open_lo=True),
     },
     "cohesion": {
         "f0": Key(float, 0.0, "uniform cohesion F° (thesis: 0, 1, 10, 20 N)", "N", lo=0),
@@ -240,7 +242,7 @@ def build(cfg, tex):
         warnings.warn(f"traffic: the regularized Coulomb law chatters on the lightest pair "
                       f"(S = 3 K_t dt (1/m1 + 1/m2) = {S_t:.2f} > 2): lower contact.K_t or "
                       f"contact.dt_fraction (S <= 1 for contact.K_t <= {kc['K_t'] / S_t:.3g} "
-                      f"N.s/m); at S = 4 one quick texture's <R_h> at F = 20 N fell from 339 "
+                      f"N.s/m); at S = 4 one quick texture's <R_h> at F = 20 N fell from 455 "
                       f"to 109 N", stacklevel=2)
     return sim, dict(n_soil=int(np.sum(~fixed)), n_fixed=int(fixed.sum()), h0=h0, S_t=S_t,
                      base_top=base_top, shoe_mass=M, removed=int(np.sum(~keep)),
