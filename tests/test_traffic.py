@@ -102,3 +102,13 @@ def test_tangential_stability():
     assert S < 1.0
     with pytest.raises(ValueError, match="K_t"):
         traffic.tangential_stability(0.0, 1e-6, m, m)
+
+
+def test_texture_key_ignores_fixed_fraction():
+    """The runs of a thickness campaign share one dry deposit (fixed_fraction is applied
+    after it); a soil or contact key changes the deposit's key."""
+    from dem_jax import config
+    runs = config.runs(config.load("traffic_thickness.toml"))
+    assert len({traffic.texture_key(c) for _, c in runs}) == 1
+    other = config.load("traffic_thickness.toml", [("contact.mu", 0.3)])
+    assert traffic.texture_key(config.runs(other)[0][1]) != traffic.texture_key(runs[0][1])

@@ -134,13 +134,21 @@ def space(cfg, top):
     return mono_periodic((0.0, -0.01), (L, top), axis=0)
 
 
+def texture_key(cfg) -> str:
+    """Cache key of the dry deposit: the soil and contact keys, less soil.fixed_fraction
+    (applied after the deposit, in :func:`build`: the runs of a thickness campaign share one
+    deposit)."""
+    soil = {k: v for k, v in cfg["soil"].items() if k != "fixed_fraction"}
+    return cache_key(dict(cfg, soil=soil), ("soil", "contact"))
+
+
 def prepare_texture(cfg, cache_dir=None, progress=True) -> dict:
     """The dry soil of step 1: dict(x, R, fixed, h0 [m], time_s, steps), cached."""
     from ..simulation import Simulation
     from ..state import make_particles
     path = None
     if cache_dir is not None:
-        path = os.path.join(cache_dir, f"traffic_texture_{cache_key(cfg, ('soil', 'contact'))}.npz")
+        path = os.path.join(cache_dir, f"traffic_texture_{texture_key(cfg)}.npz")
         tex = load_texture(path)
         if tex is not None:
             return tex
