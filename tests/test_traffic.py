@@ -11,7 +11,10 @@ from dem_jax.scenes import traffic
 
 QUICK = [("soil.n", 100), ("soil.max_time", 0.5), ("shoe.travel", 0.03), ("shoe.steady", 0.01),
          ("shoe.settle", 0.02), ("output.engine", "jax"), ("output.vtu", False),
-         ("output.progress", False)]
+         ("output.progress", False),
+         # half the default cost at the same tangential step number S ~ 1 (the default
+         # K_t = 2.5e3 at dt_fraction 0.025): the test checks the machinery, not K
+         ("contact.K_t", 1.25e3), ("contact.dt_fraction", 0.05)]
 
 
 @pytest.fixture(scope="module")
@@ -55,9 +58,13 @@ def test_fit_K_and_validation():
     with pytest.raises(config.ConfigError, match="shoe.velocity"):
         config.load("traffic_quick.toml", [("shoe.velocity", -1.0)])
     np.testing.assert_allclose(traffic.moving_average([0, 0, 3, 0, 0], 3), [0, 1, 1, 1, 0])
+    # blocks [1, 3] (the trailing 5 left out): std 1.414 / sqrt(2)
+    assert traffic.block_sem([1, 1, 3, 3, 5], 2) == pytest.approx(1.0)
+    assert np.isnan(traffic.block_sem([1, 2, 3], 2))
 
 
-@pytest.mark.parametrize("name, n_runs", [("traffic.toml", 12), ("traffic_quick.toml", 3)])
+@pytest.mark.parametrize("name, n_runs", [("traffic.toml", 12), ("traffic_quick.toml", 3),
+                                          ("traffic_sens.toml", 2), ("traffic_thickness.toml", 3)])
 def test_shipped_traffic_configs_validate(name, n_runs):
     from dem_jax import config
     cfg = config.load(name)
@@ -67,3 +74,41 @@ def test_shipped_traffic_configs_validate(name, n_runs):
     for _, c in runs:
         traffic.check(c)
     assert cfg["shoe"]["N"] == 1000.0 and cfg["shoe"]["velocity"] == 0.1
+
+
+def test_shoe_cohesion_key():
+    """cohesion.shoe: F° between the shoe (species 1) and the soil (species 0), never
+    between the shoe's own disks; off by default; a non-boolean is refused by name."""
+    from dem_jax import config
+    cfg = config.load("traffic_quick.toml", [("cohesion.f0", 10.0)])
+    assert cfg["cohesion"]["shoe"] is False
+    np.testing.assert_allclose(traffic.species(cfg, 10.0)["f0"], [[10.0, 0.0], [0.0, 0.0]])
+    cfg = config.load("traffic_quick.toml", [("cohesion.shoe", True)])
+    np.testing.assert_allclose(traffic.species(cfg, 10.0)["f0"], [[10.0, 10.0], [10.0, 0.0]])
+    assert traffic.species(cfg, 10.0, shoe=False)["f0"] == 10.0
+    with pytest.raises(config.ConfigError, match="cohesion.shoe"):
+        config.load("traffic_quick.toml", [("cohesion.shoe", 3)])
+
+
+def test_tangential_stability():
+    """S = 3 K_t dt (1/m1 + 1/m2) for disks: the lightest pair of the defaults (two 6 mm
+    disks, 70.7 g each; dt = dt_fraction x 1.876e-4 s, the critical step pi sqrt(m/2/K_n))
+    is monotone (S < 1); the former K_t = 5e3 N.s/m at 5 % was beyond the bound 2."""
+    m = 2500.0 * np.pi * 0.003**2
+    dt_c = np.pi * np.sqrt(0.5 * m / 1e7)
+    assert traffic.tangential_stability(5e3, 0.05 * dt_c, m, m) == pytest.approx(3.96, abs=0.02)
+    c = traffic.SCHEMA["contact"]
+    S = traffic.tangential_stability(c["K_t"].default, c["dt_fraction"].default * dt_c, m, m)
+    assert S < 1.0
+    with pytest.raises(ValueError, match="K_t"):
+        traffic.tangential_stability(0.0, 1e-6, m, m)
+
+
+def test_texture_key_ignores_fixed_fraction():
+    """The runs of a thickness campaign share one dry deposit (fixed_fraction is applied
+    after it); a soil or contact key changes the deposit's key."""
+    from dem_jax import config
+    runs = config.runs(config.load("traffic_thickness.toml"))
+    assert len({traffic.texture_key(c) for _, c in runs}) == 1
+    other = config.load("traffic_thickness.toml", [("contact.mu", 0.3)])
+    assert traffic.texture_key(config.runs(other)[0][1]) != traffic.texture_key(runs[0][1])

@@ -16,11 +16,17 @@ the default and its reason stated):
    thickness 46, 23, 12 cm for fractions 0, ½, ¾).
 2. *Contact* (defaults): linear K_n = 1e7 N/m (overlap ≈ 1e−3 d under the ≈ 60 N contact
    forces of a 6 kPa load on 9 mm grains), α_n = 0.5 (tables 4.3–4.4), μ = 0.5 (a sand-like
-   friction; grain–shoe the same), regularized Coulomb K_t = 5e3 N·s/m (stable with
-   K_t δt/m_eff ≈ 1, slip regularisation below 5 % of the shoe speed), δt = 5 % of the
-   critical step. Uniform cohesion F° = ``cohesion.f0`` for D_n < D° = ``cohesion.D0``
+   friction; grain–shoe the same), regularized Coulomb K_t = 2.5e3 N·s/m, δt = 2.5 % of the
+   critical step: the explicit-step number S = 3 K_t δt (1/m_1 + 1/m_2) of the lightest pair
+   (:func:`tangential_stability`) is then ≈ 1 (monotone); the earlier K_t = 5e3 at 5 % gave
+   S ≈ 4, beyond the bound 2, and the small grains' contacts chattered (one texture's
+   ⟨R_h⟩ at F° = 20 N fell from 455 N to 109 N). Slip regularisation: contacts of ≈ 56 N
+   creep below μF/K_t ≈ 1.1 cm/s (11 % of the shoe's speed); K = d⟨R_h⟩/dF° is then near
+   its Coulomb limit (K_t = 5e3 at δt/4 gives the same within its error; K_t = 1.25e3 at
+   5 % gives K 5× lower). Uniform cohesion F° = ``cohesion.f0`` for D_n < D° = ``cohesion.D0``
    (default 0.1 mm ≈ 1 % of d, no hysteresis, eq. 2.4) between soil grains and with the
-   base; the shoe is not cohesive (its grains are a second species with F° = 0).
+   base; the shoe is not cohesive (its grains are a second species with F° = 0) unless
+   ``cohesion.shoe`` (then F° acts between the shoe and the soil too).
 3. *Shoe* (a clump of disks of diameter ``shoe.d``, rigid and translating only, so its
    rotation is blocked): a plate of touching disks spanning the period (the periodic images
    make a continuous track) with one grouser of ``shoe.grouser`` disks below its middle.
@@ -31,7 +37,9 @@ the default and its reason stated):
 4. *Outputs* per frame (every ``shoe.frame`` s): travel x, R_h = the X force of the grains
    on the shoe (sign: > 0 resists the motion), its moving average over ``shoe.window`` [m]
    of travel, Δh = the shoe's vertical displacement since the travel began (> 0 up), η.
-   ⟨R_h⟩ is the mean of R_h over the travel beyond ``shoe.steady`` [m].
+   ⟨R_h⟩ is the mean of R_h over the travel beyond ``shoe.steady`` [m], with two standard
+   errors: over frames (``R_h_sem``, frames taken as independent) and over blocks of
+   ``shoe.window`` of travel (``R_h_sem_block``, for correlated frames).
    The campaign summary fits ⟨R_h⟩ = K F° + R_0 (slope K, intercept R_0 [N]).
 """
 
@@ -66,13 +74,15 @@ SCHEMA = {
         "K_n": Key(float, 1e7, "normal stiffness", "N/m", lo=0, open_lo=True),
         "alpha_n": Key(float, 0.5, "damping ratio (eq. 2.57)", lo=0, hi=1, open_hi=True),
         "mu": Key(float, 0.5, "friction (grains and shoe)", lo=0),
-        "K_t": Key(float, 5e3, "regularized Coulomb viscosity (eq. 2.16)", "N.s/m", lo=0,
+        "K_t": Key(float, 2.5e3, "regularized Coulomb viscosity (eq. 2.16)", "N.s/m", lo=0,
                    open_lo=True),
-        "dt_fraction": Key(float, 0.05, "dt / critical time step", lo=0, hi=0.2, open_lo=True),
+        "dt_fraction": Key(float, 0.025, "dt / critical time step", lo=0, hi=0.2, open_lo=True),
     },
     "cohesion": {
         "f0": Key(float, 0.0, "uniform cohesion F° (thesis: 0, 1, 10, 20 N)", "N", lo=0),
         "D0": Key(float, 1e-4, "cohesion distance D°", "m", lo=0),
+        "shoe": Key(bool, False, "F° also between the shoe's disks and the soil (default: "
+                    "the shoe is not cohesive)"),
     },
     "shoe": {
         "N": Key(float, 1000.0, "vertical load incl. the shoe's weight (thesis: 1000 N)", "N",
@@ -109,9 +119,11 @@ def laws():
 
 
 def species(cfg, f0, shoe=True):
-    """Species 0 soil (and base), 1 shoe: F° between soil grains only."""
+    """Species 0 soil (and base), 1 shoe: F° [N] between soil grains, and between the shoe
+    and the soil if ``cohesion.shoe`` (never between the shoe's own disks)."""
     k, c = cfg["contact"], cfg["cohesion"]
-    F = np.array([[f0, 0.0], [0.0, 0.0]]) if shoe else f0
+    fs = f0 if c.get("shoe", False) else 0.0
+    F = np.array([[f0, fs], [fs, 0.0]]) if shoe else f0
     return dict(K_n=k["K_n"], alpha_n=k["alpha_n"], mu=k["mu"], K_t=k["K_t"], f0=F,
                 D_form=c["D0"], D_rupt=c["D0"])
 
@@ -122,13 +134,21 @@ def space(cfg, top):
     return mono_periodic((0.0, -0.01), (L, top), axis=0)
 
 
+def texture_key(cfg) -> str:
+    """Cache key of the dry deposit: the soil and contact keys, less soil.fixed_fraction
+    (applied after the deposit, in :func:`build`: the runs of a thickness campaign share one
+    deposit)."""
+    soil = {k: v for k, v in cfg["soil"].items() if k != "fixed_fraction"}
+    return cache_key(dict(cfg, soil=soil), ("soil", "contact"))
+
+
 def prepare_texture(cfg, cache_dir=None, progress=True) -> dict:
     """The dry soil of step 1: dict(x, R, fixed, h0 [m], time_s, steps), cached."""
     from ..simulation import Simulation
     from ..state import make_particles
     path = None
     if cache_dir is not None:
-        path = os.path.join(cache_dir, f"traffic_texture_{cache_key(cfg, ('soil', 'contact'))}.npz")
+        path = os.path.join(cache_dir, f"traffic_texture_{texture_key(cfg)}.npz")
         tex = load_texture(path)
         if tex is not None:
             return tex
@@ -223,9 +243,33 @@ def build(cfg, tex):
     sim = Simulation.create(P, laws=laws(), species=species(cfg, cfg["cohesion"]["f0"]),
                             space=space(cfg, h0 + 0.1 * h0 + 2 * sh["d"]), clumps=cl,
                             dt_fraction=kc["dt_fraction"], engine=cfg["output"]["engine"])
-    return sim, dict(n_soil=int(np.sum(~fixed)), n_fixed=int(fixed.sum()), h0=h0,
+    m = np.sort(np.asarray(P.mass, float)[:n_soil][~fixed])
+    S_t = float(tangential_stability(kc["K_t"], float(sim.params.dt), m[0], m[1]))
+    if S_t > 2:
+        import warnings
+        warnings.warn(f"traffic: the regularized Coulomb law chatters on the lightest pair "
+                      f"(S = 3 K_t dt (1/m1 + 1/m2) = {S_t:.2f} > 2): lower contact.K_t or "
+                      f"contact.dt_fraction (S <= 1 for contact.K_t <= {kc['K_t'] / S_t:.3g} "
+                      f"N.s/m); at S = 4 one quick texture's <R_h> at F = 20 N fell from 455 "
+                      f"to 109 N", stacklevel=2)
+    return sim, dict(n_soil=int(np.sum(~fixed)), n_fixed=int(fixed.sum()), h0=h0, S_t=S_t,
                      base_top=base_top, shoe_mass=M, removed=int(np.sum(~keep)),
                      n=int(P.n))
+
+
+def tangential_stability(K_t, dt, m1, m2):
+    """Explicit-step number of the regularized Coulomb law (eq. 2.16) on a pair of disks:
+
+    S = K_t δt (1/m_1 + 1/m_2 + R_1²/I_1 + R_2²/I_2) = 3 K_t δt (1/m_1 + 1/m_2)
+
+    (disks, I = m R²/2: the rotations triple the tangential compliance). In the sliding
+    velocity's update v_t ← (1 − S) v_t the law is monotone for S < 1 and stable for S < 2;
+    beyond, |v_t| grows until F_t is capped at μ F_rep and the force flips sign every step
+    (chatter). K_t [N·s/m], δt [s], masses [kg]; S [-]."""
+    for name, v in (("K_t", K_t), ("dt", dt), ("m1", m1), ("m2", m2)):
+        if not v > 0:
+            raise ValueError(f"tangential_stability: {name} must be > 0, got {v!r}")
+    return 3.0 * K_t * dt * (1.0 / m1 + 1.0 / m2)
 
 
 def set_shoe_velocity(sim, v):
@@ -255,6 +299,19 @@ def moving_average(y, n):
     return (c[hi] - c[lo]) / (hi - lo)
 
 
+def block_sem(y, n):
+    """Standard error of the mean of correlated samples y from the means of consecutive
+    blocks of n samples: std(block means, ddof=1) / sqrt(n_blocks) (a trailing partial
+    block is left out); nan with fewer than 2 blocks."""
+    y = np.asarray(y, float)
+    n = max(1, int(n))
+    nb = len(y) // n
+    if nb < 2:
+        return float("nan")
+    b = y[:nb * n].reshape(nb, n).mean(axis=1)
+    return float(b.std(ddof=1) / np.sqrt(nb))
+
+
 def drive(sim, info, cfg, progress=True) -> TrafficResult:
     from .. import analysis
     sh = cfg["shoe"]
@@ -280,12 +337,14 @@ def drive(sim, info, cfg, progress=True) -> TrafficResult:
     a = np.array(rows, float)
     xt, Rh, dh, eta = a.T
     step_x = every * dt * sh["velocity"]
-    avg = moving_average(Rh, int(round(sh["window"] / step_x)))
+    n_win = int(round(sh["window"] / step_x))
+    avg = moving_average(Rh, n_win)
     steady = xt >= sh["steady"]
     c = cfg["cohesion"]
     summary = dict(f0=c["f0"], D0=c["D0"], fixed_fraction=cfg["soil"]["fixed_fraction"],
                    R_h_mean=float(Rh[steady].mean()), R_h_std=float(Rh[steady].std()),
                    R_h_sem=float(Rh[steady].std() / np.sqrt(steady.sum())),
+                   R_h_sem_block=block_sem(Rh[steady], n_win),
                    dh_final=float(dh[-1]), eta=float(eta[steady].mean()),
                    mobile_height=float(info["h0"] - info["base_top"])
                    * (1 - cfg["soil"]["fixed_fraction"]), h0=info["h0"],
@@ -303,7 +362,7 @@ def run_config(cfg, out, progress=True) -> dict:
     sim, info = build(cfg, tex)
     res = drive(sim, info, cfg, progress=progress)
     wall = time.perf_counter() - t1
-    res.summary.update(n=info["n"], n_soil=info["n_soil"], wall_s=wall,
+    res.summary.update(n=info["n"], n_soil=info["n_soil"], wall_s=wall, S_t=info["S_t"],
                        texture_s=float(tex["time_s"]), total_s=time.perf_counter() - t0,
                        particle_steps_per_s=info["n"] * res.summary["steps"] / max(wall, 1e-9))
     os.makedirs(out, exist_ok=True)
@@ -357,6 +416,7 @@ def summarize(cfg, results, out) -> dict:
         rs = sorted((r for r in results if r["fixed_fraction"] == q), key=lambda r: r["f0"])
         row = dict(fixed_fraction=q, f0=[r["f0"] for r in rs],
                    R_h_mean=[r["R_h_mean"] for r in rs], R_h_sem=[r["R_h_sem"] for r in rs],
+                   R_h_sem_block=[r.get("R_h_sem_block", float("nan")) for r in rs],
                    dh_final=[r["dh_final"] for r in rs],
                    mobile_height=float(np.mean([r["mobile_height"] for r in rs])))
         if len(set(row["f0"])) >= 2:
