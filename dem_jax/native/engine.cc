@@ -746,6 +746,31 @@ __attribute__((noinline)) void wall_flags(int nb, const T* __restrict X, const T
   }
 }
 
+// The same for an axisymmetric wall (cylinder, shear-box half) of point c, unit axis a and
+// meridian section sz = (rho_min, rho_max, z_min, z_max): the distance d(rho, z) of
+// wall_geometry() is at least max(q_rho, q_z), the distances to the two slabs (equal to it
+// off the edge), so max(q_rho, q_z) - R < 1e-3 R flags a superset of the grains the exact
+// test d - R < 1e-3 R flags (branch-free: vectorised; the exact law decides contact).
+template <typename T>
+__attribute__((noinline)) void axi_wall_flags(int nb, const T* __restrict X,
+                                              const T* __restrict R, T a0, T a1, T a2, T c0,
+                                              T c1, T c2, T pm0, T pm1, T pm2, T iL0, T iL1,
+                                              T iL2, T rlo, T rhi, T zlo, T zhi, int bit,
+                                              uint32_t* __restrict fb) {
+  for (int q = 0; q < nb; ++q) {
+    T d0 = X[3 * q] - c0, d1 = X[3 * q + 1] - c1, d2 = X[3 * q + 2] - c2;
+    d0 = d0 - pm0 * std::nearbyint(d0 * iL0);
+    d1 = d1 - pm1 * std::nearbyint(d1 * iL1);
+    d2 = d2 - pm2 * std::nearbyint(d2 * iL2);
+    const T z = (d0 * a0 + d1 * a1) + d2 * a2;
+    const T r0 = d0 - z * a0, r1 = d1 - z * a1, r2 = d2 - z * a2;
+    const T rho = std::sqrt((r0 * r0 + r1 * r1) + r2 * r2);
+    const T qu = std::max(rlo - rho, rho - rhi), qv = std::max(zlo - z, z - zhi);
+    const bool near = std::max(qu, qv) - R[q] < T(1e-3) * R[q];
+    fb[q] |= uint32_t(near) << bit;
+  }
+}
+
 // x, v(t+dt/2), w(t+dt/2), a(t) of nb grains into their records (GS apart)
 template <typename T>
 __attribute__((noinline)) void pack_block(int nb, const T* __restrict X, const T* __restrict VH,
@@ -1509,13 +1534,10 @@ ffi::Error run(const Io& bufs, const dj_io::Attrs& at) {
                        wp[2], pm[0], pm[1], pm[2], iL[0], iL[1], iL[2], wI < 32 ? wI : 31, fb);
             continue;
           }
-          const int bit = wI < 32 ? wI : 31;  // axisymmetric: the exact distance, a margin
-          for (int q = 0; q < nb; ++q) {
-            const T Rq = s.radius[b0 + q];
-            T nq[3], dq[3];
-            const T D_n = wall_geometry(s, wI, x + 3 * size_t(b0 + q), Rq, wp, nq, dq);
-            fb[q] |= uint32_t(D_n < T(1e-3) * Rq) << bit;
-          }
+          const T* sz = s.wsize + 4 * wI;  // axisymmetric: a bound of the distance, a margin
+          axi_wall_flags(nb, x + 3 * size_t(b0), s.radius + b0, n[0], n[1], n[2], wp[0], wp[1],
+                         wp[2], pm[0], pm[1], pm[2], iL[0], iL[1], iL[2], sz[0], sz[1], sz[2],
+                         sz[3], wI < 32 ? wI : 31, fb);
         }
         if (s.tangential == 2) {  // history of the walls a grain is away from: zero
           for (int q = 0; q < nb; ++q) {
