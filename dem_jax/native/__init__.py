@@ -64,7 +64,8 @@ from . import interface
 _SRC = os.path.join(os.path.dirname(__file__), "engine.cc")
 _TARGET = "dem_jax_native_steps"
 _TARGET_JVP = "dem_jax_native_steps_jvp"
-_FLAGS = ["-O3", "-march=native", "-ffp-contract=off", "-fno-math-errno", "-fopenmp", "-fPIC", "-shared",
+_FLAGS = ["-O3", "-march=native", "-ffp-contract=off", "-fno-math-errno", "-fno-trapping-math",
+          "-fopenmp", "-fPIC", "-shared",
           "-std=c++17", "-w"]
 _lock = threading.Lock()
 _state = {"lib": None, "error": None}

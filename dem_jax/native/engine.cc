@@ -489,6 +489,71 @@ inline T coh_status(T D_n, T D_form, T D_rupt, T bonded) {
 // and the pair are unchanged a step costs one exp instead of log, pow, cbrt, sqrt and exp, in
 // the same expressions (identical results).
 constexpr int NC_CAP = 6;
+// the constants cc of a bridge of volume Vb between radii rs <= rl (eqs. 2.10-2.11)
+template <typename T>
+inline void cap_constants(T Vb, T rs, T rl, T theta, T gam, T* __restrict cc) {
+  const bool wet = Vb > T(0);
+  const T vs = (wet ? Vb : T(1)) / ((rl * rl) * rl);
+  const T ln_v = std::log(vs);
+  cc[0] = Vb;
+  cc[1] = wet ? (T(1) + T(0.5) * theta) * std::cbrt(wet ? Vb : T(1)) : T(0);
+  cc[2] = T(-1.1) * std::pow(vs, T(-0.53));
+  cc[3] = ((T(-0.148) * ln_v + T(-0.96)) * (theta * theta) + T(-0.0082) * ln_v) + T(0.48);
+  cc[4] = T(0.0018) * ln_v + T(0.078);
+  cc[5] = (T(-M_PI) * gam) * std::sqrt(rs * rl);
+}
+
+// exp(x) in a form the compiler vectorises (the capillary loop below): x = n ln2 + r,
+// |r| <= ln2/2 (Cody-Waite split of ln2), exp(r) by its Taylor polynomial (degree 7 in
+// float32: remainder 5e-9; degree 13 in float64: 4e-18), times 2^n built in the exponent
+// bits; x clamped to the normal range (exp(-87) ~ 1.6e-38 for anything below: the
+// bridge force is cc5 (exp + cc4), cc4 ~ 0.07). Within an ulp or two of libm's exp.
+// The dual numbers: the same value (the primal of a dual run stays the float run's),
+// tangent exp(x) x'.
+template <typename T>
+inline T vexp(T x) {
+  return std::exp(x);
+}
+template <>
+inline float vexp<float>(float x) {
+  x = std::min(std::max(x, -87.0f), 88.0f);
+  const float n = std::nearbyint(x * 1.44269504088896341f);
+  const float r = (x - n * 0.693359375f) - n * -2.12194440e-4f;
+  float p = 1.0f / 5040.0f;
+  p = p * r + 1.0f / 720.0f;
+  p = p * r + 1.0f / 120.0f;
+  p = p * r + 1.0f / 24.0f;
+  p = p * r + 1.0f / 6.0f;
+  p = p * r + 0.5f;
+  p = p * r + 1.0f;
+  p = p * r + 1.0f;
+  const int32_t e = (int32_t(n) + 127) << 23;
+  float sc;
+  std::memcpy(&sc, &e, sizeof sc);
+  return p * sc;
+}
+template <>
+inline double vexp<double>(double x) {
+  x = std::min(std::max(x, -708.0), 709.0);
+  const double n = std::nearbyint(x * 1.4426950408889634074);
+  const double r = (x - n * 6.93147180369123816490e-01) - n * 1.90821492927058770002e-10;
+  const double inv[14] = {1.0, 1.0, 1.0 / 2, 1.0 / 6, 1.0 / 24, 1.0 / 120, 1.0 / 720,
+                          1.0 / 5040, 1.0 / 40320, 1.0 / 362880, 1.0 / 3628800,
+                          1.0 / 39916800, 1.0 / 479001600, 1.0 / 6227020800.0};
+  double p = inv[13];
+  for (int m = 12; m >= 0; --m) p = p * r + inv[m];
+  const int64_t e = (int64_t(n) + 1023) << 52;
+  double sc;
+  std::memcpy(&sc, &e, sizeof sc);
+  return p * sc;
+}
+
+template <typename V, int NT>
+inline Dual<V, NT> vexp(const Dual<V, NT>& x) {
+  const V r = vexp<V>(x.v);
+  return dual_chain(r, r, x);
+}
+
 template <typename T>
 inline T cohesion(int law, T D_n, T Ri, T Rj, const T* c, T& bonded, T& V, T wgt,
                   T* __restrict cc) {
@@ -509,16 +574,7 @@ inline T cohesion(int law, T D_n, T Ri, T Rj, const T* c, T& bonded, T& V, T wgt
   const T Vb = V > T(0) || liq ? V : c[3];
   const bool wet = Vb > T(0);
   const T rs = std::min(Ri, Rj), rl = std::max(Ri, Rj);
-  if (!(cc[0] == Vb)) {  // the bridge's constants (eqs. 2.10-2.11) for this volume
-    const T vs = (wet ? Vb : T(1)) / ((rl * rl) * rl);
-    const T ln_v = std::log(vs);
-    cc[0] = Vb;
-    cc[1] = wet ? (T(1) + T(0.5) * theta) * std::cbrt(wet ? Vb : T(1)) : T(0);
-    cc[2] = T(-1.1) * std::pow(vs, T(-0.53));
-    cc[3] = ((T(-0.148) * ln_v + T(-0.96)) * (theta * theta) + T(-0.0082) * ln_v) + T(0.48);
-    cc[4] = T(0.0018) * ln_v + T(0.078);
-    cc[5] = (T(-M_PI) * gam) * std::sqrt(rs * rl);
-  }
+  if (!(cc[0] == Vb)) cap_constants(Vb, rs, rl, theta, gam, cc);  // for this volume
   bonded = coh_status(D_n, c[2], cc[1], bonded);
   const T gap = D_n > T(0) ? D_n : T(0);
   T F = T(0);
@@ -567,7 +623,56 @@ void pair_kernel(int n, const PairSrc<T>& src, T* __restrict out, T dt, int coh)
   // cohesion first, in a scalar loop of its own (status, F_coh, new state per pair), so that
   // the contact loop below stays branch-free and vectorised as in the dry kernels
   alignas(64) T fco[TILE];
-  if (COH)
+  if (COH && coh >= COH_CAPILLARY) {
+    // the capillary laws, the expressions of cohesion() in three passes so that the
+    // compiler vectorises the costly ones: (1) D_n from the grain records (gathers), (2) per
+    // pair, scalar: the bridge's constants refreshed where its volume changed (rare: after a
+    // rebuild or a redistribution), the bond status, the exponent, (3) the forces (vexp)
+    const bool liq = coh == COH_LIQUID;
+    alignas(64) T dn_[TILE], rl_[TILE], ar_[TILE], c4_[TILE], c5_[TILE], on_[TILE], w_[TILE];
+    for (int k = 0; k < n; ++k) {
+      const int pk = cand[k], i = rowof[pk], j = jj[pk];
+      const int oi = GS * i, oj = GS * j;
+      T dr[3] = {G[oi + 0] - G[oj + 0], G[oi + 1] - G[oj + 1], G[oi + 2] - G[oj + 2]};
+      dr[0] = dr[0] - L0 * std::nearbyint(dr[0] / D0);
+      dr[1] = dr[1] - L1 * std::nearbyint(dr[1] / D1);
+      dr[2] = dr[2] - L2 * std::nearbyint(dr[2] / D2);
+      const T dist2 = dot3(dr, dr);
+      const T Ri = G[oi + 3], Rj = G[oj + 3];
+      const bool nz = dist2 > T(0);
+      const T dist = std::sqrt(nz ? dist2 : T(1));
+      dn_[k] = nz ? (dist - Ri) - Rj : T(1);
+      rl_[k] = std::max(Ri, Rj);
+    }
+    const T* __restrict wt = src.wt;
+    T* __restrict cc = src.cc;
+    for (int k = 0; k < n; ++k) {
+      const int pk = cand[k], i = rowof[pk], j = jj[pk];
+      const int ps = int(G[GS * i + 11]) * S + int(G[GS * j + 11]);
+      const T V = bd[2 * pk + 1];
+      const T Vb = V > T(0) || liq ? V : cq[4 * ps + 3];
+      T* __restrict c_ = cc + NC_CAP * size_t(pk);
+      if (!(c_[0] == Vb)) {
+        const T Ri = G[GS * i + 3], Rj = G[GS * j + 3];
+        cap_constants(Vb, std::min(Ri, Rj), std::max(Ri, Rj), cq[4 * ps], cq[4 * ps + 1], c_);
+      }
+      const T D_n = dn_[k];
+      const T bonded = coh_status(D_n, cq[4 * ps + 2], c_[1], bd[2 * pk]);
+      const T gap = D_n > T(0) ? D_n : T(0);
+      ar_[k] = (c_[2] * gap) / rl_[k] + c_[3];
+      c4_[k] = c_[4];
+      c5_[k] = c_[5];
+      on_[k] = Vb > T(0) && bonded > T(0) ? T(1) : T(0);
+      w_[k] = wt[pk];
+      out[O_BD * LD + k] = bonded;
+      out[O_V * LD + k] = liq ? V : (bonded > T(0) ? Vb : T(0));
+    }
+    for (int k = 0; k < n; ++k) {
+      const T F0 = c5_[k] * (vexp(ar_[k]) + c4_[k]);
+      const T F = on_[k] > T(0) ? F0 : T(0);
+      fco[k] = liq ? F * w_[k] : F;
+    }
+  } else if (COH)
     for (int k = 0; k < n; ++k) {
       const int pk = cand[k], i = rowof[pk], j = jj[pk];
       T nn_[3];
