@@ -10,6 +10,7 @@ shares the compiled Jacobian (one compile per mode)."""
 
 import numpy as np
 import pytest
+from _gradcheck import assert_jacobian_matches_fd
 
 import calibration
 from calibration import reduced
@@ -46,22 +47,12 @@ def test_mohr_coulomb_lsq_equals_analysis_fit():
 @pytest.mark.slow
 def test_forward_jacobian_matches_central_differences(tiny):
     obj, u, y, J = tiny
-    assert np.all(np.isfinite(J)) and np.all(np.abs(J).max(axis=1) > 0)
     # the primal values from the compiled forward-mode pass (no separate compile)
     f = lambda q: obj.observables_and_jacobian(q, "fwd", details=True)[2]
     e0 = f(u)
     np.testing.assert_allclose([e0["c"], e0["tan_phi"], e0["slope"]], y, rtol=1e-12)
-    for k in range(len(u)):
-        du = np.zeros_like(u)
-        du[k] = H
-        up, dn = f(u + du), f(u - du)
-        # the step crosses no contact event: same contacts and bonds in every frame
-        assert np.array_equal(up["events"], e0["events"]) and np.array_equal(dn["events"],
-                                                                              e0["events"])
-        fd = np.array([(up[o] - dn[o]) / (2 * H) for o in obj.observables])
-        # relative to the size of each observable's sensitivities
-        err = np.abs(fd - J[:, k]) / np.abs(J).max(axis=1)
-        assert err.max() <= 1e-4, (k, fd, J[:, k], err)
+    # steps that cross no contact event, errors relative to each observable's sensitivities
+    assert_jacobian_matches_fd(f, obj.observables, u, J, e0, H=H)
 
 
 @pytest.mark.slow

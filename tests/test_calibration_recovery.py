@@ -14,6 +14,7 @@ import json
 import jax
 import numpy as np
 import pytest
+from _gradcheck import assert_jacobian_matches_fd
 
 from dem_jax import native
 
@@ -41,17 +42,7 @@ def test_dry_and_wet_observables(obj):
 def test_recovery_jacobian_matches_central_differences(obj):
     u = np.asarray(obj.u_of({}))
     y, J, e0 = obj.observables_and_jacobian(u, "fwd", details=True)
-    assert np.all(np.isfinite(J)) and np.all(np.abs(J).max(axis=1) > 0)
-    H = 1e-6
-    for k in range(len(u)):
-        du = np.zeros_like(u)
-        du[k] = H
-        up, dn = obj.observe(u + du), obj.observe(u - du)
-        assert np.array_equal(up["events"], e0["events"])
-        assert np.array_equal(dn["events"], e0["events"])
-        fd = np.array([(up[o] - dn[o]) / (2 * H) for o in obj.observables])
-        err = np.abs(fd - J[:, k]) / np.abs(J).max(axis=1)
-        assert err.max() <= 1e-4, (k, fd, J[:, k], err)
+    assert_jacobian_matches_fd(obj.observe, obj.observables, u, J, e0)
     # the dry observables do not depend on the bridge density
     i = [obj.observables.index(o) for o in ("tan_phi_dry", "compression")]  # dry runs only
     assert np.all(J[i, obj.names.index("bridge_density")] == 0)

@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _gradcheck import assert_jacobian_matches_fd
 
 import dem_jax as dj
 from dem_jax import integrate as I
@@ -198,17 +199,7 @@ def test_shear_objective_native_forward_jacobian_matches_central_differences():
                          pre_every=4, engine="native")
     u = np.asarray(obj.u_of({}))
     y, J, e0 = obj.observables_and_jacobian(u, "fwd", details=True)
-    assert np.all(np.isfinite(J)) and np.all(np.abs(J).max(axis=1) > 0)
-    H = 1e-6
-    for k in range(len(u)):
-        du = np.zeros_like(u)
-        du[k] = H
-        up, dn = obj.observe(u + du), obj.observe(u - du)
-        assert np.array_equal(up["events"], e0["events"])
-        assert np.array_equal(dn["events"], e0["events"])
-        fd = np.array([(up[o] - dn[o]) / (2 * H) for o in obj.observables])
-        err = np.abs(fd - J[:, k]) / np.abs(J).max(axis=1)
-        assert err.max() <= 1e-4, (k, fd, J[:, k], err)
+    assert_jacobian_matches_fd(obj.observe, obj.observables, u, J, e0)
     with pytest.raises(ValueError, match="mode='rev' needs engine='jax'"):
         obj.value_and_grad(u, y, mode="rev")
     with pytest.raises(ValueError, match="engine must be"):
