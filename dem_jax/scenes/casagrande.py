@@ -358,7 +358,6 @@ def summarize(cfg, results, out) -> dict:
     α_DPM, and the stress at the shear plane with its paired change). Writes
     ``casagrande.json``, ``casagrande.csv`` and, with ``output.plots``, ``casagrande.png``
     (τ, Δh and α_DPM against δℓ for every run, and the loci)."""
-    from .. import analysis
     loci, laws_ = [], []
     ws = lambda r: bool(r.get("weight_scaled", False))
     for case, heavy in [(c, h) for c in CASES for h in (False, True)]:
@@ -367,23 +366,9 @@ def summarize(cfg, results, out) -> dict:
         if len(set(sig.tolist())) >= 2:
             phi0 = sorted({r["phi0"] for r in rs})
             for p0 in phi0:
-                sub = [r for r in rs if r["phi0"] == p0]
-                s_lid = np.array([r["sigma"] for r in sub])
-                if len(set(s_lid.tolist())) < 2:  # a locus needs two applied stresses
-                    continue
-                weight = np.array([r.get("sigma_weight", 0.0) for r in sub])
-                s = s_lid + weight  # normal stress on the shear plane (eq. 3.12)
-                tau = [r["tau_steady"] for r in sub]
-                fit = analysis.mohr_coulomb_fit(s, tau)
-                lid = analysis.mohr_coulomb_fit(s_lid, tau)
-                c_se_tau, t_se_tau = ds.propagated_se(s, [r["tau_se_blocks"] for r in sub])
-                loci.append(dict(case=case, phi0=p0, weight_scaled=heavy, sigma=s.tolist(),
-                                 sigma_lid=s_lid.tolist(), sigma_weight=weight.tolist(),
-                                 tau=tau, c=fit.c, c_se=fit.c_se,
-                                 tan_phi=fit.tan_phi, tan_phi_se=fit.tan_phi_se,
-                                 phi_deg=fit.phi_deg, c_se_tau=c_se_tau,
-                                 tan_phi_se_tau=t_se_tau, c_lid=lid.c, c_lid_se=lid.c_se,
-                                 tan_phi_lid=lid.tan_phi))
+                lo = ds.locus([r for r in rs if r["phi0"] == p0])  # against the plane's σ
+                if "c" in lo:  # two applied stresses at least
+                    loci.append(dict(case=case, phi0=p0, weight_scaled=heavy, **lo))
     for sigma in sorted({r["sigma"] for r in results}):
         rs = [r for r in results if r["sigma"] == sigma]
         if len({(r.get("case"), r.get("phi0"), ws(r)) for r in rs}) < 2:

@@ -490,6 +490,32 @@ def propagated_se(sigma, tau_se):
     return float(np.sqrt(cov[0, 0])), float(np.sqrt(cov[1, 1]))
 
 
+def locus(runs) -> dict:
+    """The yield locus of ``runs`` (result dicts with ``sigma``, ``sigma_weight``,
+    ``tau_steady``, ``tau_se_blocks``): the Mohr–Coulomb fit of the steady τ against the
+    normal stress on the shear plane σ_p = σ + σ_weight [Pa] (eq. 3.12; ``c``, ``c_se``,
+    ``tan_phi``, ``tan_phi_se``, ``phi_deg``, and ``c_se_tau``, ``tan_phi_se_tau``
+    propagated from the τ windows) and against the lid's σ alone (``c_lid``, ``c_lid_se``,
+    ``tan_phi_lid``), beside the points (``sigma``, ``sigma_lid``, ``sigma_weight``,
+    ``tau``). Without two distinct lid stresses only the points are returned."""
+    from .. import analysis
+    sig_lid = np.array([r["sigma"] for r in runs], float)
+    weight = np.array([r.get("sigma_weight", 0.0) for r in runs], float)
+    sig = sig_lid + weight
+    tau = np.array([r["tau_steady"] for r in runs], float)
+    out = dict(sigma=sig.tolist(), sigma_lid=sig_lid.tolist(), sigma_weight=weight.tolist(),
+               tau=tau.tolist())
+    if len(set(sig_lid.tolist())) < 2:  # a locus needs two applied stresses
+        return out
+    fit = analysis.mohr_coulomb_fit(sig, tau)
+    lid = analysis.mohr_coulomb_fit(sig_lid, tau)
+    c_se_tau, t_se_tau = propagated_se(sig, [r.get("tau_se_blocks", np.nan) for r in runs])
+    out.update(c=fit.c, c_se=fit.c_se, tan_phi=fit.tan_phi, tan_phi_se=fit.tan_phi_se,
+               phi_deg=fit.phi_deg, c_se_tau=c_se_tau, tan_phi_se_tau=t_se_tau,
+               c_lid=lid.c, c_lid_se=lid.c_se, tan_phi_lid=lid.tan_phi)
+    return out
+
+
 def summarize(cfg, results, out) -> dict:
     """Yield loci of a campaign: per water content the Mohr–Coulomb fit of the steady τ
     against the normal stress on the shear plane σ_p = σ + σ_weight (the lid's σ plus the
@@ -506,26 +532,15 @@ def summarize(cfg, results, out) -> dict:
     rows = []
     for w in ws:
         rs = [r for r in results if r["w"] == w]
-        sig_lid = np.array([r["sigma"] for r in rs])
-        sig = sig_lid + np.array([r.get("sigma_weight", 0.0) for r in rs])
-        tau = np.array([r["tau_steady"] for r in rs])
-        row = dict(w=w, n=len(rs), sigma=sig.tolist(), sigma_lid=sig_lid.tolist(),
-                   tau=tau.tolist(),
+        row = dict(w=w, n=len(rs), **locus(rs),
                    Z_L=float(np.mean([r["Z_L"] for r in rs])),
                    eta=float(np.mean([r["eta"] for r in rs])),
                    inertial_number=float(np.max([r["inertial_number"] for r in rs])))
-        if len(set(sig_lid.tolist())) >= 2:  # a locus needs two applied stresses
-            fit = analysis.mohr_coulomb_fit(sig, tau)
-            c_se_tau, t_se_tau = propagated_se(sig, [r.get("tau_se_blocks", np.nan)
-                                                     for r in rs])
-            lid = analysis.mohr_coulomb_fit(sig_lid, tau)
-            row.update(c=fit.c, c_se=fit.c_se, tan_phi=fit.tan_phi, tan_phi_se=fit.tan_phi_se,
-                       phi_deg=fit.phi_deg, c_se_tau=c_se_tau, tan_phi_se_tau=t_se_tau,
-                       c_lid=lid.c, c_lid_se=lid.c_se, tan_phi_lid=lid.tan_phi)
+        if "c" in row:
             d_mean = float(np.mean([r["d_mean"] for r in rs]))
             phi_s = float(np.mean([r.get("texture_phi", cfg["sample"]["phi"]) for r in rs]))
             row["c_th"] = float(analysis.theoretical_cohesion(
-                analysis.KAPPA_WATER, phi_s, row["Z_L"], max(fit.tan_phi, 0.0), d_mean, s))
+                analysis.KAPPA_WATER, phi_s, row["Z_L"], max(row["tan_phi"], 0.0), d_mean, s))
         rows.append(row)
     summary = dict(s=s, loci=rows)
     with open(os.path.join(out, "yield_loci.json"), "w") as f:
