@@ -197,17 +197,17 @@ class ShearObjective:
                                             else (c["sample"]["seed"],)))
         if not self.seeds or min(self.seeds) < 0:
             raise ValueError(f"seeds must be a non-empty list of integers >= 0, got {seeds}")
-        # the regularized Coulomb stick branch F_t = −K_t v_t is explicit in v: its tangent
-        # dynamics diverge when K_t dt / m_red ≥ 2 (the primal stays bounded by μ F_n, its
-        # derivatives do not); measured: 6.1 → Jacobian entries 1e44, 0.61 → fwd = rev
-        m = np.asarray(self.base.particles.mass) * float(self.params.mass_factor)
-        kt = float(np.max(np.asarray(self.params.species["K_t"])))
-        ratio = kt * float(self.params.dt) / (0.5 * float(m.min()))
-        if ratio > 1.0 and tangential is None:
-            raise ValueError(f"contact.K_t = {kt} N.s/m gives K_t dt / m_red = {ratio:.3g} > 1 "
-                             "for the lightest pair: the tangential viscosity is explicitly "
-                             "unstable in the gradient; lower contact.K_t or contact.dt (or "
-                             "raise contact.mass_factor)")
+        # the tangential law's stick branch is explicit (F_t = −K_t v_t for the regularized
+        # Coulomb law): its tangent dynamics diverge when S = K_t dt (c_1 + c_2) > 2, c =
+        # (1/m + R²/I)/κ_m = 3.5/(κ_m m) per sphere (dem_jax.timestep.tangential_stability;
+        # the primal stays bounded by μ F_n, its derivatives do not). Measured as K_t dt/m_red
+        # (S = 3.5 × that): 6.1 → Jacobian entries 1e44; 0.61 (S = 2.1) → fwd = rev (the two
+        # modes agree, not that the tangents are bounded); with several contacts per grain
+        # the practical bound is lower (calibration.chaos: tangents grow at K_t = 0.1)
+        from dem_jax.timestep import check_tangential_stability
+        check_tangential_stability(sim.tangential_stability(), "raise",
+                                   advice="lower contact.K_t or contact.dt (or raise "
+                                          "contact.mass_factor)")
         self.m_s = float(np.sum(np.asarray(self.base.particles.mass)))
         self.V_total = float(dliq.volume_from_water_content(w, self.m_s))
         dt = float(self.params.dt)

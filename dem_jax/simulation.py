@@ -29,7 +29,8 @@ from .model import Model
 from .params import make_params
 from .space import Space, free
 from .state import Particles, PlaneWalls, float_dtypes, no_walls
-from .timestep import check_time_step, critical_time_step
+from .timestep import check_tangential_stability, check_time_step, critical_time_step
+from .timestep import tangential_stability as _tangential_stability
 from .checks import IntegrityError, as_int as _as_int, check_alarm as _check_alarm  # noqa: F401 (re-export)
 from .checks import check_geometry as _check_geometry, check_overwrite as _check_overwrite
 from .checks import param_changes as _param_changes
@@ -86,7 +87,7 @@ class Simulation:
                capacity_multiplier=1.5, liquid=None, liquid_volume=None, water_content=None,
                bridge_density=1.0, seed=0, wet=None, bridge_temperature=0.0,
                max_bridge_volume=None, clumps=None, engine=None, max_overlap=0.5,
-               unused="warn"):
+               unused="warn", unstable="warn"):
         """Build a simulation from particles, laws, parameter tables and walls.
 
         species / wall_params: parameter tables (see :func:`dem_jax.params.make_params`).
@@ -115,7 +116,21 @@ class Simulation:
         (grain–grain or grain–wall) beyond ``max_overlap`` × the smaller radius (None: no
         check). Parameters that none of the laws uses: ``unused`` = 'warn' (default),
         'raise' or 'ignore'. Walls and clumps take the precision of the particles.
+
+        Explicit bound of the tangential law's stick branch
+        (:func:`dem_jax.timestep.tangential_stability`, :meth:`tangential_stability`): for
+        every species pair and species–wall pair, with the lightest (most compliant) grain
+        of each species, S = K_t δt (c_1 + c_2) for the regularized Coulomb law (eq. 2.16,
+        K_t [N·s/m]) and S = δt √(K_t (c_1 + c_2)) for the spring slider (K_t [N/m]),
+        c = (1/m + R²/I)/κ_m per grain (3.5/m for spheres, 3/m for disks; 0 for a wall that
+        does not yield); S > 2 is unstable under velocity Verlet (the contacts chatter).
+        ``unstable`` = 'warn' (default: a RuntimeWarning naming the pair, K_t, δt, S and the
+        largest stable K_t and δt), 'raise' (ValueError) or 'ignore'. The largest S is
+        recorded in the HDF5 output of :meth:`run` (attributes ``tangential_S``,
+        ``tangential_S_pair``).
         """
+        if unstable not in ("warn", "raise", "ignore"):
+            raise ValueError(f"unstable must be 'warn', 'raise' or 'ignore', got {unstable!r}")
         laws = InteractionModel() if laws is None else laws
         if not isinstance(laws, InteractionModel):
             raise TypeError(f"laws must be a dj.InteractionModel (e.g. dj.InteractionModel("
@@ -187,6 +202,9 @@ class Simulation:
         params = dataclasses.replace(params, dt=jnp.asarray(float(dt), particles.x.dtype))
         state = init_state(model, params, particles, walls, clumps=clumps)
         _check_geometry(model, state, max_overlap)
+        check_tangential_stability(
+            _tangential_stability(laws, params, state.particles, state.walls, state.clumps),
+            unstable, stacklevel=2)
         if liquid is None:
             sim = cls(model, params, state)
             if engine is not None:
@@ -208,6 +226,20 @@ class Simulation:
         if engine is not None:
             sim.engine = engine
         return sim
+
+    def tangential_stability(self):
+        """The explicit-step numbers S of the tangential law's stick branch for this
+        Simulation's grains, walls, clumps and parameters, largest first
+        (:func:`dem_jax.timestep.tangential_stability`; stable for S < 2)."""
+        st = self.state
+        return _tangential_stability(self.model.laws, self.params, st.particles, st.walls,
+                                     st.clumps)
+
+    def _stability_attrs(self):
+        rows = self.tangential_stability()
+        if not rows:
+            return {}
+        return {"tangential_S": rows[0]["S"], "tangential_S_pair": rows[0]["pair"]}
 
     # -- running ---------------------------------------------------------------------
     @property
@@ -325,7 +357,8 @@ class Simulation:
         writer = vtu_writer = None
         if output is not None:
             writer = dio.simulation_trajectory_writer(output, self.model, self.params, self.state,
-                                                      every, attrs)
+                                                      every, {**self._stability_attrs(),
+                                                              **(attrs or {})})
         if vtu is not None:
             vtu_writer = dio.simulation_vtu_writer(*vtu, self.model)
         bar = None

@@ -243,15 +243,10 @@ def build(cfg, tex):
     sim = Simulation.create(P, laws=laws(), species=species(cfg, cfg["cohesion"]["f0"]),
                             space=space(cfg, h0 + 0.1 * h0 + 2 * sh["d"]), clumps=cl,
                             dt_fraction=kc["dt_fraction"], engine=cfg["output"]["engine"])
-    m = np.sort(np.asarray(P.mass, float)[:n_soil][~fixed])
-    S_t = float(tangential_stability(kc["K_t"], float(sim.params.dt), m[0], m[1]))
-    if S_t > 2:
-        import warnings
-        warnings.warn(f"traffic: the regularized Coulomb law chatters on the lightest pair "
-                      f"(S = 3 K_t dt (1/m1 + 1/m2) = {S_t:.2f} > 2): lower contact.K_t or "
-                      f"contact.dt_fraction (S <= 1 for contact.K_t <= {kc['K_t'] / S_t:.3g} "
-                      f"N.s/m); at S = 4 one quick texture's <R_h> at F = 20 N fell from 455 "
-                      f"to 109 N", stacklevel=2)
+    # the stick branch's explicit bound: Simulation.create warns above S = 2, naming K_t and
+    # dt (here contact.K_t and contact.dt_fraction); S_t is the largest S of its pairs
+    stab = sim.tangential_stability()
+    S_t = float(stab[0]["S"]) if stab else 0.0
     return sim, dict(n_soil=int(np.sum(~fixed)), n_fixed=int(fixed.sum()), h0=h0, S_t=S_t,
                      base_top=base_top, shoe_mass=M, removed=int(np.sum(~keep)),
                      n=int(P.n))
@@ -262,14 +257,15 @@ def tangential_stability(K_t, dt, m1, m2):
 
     S = K_t δt (1/m_1 + 1/m_2 + R_1²/I_1 + R_2²/I_2) = 3 K_t δt (1/m_1 + 1/m_2)
 
-    (disks, I = m R²/2: the rotations triple the tangential compliance). In the sliding
-    velocity's update v_t ← (1 − S) v_t the law is monotone for S < 1 and stable for S < 2;
-    beyond, |v_t| grows until F_t is capped at μ F_rep and the force flips sign every step
-    (chatter). K_t [N·s/m], δt [s], masses [kg]; S [-]."""
+    (disks, I = m R²/2: the rotations triple the tangential compliance); stable for S < 2.
+    A thin wrapper of :func:`dem_jax.timestep.stick_number` (what ``Simulation.create``
+    checks for every species pair). K_t [N·s/m], δt [s], masses [kg]; S [-]."""
+    from ..timestep import stick_number
+
     for name, v in (("K_t", K_t), ("dt", dt), ("m1", m1), ("m2", m2)):
         if not v > 0:
             raise ValueError(f"tangential_stability: {name} must be > 0, got {v!r}")
-    return 3.0 * K_t * dt * (1.0 / m1 + 1.0 / m2)
+    return float(stick_number("viscous", K_t, dt, 3.0 / m1, 3.0 / m2))
 
 
 def set_shoe_velocity(sim, v):
