@@ -186,6 +186,8 @@ def test_hdf5_is_self_describing(run_files):
         ds = _walk(f)
         assert f.attrs["format"] == "dem_jax trajectory" and f.attrs["format_version"] >= 2
         assert f.attrs["n_frames"] == 3 and "linear" in str(f.attrs["laws"])
+        # the tangential law's explicit-step number (spring_slider: omega dt)
+        assert f.attrs["tangential_S"] == pytest.approx(sim.tangential_stability()[0]["S"])
         floats = {n: d.dtype for n, d in ds.items() if d.dtype.kind == "f"}
         assert len(set(floats.values())) == 1, floats
         missing = [n for n, d in ds.items() if "units" not in d.attrs]
