@@ -217,7 +217,8 @@ def tangential_stability(laws, params, particles, walls=None, clumps=None):
             p = pair_params(("K_t", "mu"), table, np.asarray(a), np.asarray(b))
             if float(p["mu"]) > 0:
                 row(f"species {a}-species {b}", float(p["K_t"]), *worst[a], *worst[b])
-    n_w = 0 if walls is None else walls.n
+    from .laws.registry import TANGENTIAL_LAWS
+    n_w = 0 if walls is None or not TANGENTIAL_LAWS[law].walls else walls.n
     if n_w and "K_t" in params.walls and "mu" in params.walls:
         cw = wall_compliance(walls)
         Mw = np.asarray(walls.mass, float)
