@@ -236,7 +236,10 @@ class Simulation:
                                      st.clumps)
 
     def _stability_attrs(self):
-        rows = self.tangential_stability()
+        try:
+            rows = self.tangential_stability()
+        except (TypeError, ValueError):  # e.g. batched parameter tables: nothing recorded
+            return {}
         if not rows:
             return {}
         return {"tangential_S": rows[0]["S"], "tangential_S_pair": rows[0]["pair"]}
