@@ -26,7 +26,8 @@ def test_shipped_configs_validate(name):
     runs = config.runs(cfg)
     if name == "low_stress_shear.toml":  # the thesis campaign: 3 sigma x 5 w, table 3.4
         assert len(runs) == 15 and cfg["sample"]["n"] == 7307
-        assert cfg["contact"] == dict(K_n=1e3, alpha_n=0.8, mu=0.4, mu_wall=0.0, K_t=1.0,
+        # K_t: table 3.4's 1 N.s/m is beyond the stick branch's explicit bound at dt = 1e-6 s
+        assert cfg["contact"] == dict(K_n=1e3, alpha_n=0.8, mu=0.4, mu_wall=0.0, K_t=0.25,
                                       dt=1e-6, dt_fraction=0.05, mass_factor=1.0)
         assert sorted({r["liquid"]["w"] for _, r in runs})[1] == pytest.approx(0.001)
     if name == "low_stress_shear_half_bridges.toml":  # fig. 3.40: w = 1 %, 300 Pa, RES+
@@ -36,6 +37,7 @@ def test_shipped_configs_validate(name):
         assert cfg["sample"]["n"] == 7307 and cfg["contact"]["K_n"] == 1e3
     if name == "low_stress_shear_medium.toml":  # w is the outer loop: each locus in turn
         assert len(runs) == 15 and cfg["contact"]["dt"] == 1e-6
+        assert cfg["contact"]["K_t"] == 0.25
         assert [r["shear"]["sigma"] for _, r in runs[:3]] == [300.0, 500.0, 700.0]
         assert {r["liquid"]["w"] for _, r in runs[:3]} == {0.0}
     assert cfg["shear"]["half_velocity_check"] == (name == "low_stress_shear_quasistatic.toml")

@@ -92,8 +92,9 @@ def test_rows_per_species_pair_and_wall():
 
 
 def _low_stress(**kw):
-    """Table 3.4 (low_stress_shear.toml) on the three grain sizes of table 3.3."""
-    cfg = config.load("low_stress_shear.toml")
+    """Table 3.4 (low_stress_shear.toml with the table's K_t = 1 N·s/m: the file ships 0.25,
+    within the bound) on the three grain sizes of table 3.3."""
+    cfg = config.load("low_stress_shear.toml", ["contact.K_t=1.0"])
     k = cfg["contact"]
     assert (k["K_t"], k["dt"]) == (1.0, 1e-6)
     x = np.array([[0.0, 0, 0], [5e-3, 0, 0], [10e-3, 0, 0]])
