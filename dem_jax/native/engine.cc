@@ -27,6 +27,10 @@
 #include <type_traits>
 #include <vector>
 
+#ifdef DJ_JVP
+#include <immintrin.h>  // the dual numbers' tangent lanes (fused multiply-add)
+#endif
+
 #include "engine_io.h"  // the interface, generated from interface.py
 #include "xla/ffi/api/ffi.h"
 
@@ -50,24 +54,53 @@ namespace {
 // directions: arithmetic by the chain rule, comparisons (contact on/off, Coulomb cap, bridge
 // rupture, list rebuilds) on the value only, as jax.jvp follows the branch taken. The value
 // part runs the same operations as the float run (identical primal results).
+// The NT tangents are the lanes of one GCC vector of L = 1, 2 or 4 doubles (NT = 3 padded
+// to 4; the pad lane starts at 0 and is never read): each dual operation is the value's
+// scalar operation plus one vector operation (one AVX2 instruction for L = 4), where a loop
+// over NT scalar tangents compiled to NT scalar instructions. The vector is 8-byte aligned
+// (a typedef may lower the alignment): a dual of NT = 3 or 4 is 40 bytes, not 64.
+template <typename V, int L>
+struct TanLanes {
+  typedef V type __attribute__((vector_size(sizeof(V) * L), aligned(sizeof(V))));
+};
+constexpr int tan_lanes(int nt) { return nt <= 1 ? 1 : nt <= 2 ? 2 : 4; }
+// c + a b and c - a b on the tangent lanes (a broadcast): one fused multiply-add where the
+// CPU has one (the tangents only: the value keeps the plain kernel's unfused operations,
+// -ffp-contract=off; a tangent then differs from the unfused one by rounding, ~1e-16)
+template <typename Tan, typename V>
+inline Tan tan_madd(Tan a, V b, Tan c) { return a * b + c; }
+template <typename Tan, typename V>
+inline Tan tan_nmadd(Tan a, V b, Tan c) { return c - a * b; }
+#if defined(DJ_JVP) && defined(__FMA__)
+using Tan1 = TanLanes<double, 1>::type;
+using Tan2 = TanLanes<double, 2>::type;
+using Tan4 = TanLanes<double, 4>::type;
+inline Tan1 tan_madd(Tan1 a, double b, Tan1 c) { Tan1 r; r[0] = __builtin_fma(a[0], b, c[0]); return r; }
+inline Tan2 tan_madd(Tan2 a, double b, Tan2 c) { return _mm_fmadd_pd(a, _mm_set1_pd(b), c); }
+inline Tan4 tan_madd(Tan4 a, double b, Tan4 c) { return _mm256_fmadd_pd(a, _mm256_set1_pd(b), c); }
+inline Tan1 tan_nmadd(Tan1 a, double b, Tan1 c) { Tan1 r; r[0] = __builtin_fma(-a[0], b, c[0]); return r; }
+inline Tan2 tan_nmadd(Tan2 a, double b, Tan2 c) { return _mm_fnmadd_pd(a, _mm_set1_pd(b), c); }
+inline Tan4 tan_nmadd(Tan4 a, double b, Tan4 c) { return _mm256_fnmadd_pd(a, _mm256_set1_pd(b), c); }
+#endif
+
 template <typename V, int NT>
 struct Dual {
+  static constexpr int L = tan_lanes(NT);
+  using Tan = typename TanLanes<V, L>::type;
   V v;
-  V d[NT];
+  Tan d;
   Dual() = default;
-  Dual(V x) : v(x) {  // a constant (zero tangents)
-    for (int k = 0; k < NT; ++k) d[k] = V(0);
-  }
+  Dual(V x) : v(x), d(Tan{}) {}  // a constant (zero tangents)
   explicit operator V() const { return v; }
   explicit operator int() const { return int(v); }
   Dual& operator+=(const Dual& b) {
     v = v + b.v;
-    for (int k = 0; k < NT; ++k) d[k] = d[k] + b.d[k];
+    d = d + b.d;
     return *this;
   }
   Dual& operator-=(const Dual& b) {
     v = v - b.v;
-    for (int k = 0; k < NT; ++k) d[k] = d[k] - b.d[k];
+    d = d - b.d;
     return *this;
   }
   Dual& operator*=(const Dual& b) { return *this = *this * b; }
@@ -75,31 +108,31 @@ struct Dual {
   friend Dual operator-(const Dual& a) {
     Dual r;
     r.v = -a.v;
-    for (int k = 0; k < NT; ++k) r.d[k] = -a.d[k];
+    r.d = -a.d;
     return r;
   }
   friend Dual operator+(const Dual& a, const Dual& b) {
     Dual r;
     r.v = a.v + b.v;
-    for (int k = 0; k < NT; ++k) r.d[k] = a.d[k] + b.d[k];
+    r.d = a.d + b.d;
     return r;
   }
   friend Dual operator-(const Dual& a, const Dual& b) {
     Dual r;
     r.v = a.v - b.v;
-    for (int k = 0; k < NT; ++k) r.d[k] = a.d[k] - b.d[k];
+    r.d = a.d - b.d;
     return r;
   }
   friend Dual operator*(const Dual& a, const Dual& b) {  // d(ab) = a' b + a b'
     Dual r;
     r.v = a.v * b.v;
-    for (int k = 0; k < NT; ++k) r.d[k] = a.d[k] * b.v + a.v * b.d[k];
+    r.d = tan_madd(a.d, b.v, a.v * b.d);
     return r;
   }
   friend Dual operator/(const Dual& a, const Dual& b) {  // d(a/b) = (a' - (a/b) b') / b
     Dual r;
     r.v = a.v / b.v;
-    for (int k = 0; k < NT; ++k) r.d[k] = (a.d[k] - r.v * b.d[k]) / b.v;
+    r.d = tan_nmadd(b.d, r.v, a.d) / b.v;
     return r;
   }
   friend bool operator<(const Dual& a, const Dual& b) { return a.v < b.v; }
@@ -115,7 +148,7 @@ template <typename V, int NT>
 inline Dual<V, NT> dual_chain(V f, V df, const Dual<V, NT>& a) {
   Dual<V, NT> r;
   r.v = f;
-  for (int k = 0; k < NT; ++k) r.d[k] = df * a.d[k];
+  r.d = df * a.d;
   return r;
 }
 
@@ -185,7 +218,7 @@ inline Dual<V, NT> fmod(const Dual<V, NT>& a, const Dual<V, NT>& b) {
   Dual<V, NT> r;
   r.v = std::fmod(a.v, b.v);
   const V q = std::trunc(a.v / b.v);
-  for (int k = 0; k < NT; ++k) r.d[k] = a.d[k] - q * b.d[k];
+  r.d = tan_nmadd(b.d, q, a.d);
   return r;
 }
 // a^b: d = b a^(b-1) a' + a^b log(a) b' (the second term only where b carries a tangent)
@@ -194,7 +227,7 @@ inline Dual<V, NT> pow(const Dual<V, NT>& a, const Dual<V, NT>& b) {
   Dual<V, NT> r;
   r.v = std::pow(a.v, b.v);
   const V da = b.v * std::pow(a.v, b.v - V(1));
-  for (int k = 0; k < NT; ++k)
+  for (int k = 0; k < Dual<V, NT>::L; ++k)
     r.d[k] = da * a.d[k] + (b.d[k] != V(0) ? (r.v * std::log(a.v)) * b.d[k] : V(0));
   return r;
 }
@@ -875,6 +908,26 @@ __attribute__((noinline)) void axi_wall_flags(int nb, const T* __restrict X,
     fb[q] |= uint32_t(near) << bit;
   }
 }
+
+#ifdef DJ_JVP
+// The dual build: the wall flags depend on the values only; the float kernel's vectorised
+// test on a copy of them (the same flags; the dual records' 40-byte stride kept it scalar).
+template <typename V, int NT>
+void wall_flags(int nb, const Dual<V, NT>* X, const Dual<V, NT>* R, Dual<V, NT> n0,
+                Dual<V, NT> n1, Dual<V, NT> n2, Dual<V, NT> c0, Dual<V, NT> c1, Dual<V, NT> c2,
+                Dual<V, NT> pm0, Dual<V, NT> pm1, Dual<V, NT> pm2, Dual<V, NT> iL0,
+                Dual<V, NT> iL1, Dual<V, NT> iL2, int bit, uint32_t* fb) {
+  constexpr int B = 256;
+  alignas(64) V x_[3 * B], r_[B];
+  for (int q0 = 0; q0 < nb; q0 += B) {
+    const int m = std::min(B, nb - q0);
+    for (int e = 0; e < 3 * m; ++e) x_[e] = X[3 * q0 + e].v;
+    for (int q = 0; q < m; ++q) r_[q] = R[q0 + q].v;
+    wall_flags<V>(m, x_, r_, n0.v, n1.v, n2.v, c0.v, c1.v, c2.v, pm0.v, pm1.v, pm2.v, iL0.v,
+                  iL1.v, iL2.v, bit, fb + q0);
+  }
+}
+#endif
 
 // x, v(t+dt/2), w(t+dt/2), a(t) of nb grains into their records (GS apart)
 template <typename T>
@@ -1895,6 +1948,7 @@ ffi::Error run_dual(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_i
     din[k].resize(n);
     for (size_t e = 0; e < n; ++e) {
       din[k][e].v = p[e];
+      din[k][e].d = typename D::Tan{};  // (the pad lanes, NT < L: zero)
       for (int t = 0; t < NT; ++t) din[k][e].d[t] = tp[NT * e + t];
     }
     io.in[k] = din[k].data();
