@@ -91,6 +91,15 @@ struct Dual {
   Tan d;
   Dual() = default;
   Dual(V x) : v(x), d(Tan{}) {}  // a constant (zero tangents)
+  // copies member by member (value, then the tangent vector): as a 40-byte aggregate GCC
+  // copied a dual through the stack in 16-byte pieces straddling the 8- and 32-byte stores
+  // that had made it (a store-forwarding stall on every such copy: ~half of kick_block)
+  Dual(const Dual& o) : v(o.v), d(o.d) {}
+  Dual& operator=(const Dual& o) {
+    v = o.v;
+    d = o.d;
+    return *this;
+  }
   explicit operator V() const { return v; }
   explicit operator int() const { return int(v); }
   Dual& operator+=(const Dual& b) {
@@ -479,7 +488,11 @@ __attribute__((always_inline)) inline void contact(T D_n, const T* n, const T* v
   }
 }
 
+#ifndef DJ_JVP
 constexpr int TILE = 512;  // pairs per tile: the kernel's outputs stay in L1/L2
+#else
+constexpr int TILE = 128;  // (the dual build: 5x larger numbers; the same results)
+#endif
 constexpr int LD = TILE + 8;  // column stride (not a power of two: no cache-set conflicts)
 // per-grain record read by the pair loops, one 64-byte line in float32:
 // [x(3), R, v(t+dt/2)(3), kappa m, w(t+dt/2)(3), species, a(t)(3), -]
