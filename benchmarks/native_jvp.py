@@ -105,8 +105,8 @@ def compiled(f, theta, target=None):
     saved = native._TARGET_JVP
     native._TARGET_JVP = target or saved
     native._dual.cache_clear()  # (its custom_vmap keeps the jaxpr it traced: retrace)
-    try:
-        return jax.jit(f).lower(theta).compile()
+    try:  # (a new function: jax.jit's trace cache is keyed on the function itself)
+        return jax.jit(lambda t: f(t)).lower(theta).compile()
     finally:
         native._TARGET_JVP = saved
         native._dual.cache_clear()

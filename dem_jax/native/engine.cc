@@ -63,6 +63,19 @@ template <typename V, int L>
 struct TanLanes {
   typedef V type __attribute__((vector_size(sizeof(V) * L), aligned(sizeof(V))));
 };
+// one tangent: a plain scalar (a 1-lane vector went through the stack and the integer
+// registers: jvp with 1 tangent measured 8 % slower than with the scalar-array dual)
+template <typename V>
+struct TanLanes<V, 1> {
+  typedef V type;
+};
+// lane k of the tangents, for the few element-wise uses (the buffers' copies, pow)
+template <typename Tan>
+inline auto tan_get(const Tan& t, int k) { return t[k]; }
+inline double tan_get(const double& t, int) { return t; }
+template <typename Tan, typename V>
+inline void tan_set(Tan& t, int k, V x) { t[k] = x; }
+inline void tan_set(double& t, int, double x) { t = x; }
 constexpr int tan_lanes(int nt) { return nt <= 1 ? 1 : nt <= 2 ? 2 : 4; }
 // c + a b and c - a b on the tangent lanes (a broadcast): one fused multiply-add where the
 // CPU has one (the tangents only: the value keeps the plain kernel's unfused operations,
@@ -72,13 +85,12 @@ inline Tan tan_madd(Tan a, V b, Tan c) { return a * b + c; }
 template <typename Tan, typename V>
 inline Tan tan_nmadd(Tan a, V b, Tan c) { return c - a * b; }
 #if defined(DJ_JVP) && defined(__FMA__)
-using Tan1 = TanLanes<double, 1>::type;
 using Tan2 = TanLanes<double, 2>::type;
 using Tan4 = TanLanes<double, 4>::type;
-inline Tan1 tan_madd(Tan1 a, double b, Tan1 c) { Tan1 r; r[0] = __builtin_fma(a[0], b, c[0]); return r; }
+inline double tan_madd(double a, double b, double c) { return __builtin_fma(a, b, c); }
 inline Tan2 tan_madd(Tan2 a, double b, Tan2 c) { return _mm_fmadd_pd(a, _mm_set1_pd(b), c); }
 inline Tan4 tan_madd(Tan4 a, double b, Tan4 c) { return _mm256_fmadd_pd(a, _mm256_set1_pd(b), c); }
-inline Tan1 tan_nmadd(Tan1 a, double b, Tan1 c) { Tan1 r; r[0] = __builtin_fma(-a[0], b, c[0]); return r; }
+inline double tan_nmadd(double a, double b, double c) { return __builtin_fma(-a, b, c); }
 inline Tan2 tan_nmadd(Tan2 a, double b, Tan2 c) { return _mm_fnmadd_pd(a, _mm_set1_pd(b), c); }
 inline Tan4 tan_nmadd(Tan4 a, double b, Tan4 c) { return _mm256_fnmadd_pd(a, _mm256_set1_pd(b), c); }
 #endif
@@ -236,8 +248,10 @@ inline Dual<V, NT> pow(const Dual<V, NT>& a, const Dual<V, NT>& b) {
   Dual<V, NT> r;
   r.v = std::pow(a.v, b.v);
   const V da = b.v * std::pow(a.v, b.v - V(1));
-  for (int k = 0; k < Dual<V, NT>::L; ++k)
-    r.d[k] = da * a.d[k] + (b.d[k] != V(0) ? (r.v * std::log(a.v)) * b.d[k] : V(0));
+  for (int k = 0; k < Dual<V, NT>::L; ++k) {
+    const V ak = tan_get(a.d, k), bk = tan_get(b.d, k);
+    tan_set(r.d, k, da * ak + (bk != V(0) ? (r.v * std::log(a.v)) * bk : V(0)));
+  }
   return r;
 }
 template <typename V, int NT>
@@ -1962,7 +1976,7 @@ ffi::Error run_dual(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_i
     for (size_t e = 0; e < n; ++e) {
       din[k][e].v = p[e];
       din[k][e].d = typename D::Tan{};  // (the pad lanes, NT < L: zero)
-      for (int t = 0; t < NT; ++t) din[k][e].d[t] = tp[NT * e + t];
+      for (int t = 0; t < NT; ++t) tan_set(din[k][e].d, t, tp[NT * e + t]);
     }
     io.in[k] = din[k].data();
   }
@@ -1985,7 +1999,7 @@ ffi::Error run_dual(ffi::RemainingArgs args, ffi::RemainingRets rets, const dj_i
     const std::vector<D>& o = dout[k];
     for (size_t m = 0; m < o.size(); ++m) {
       p[m] = o[m].v;
-      for (int t = 0; t < NT; ++t) tp[NT * m + t] = o[m].d[t];
+      for (int t = 0; t < NT; ++t) tp[NT * m + t] = tan_get(o[m].d, t);
     }
   }
   return ffi::Error::Success();
