@@ -4,20 +4,31 @@ native engine, and the same on the JAX engine (jax.jacfwd of dem_jax.rollout), s
 in one process.
 
 Scene: a dense jittered lattice of grains in a closed box with a lid driven down
-(linear contacts, damping, Coulomb friction; float64), ``steps`` steps. Times are the best
-of ``repeat`` rounds (forward, jvp, jacfwd called in turn) after a warm-up (compile
-apart); the load average is printed with them
-(the machine is shared: compare the ratios, taken in the same run).
+(linear contacts, damping, Coulomb friction; float64), ``steps`` steps; ``--wet``: the
+capillary box (spring-slider friction, Soulié bridges of volume V_b forming and acting:
+501 bridges at the end of the default run; jacfwd in K_n, μ, γ). Times are the best of
+``repeat`` rounds (forward, jvp, jacfwd called in turn) after a warm-up (compile apart),
+wall clock and the process's CPU time; the load average is printed with them (the machine
+is shared: compare the ratios, taken in the same run; under load the CPU-time ratios are
+the steadier ones). ``--base LIB``: a second forward-mode library (e.g. built by hand from
+an earlier engine.cc, see ``dem_jax.native``), timed in the same rounds ("native_base"), and
+the largest difference of its tangents from the current ones.
 
-Run once: ``python benchmarks/native_jvp.py [n_grains] [steps]`` (default 343 grains,
-400 steps).
+Run once: ``python benchmarks/native_jvp.py [n_grains] [steps] [--wet] [--base LIB]
+[--native-only]`` (default 343 grains, 400 steps).
 
-Measured once (``DEM_JAX_THREADS=1``, 343 grains, 400 steps, float64, 2-core CPU at load
-average 9.5, so absolute times are inflated): native forward 30 ms, jvp 168 ms (5.6×),
-jacfwd3 197 ms (6.5×); JAX engine forward 173 ms, jvp 450 ms (2.6×), jacfwd3 1.52 s (8.8×).
-Native jacfwd3 / JAX jacfwd3 = 1/7.7; native jacfwd3 / JAX forward = 1.14. A first run
-(3 calls, not interleaved) gave 15.6× for the native jacfwd3 under the same load: the
-spread of this machine.
+Measured (``DEM_JAX_THREADS=1``, 343 grains, 400 steps, float64, 2-core AVX2 CPU at load
+average 8.9-9.3, ratios to the native forward run of the same run, CPU time (wall)):
+
+* dry box: native forward 15.4 ms (25.8 ms); jacfwd3 3.17x (3.46x), jvp1 2.82x (2.73x);
+  the dual kernel before the vector tangent lanes (``--base``, the same rounds): jacfwd3
+  5.67x (6.41x), jvp1 2.75x (3.32x); tangents equal to 1.2e-15. JAX engine: forward
+  272 ms, jacfwd3 5.62x, jvp1 2.54x; its jacfwd3 is 33x the native one, and the native
+  jacfwd3 costs 0.16 JAX forward runs.
+* wet box (``--wet --native-only``): native forward 20.8 ms (36.9 ms); jacfwd3 2.84x
+  (3.17x), jvp1 2.28x (2.43x); before: jacfwd3 4.18x (4.45x), jvp1 2.35x (2.36x).
+
+Earlier (the scalar dual kernel, load 9.5, wall clock): jacfwd3 6.5x, jvp1 5.6x.
 """
 
 import dataclasses
