@@ -98,6 +98,10 @@ def _run_args(p):
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a key of the file, e.g. --set shear.sigma=500 (repeatable)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--jobs", type=_positive(int), default=None, metavar="N",
+                   help="run a campaign's runs in N worker processes at once, each with "
+                        "DEM_JAX_THREADS = cores // N unless set (default: campaign.jobs "
+                        "of the file, else 1)")
     p.add_argument("--list", action="store_true", help="list the shipped scene files and exit")
 
 

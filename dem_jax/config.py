@@ -223,6 +223,14 @@ def validate(raw: dict, schema: dict, scene: str) -> dict:
             else:
                 vals[k] = key.default
         out[table] = vals
+    if isinstance(campaign, dict) and "jobs" in campaign:
+        campaign = dict(campaign)
+        jobs = campaign.pop("jobs")
+        if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+            raise ConfigError(f"campaign.jobs: expected an integer >= 1 (worker processes "
+                              f"running the campaign's runs at once), got {jobs!r}")
+        out["jobs"] = jobs
+        campaign = campaign or None
     if campaign is not None:
         if not isinstance(campaign, dict) or not campaign:
             raise ConfigError("campaign: expected a table of 'table.key = [values, ...]'")
@@ -323,7 +331,7 @@ def shipped() -> list[str]:
 def runs(cfg: dict) -> list[tuple[str, dict]]:
     """(folder name, config) of each run of a campaign (one run without a campaign)."""
     camp = cfg.get("campaign")
-    base = {k: v for k, v in cfg.items() if k != "campaign"}
+    base = {k: v for k, v in cfg.items() if k not in ("campaign", "jobs")}
     if not camp:
         return [("", base)]
     names = list(camp)
@@ -339,36 +347,160 @@ def runs(cfg: dict) -> list[tuple[str, dict]]:
     return out
 
 
-def run(path, out=None, overrides=(), progress=True) -> list[dict]:
+def cpu_count() -> int:
+    """CPU cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def _minutes(s: float) -> str:
+    return f"{s / 60:.1f} min" if s < 5400 else f"{s / 3600:.2f} h"
+
+
+def _write_result(d: str, label: str, res: dict) -> dict:
+    """``d/result.json`` written atomically (a temporary file renamed over it): the file exists
+    only for a finished run, whatever interrupted the campaign."""
+    res = dict(_plain(res), run=label)
+    done = os.path.join(d, "result.json")
+    tmp = done + f".tmp{os.getpid()}"
+    with open(tmp, "w") as f:
+        json.dump(res, f, indent=1)
+    os.replace(tmp, done)
+    return res
+
+
+def _worker(modname: str, c: dict, d: str, label: str, threads: int) -> None:
+    """One run in a worker process (spawned: no JAX state is inherited): the native engine's
+    threads from ``DEM_JAX_THREADS`` (set to ``threads`` unless the caller set it), no
+    progress bars, the result written atomically by :func:`_write_result`."""
+    if threads and not os.environ.get("DEM_JAX_THREADS"):
+        os.environ["DEM_JAX_THREADS"] = str(threads)
+    mod = importlib.import_module(modname)
+    _write_result(d, label, mod.run_config(c, d, progress=False))
+
+
+def _prepare_shared(mod, pending, out, progress):
+    """Make every pending run's cached texture before the workers start, in this process, so
+    that no two workers prepare the same cache entry (a texture shared by the whole campaign is
+    made once; the others load it). Scenes without ``prepare_texture`` have nothing shared."""
+    prep = getattr(mod, "prepare_texture", None)
+    if prep is None:
+        return
+    for _, _, c, d in pending:
+        prep(c, cache_dir=os.path.dirname(os.path.abspath(d)),
+             progress=progress and c.get("output", {}).get("progress", True))
+
+
+def _run_parallel(mod, pending, out, jobs, threads, progress, n_total, n_done):
+    """Run ``pending`` (k, label, config, folder) in up to ``jobs`` spawned processes, one
+    process per run; prints one line per finished run with the campaign's ETA. Ctrl-C (or any
+    error here) terminates the workers: a run without its ``result.json`` is run again on
+    resume. A failed or killed worker stops the scheduling of new runs; the running ones
+    finish, then a RuntimeError names the failed runs."""
+    import multiprocessing as mp
+    import time
+    from multiprocessing.connection import wait
+    ctx = mp.get_context("spawn")
+    queue = list(pending)
+    running = {}  # sentinel -> (process, k, label, folder, start time)
+    walls, failed = [], []
+    t0 = time.perf_counter()
+    try:
+        while queue or running:
+            while queue and len(running) < jobs and not failed:
+                k, label, c, d = queue.pop(0)
+                os.makedirs(d, exist_ok=True)
+                p = ctx.Process(target=_worker, args=(mod.__name__, c, d, label, threads),
+                                name=f"dem-jax run {label}")
+                p.start()
+                running[p.sentinel] = (p, k, label, d, time.perf_counter())
+            if not running:
+                break
+            for s in wait(list(running)):
+                p, k, label, d, ts = running.pop(s)
+                p.join()
+                now = time.perf_counter()
+                if p.exitcode != 0 or not os.path.exists(os.path.join(d, "result.json")):
+                    failed.append(label)
+                    print(f"[{k + 1}/{n_total}] {label}: FAILED (worker exit code "
+                          f"{p.exitcode}); no result written", flush=True)
+                    continue
+                walls.append(now - ts)
+                n_done += 1
+                if progress:
+                    mean = sum(walls) / len(walls)
+                    left = sum(max(mean - (now - r[4]), 0.0) for r in running.values())
+                    eta = (left + mean * len(queue)) / jobs
+                    print(f"[{k + 1}/{n_total}] {label}: done in {_minutes(now - ts)}; "
+                          f"{n_done}/{n_total} done, campaign {_minutes(now - t0)} so far, "
+                          f"ETA {_minutes(eta)}", flush=True)
+    finally:
+        for p, *_ in running.values():  # Ctrl-C or an error here: no orphan workers
+            p.terminate()
+        for p, *_ in running.values():
+            p.join()
+    if failed:
+        raise RuntimeError(f"{len(failed)} run(s) failed: {', '.join(failed)} (see the "
+                           f"workers' messages above); the finished runs are kept, run the "
+                           f"campaign again to resume")
+
+
+def run(path, out=None, overrides=(), progress=True, jobs=None) -> list[dict]:
     """Run a scene file (or each run of its campaign) into ``out`` (default
-    ``out/<file stem>``); returns the results. Finished runs are skipped (resume)."""
+    ``out/<file stem>``); returns the results in campaign order. Finished runs are skipped
+    (resume). ``jobs`` (default ``campaign.jobs``, else 1): worker processes running the
+    campaign's independent runs at once, each with ``DEM_JAX_THREADS`` = cores // jobs unless
+    that variable is set; the cached textures are made first, in this process; the summary
+    (e.g. the yield loci) is made once all runs have finished."""
+    import time
     cfg = load(path, overrides)
     mod = scene_module(cfg["scene"])
+    if jobs is None:
+        jobs = cfg.get("jobs", 1)
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise ConfigError(f"--jobs: expected an integer >= 1, got {jobs!r}")
     out = out or os.path.join("out", os.path.splitext(os.path.basename(str(path)))[0])
     os.makedirs(out, exist_ok=True)
     with open(os.path.join(out, "config.json"), "w") as f:
         json.dump(cfg, f, indent=1)
-    results = []
     todo = runs(cfg)
+    pending = []
     for k, (label, c) in enumerate(todo):
         d = os.path.join(out, label) if label else out
-        done = os.path.join(d, "result.json")
-        if os.path.exists(done):
-            with open(done) as f:
-                results.append(json.load(f))
+        if os.path.exists(os.path.join(d, "result.json")):
             if progress:
                 print(f"[{k + 1}/{len(todo)}] {label or cfg['scene']}: done earlier, skipped")
-            continue
-        os.makedirs(d, exist_ok=True)
-        if progress and label:
-            print(f"[{k + 1}/{len(todo)}] {label}")
-        res = mod.run_config(c, d, progress=progress)
-        res = dict(_plain(res), run=label)
-        tmp = done + ".tmp"
-        with open(tmp, "w") as f:
-            json.dump(res, f, indent=1)
-        os.replace(tmp, done)  # a result file exists only for a finished run
-        results.append(res)
+        else:
+            pending.append((k, label, c, d))
+    n_done = len(todo) - len(pending)
+    jobs = min(jobs, len(pending)) or 1
+    if jobs > 1:
+        threads = max(1, cpu_count() // jobs)
+        if progress:
+            print(f"{len(pending)} runs in {jobs} worker processes "
+                  f"(DEM_JAX_THREADS={os.environ.get('DEM_JAX_THREADS') or threads})",
+                  flush=True)
+        _prepare_shared(mod, pending, out, progress)
+        _run_parallel(mod, pending, out, jobs, threads, progress, len(todo), n_done)
+    else:
+        t0 = time.perf_counter()
+        for i, (k, label, c, d) in enumerate(pending):
+            os.makedirs(d, exist_ok=True)
+            if progress and label:
+                print(f"[{k + 1}/{len(todo)}] {label}", flush=True)
+            ts = time.perf_counter()
+            _write_result(d, label, mod.run_config(c, d, progress=progress))
+            if progress and label:
+                now = time.perf_counter()
+                eta = (now - t0) / (i + 1) * (len(pending) - i - 1)
+                print(f"[{k + 1}/{len(todo)}] {label}: done in {_minutes(now - ts)}; "
+                      f"{n_done + i + 1}/{len(todo)} done, ETA {_minutes(eta)}", flush=True)
+    results = []
+    for label, _ in todo:
+        with open(os.path.join(os.path.join(out, label) if label else out, "result.json")) as f:
+            results.append(json.load(f))
     if len(todo) > 1 and hasattr(mod, "summarize"):  # e.g. the yield loci of a campaign
         mod.summarize(cfg, results, out)
     return results
@@ -394,7 +526,7 @@ def _plain(d):
 
 
 def run_cli(args) -> int:
-    """``dem-jax run CONFIG.toml [--out DIR] [--set key=value ...]``."""
+    """``dem-jax run CONFIG.toml [--out DIR] [--set key=value ...] [--jobs N]``."""
     import sys
     if args.list:
         for name in shipped():
@@ -407,10 +539,17 @@ def run_cli(args) -> int:
         return 2
     try:
         results = run(args.config, out=args.out, overrides=args.overrides,
-                      progress=not args.no_progress)
+                      progress=not args.no_progress, jobs=getattr(args, "jobs", None))
     except ConfigError as e:
         print(f"dem-jax run: {e}", file=sys.stderr)
         return 2
+    except RuntimeError as e:  # a failed worker of a parallel campaign
+        print(f"dem-jax run: {e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("dem-jax run: interrupted; the finished runs are kept (result.json), run the "
+              "same command again to resume", file=sys.stderr)
+        return 130
     from .cli import fmt
     for r in results:
         keys = [k for k in ("run", "sigma", "w", "tau_steady", "Z_L", "inertial_number",

@@ -142,3 +142,71 @@ def test_cli_run_list_and_errors(tmp_path):
              str(tmp_path / "o"))
     assert r.returncode == 2 and "shear.sigma: expected a number" in r.stderr
     assert "jax" not in r.stderr.lower() or "Traceback" not in r.stderr
+
+
+_MOCK_SCENE = '''
+import json, os
+from dem_jax.config import Key
+SCHEMA = {"sample": {"n": Key(int, 1, lo=1)}, "run": {"w": Key(float, 0.0, lo=0, hi=1)},
+          "output": {"progress": Key(bool, False)}}
+
+def prepare_texture(cfg, cache_dir=None, progress=True):
+    path = os.path.join(cache_dir, "texture.json")
+    if os.path.exists(path):
+        with open(path) as f:
+            return json.load(f)
+    with open(os.path.join(cache_dir, "prepared.log"), "a") as f:
+        f.write(f"{os.getpid()}\\n")
+    with open(path, "w") as f:
+        json.dump({"base": 10.0}, f)
+    return {"base": 10.0}
+
+def run_config(cfg, out, progress=True):
+    tex = prepare_texture(cfg, os.path.dirname(os.path.abspath(out)))
+    n, w = cfg["sample"]["n"], cfg["run"]["w"]
+    kill = os.path.join(os.path.dirname(os.path.abspath(out)), f"kill_{n}_{w:g}")
+    if os.path.exists(kill):
+        os.remove(kill)
+        os._exit(9)  # a killed worker: nothing written
+    with open(os.path.join(out, "threads.txt"), "w") as f:
+        f.write(str(os.environ.get("DEM_JAX_THREADS")))
+    return {"n": n, "w": w, "tau": tex["base"] * n + w}
+
+def summarize(cfg, results, out):
+    with open(os.path.join(out, "summary.json"), "w") as f:
+        json.dump([r["tau"] for r in results], f)
+'''
+
+
+def test_campaign_jobs_match_serial_and_resume(tmp_path, monkeypatch):
+    """--jobs 2: spawned workers give the serial results; the shared texture is made once, by
+    the parent, before the workers start; a killed worker leaves no result.json, the
+    scheduling stops, and running the campaign again finishes it (finished runs skipped)."""
+    import importlib
+    (tmp_path / "_dj_mock_scene.py").write_text(_MOCK_SCENE)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delenv("DEM_JAX_THREADS", raising=False)
+    scene = importlib.import_module("_dj_mock_scene")
+    monkeypatch.setattr(config, "scene_module", lambda name: scene)
+    path = tmp_path / "c.toml"
+    path.write_text('scene = "x"\n[campaign]\n"sample.n" = [1, 2]\n"run.w" = [0.0, 0.5]\n')
+    serial = config.run(path, out=str(tmp_path / "s"), progress=False)
+    par = tmp_path / "p"
+    par.mkdir()
+    (par / "kill_1_0.5").write_text("")  # the second run's worker dies once
+    with pytest.raises(RuntimeError, match="w=0.5"):
+        config.run(path, out=str(par), progress=False, jobs=2)
+    assert not (par / "n=1_w=0.5" / "result.json").exists()
+    assert (par / "n=1_w=0" / "result.json").exists() and not (par / "summary.json").exists()
+    first = os.path.getmtime(par / "n=1_w=0" / "result.json")
+    res = config.run(path, out=str(par), progress=False, jobs=2)
+    assert res == serial and [r["run"] for r in res] == [r for r, _ in config.runs(
+        config.load(path))]
+    assert os.path.getmtime(par / "n=1_w=0" / "result.json") == first  # skipped on resume
+    assert (par / "summary.json").read_text() == (tmp_path / "s" / "summary.json").read_text()
+    assert (par / "prepared.log").read_text() == f"{os.getpid()}\n"  # once, in this process
+    assert (par / "n=2_w=0.5" / "threads.txt").read_text() == str(max(1, config.cpu_count() // 2))
+    assert not [f for f in os.listdir(par / "n=1_w=0.5") if ".tmp" in f]
+    with pytest.raises(ConfigError, match="campaign.jobs"):
+        config.run(path, out=str(par), overrides=["campaign.jobs=0"])
+    assert config.load(path, ["campaign.jobs=2"])["jobs"] == 2
