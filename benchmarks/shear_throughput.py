@@ -25,6 +25,7 @@ one of the timed calls is shown.
 Usage: python benchmarks/shear_throughput.py [--config low_stress_shear.toml] [--cache DIR]
        [--prepare] [--w 0 0.01] [--threads 1 2] [--steps 2000] [--warm 500] [--every K]
        [--rounds 1] [--libs A.so B.so] [--x64] [--engine native|jax] [--settle K]
+       [--list-volume 0 2] [--concurrent 2]
 Prints one CSV line per child: lib,engine,precision,w,N,threads,steps,every,wall_s,
 Mps_wall,cpu_s,Mps_cpu,listed_per_grain,touching_per_grain,bonded_per_grain,rebuilds,
 texture (Mps_cpu: particle-steps per CPU second of the process, less sensitive than the
@@ -85,7 +86,9 @@ def child(a):
         tex = dict(tex, x=np.asarray(tex["x"], np.float32), R=np.asarray(tex["R"], np.float32))
     N = len(tex["R"])
     c = dict(cfg, output=dict(cfg["output"], engine=a.engine))
-    sim, info = ds.build(c, tex)
+    if a.list_volume is not None:
+        c["liquid"] = dict(c["liquid"], list_volume=a.list_volume[0])
+    sim, info = ds.build(c, tex, tight_list=True)  # as the scene's runs
     if a.settle:
         sim.run(a.settle, every=min(a.settle, 1000), fields=("t",), progress=False)
         kind += f"+{a.settle} settle"
@@ -106,6 +109,8 @@ def child(a):
     touching = int(np.sum(np.asarray(st.pair_out["F_n"])[:listed] != 0))
     bonded = int(np.sum(np.asarray(st.pair["bonded"]) > 0)) if "bonded" in st.pair else 0
     lib = os.path.basename(os.environ.get("DEM_JAX_NATIVE_LIB", "default"))
+    if a.list_volume is not None:
+        lib += f"|list_volume={a.list_volume[0]:g}"
     print(f"{lib},{sim.engine_used()},{'float64' if a.x64 else 'float32'},{a.w[0]:g},{N},"
           f"{os.environ.get('DEM_JAX_THREADS', 'auto')},{steps},{every},{wall:.3f},"
           f"{N * steps / wall / 1e6:.3f},{cpu:.3f},{N * steps / cpu / 1e6:.3f},"
@@ -128,6 +133,14 @@ def main(argv=None):
     ap.add_argument("--x64", action="store_true", help="float64 (default float32)")
     ap.add_argument("--engine", default="native", choices=("native", "jax"))
     ap.add_argument("--settle", type=int, default=0, help="steps before the warm-up")
+    ap.add_argument("--list-volume", type=float, nargs="+", default=None,
+                    help="liquid.list_volume values, each a configuration (default: the "
+                         "config's)")
+    ap.add_argument("--concurrent", type=int, default=1,
+                    help="run this many copies of each configuration at the same time "
+                         "(e.g. --concurrent 2 --threads 1 against --threads 2: two campaign "
+                         "workers against one 2-thread run); the summary then gives their "
+                         "summed throughput")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.steps < 1:
@@ -152,7 +165,7 @@ def main(argv=None):
     for _ in range(a.rounds):
         for w in a.w:
             for th in a.threads:
-                for lib in libs:
+                for lib, lv in [(p, v) for p in libs for v in (a.list_volume or [None])]:
                     env = dict(os.environ, DEM_JAX_THREADS=str(th))
                     if lib is not None:
                         env["DEM_JAX_NATIVE_LIB"] = lib
@@ -161,19 +174,29 @@ def main(argv=None):
                            str(a.warm), "--every", str(a.every), "--engine", a.engine,
                            "--settle", str(a.settle)]
                     cmd += (["--cache", a.cache] if a.cache else []) + (["--x64"] if a.x64 else [])
-                    r = subprocess.run(cmd, env=env, capture_output=True, text=True)
-                    if r.returncode:
-                        sys.stderr.write(r.stderr[-3000:])
-                        raise SystemExit(f"child failed: {' '.join(cmd)}")
-                    line = r.stdout.strip().splitlines()[-1]
-                    print(line, flush=True)
-                    prof = [s for s in r.stderr.splitlines() if "ms/step" in s]
-                    if prof:
-                        print("#   prof: " + prof[-1].strip(), flush=True)
-                    f = line.split(",")
-                    rows.setdefault((f[0], f[3], f[5]), []).append((float(f[9]), float(f[11])))
+                    cmd += ["--list-volume", str(lv)] if lv is not None else []
+                    procs = [subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE,
+                                              stderr=subprocess.PIPE, text=True)
+                             for _ in range(a.concurrent)]
+                    outs = [p.communicate() for p in procs]
+                    both = []
+                    for p, (out, err) in zip(procs, outs):
+                        if p.returncode:
+                            sys.stderr.write(err[-3000:])
+                            raise SystemExit(f"child failed: {' '.join(cmd)}")
+                        line = out.strip().splitlines()[-1]
+                        print(line, flush=True)
+                        prof = [s for s in err.splitlines() if "ms/step" in s]
+                        if prof:
+                            print("#   prof: " + prof[-1].strip(), flush=True)
+                        f = line.split(",")
+                        both.append((float(f[9]), float(f[11])))
+                    label = f[0] + (f" x{a.concurrent} concurrent" if a.concurrent > 1 else "")
+                    rows.setdefault((label, f[3], f[5]), []).append(
+                        (sum(x for x, _ in both), sum(y for _, y in both) / len(both)))
     print(f"# load {os.getloadavg()[0]:.2f} at the end", flush=True)
-    print("# medians: lib,w,threads,Mps_wall,Mps_cpu,runs")
+    print("# medians: lib,w,threads,Mps_wall (summed over concurrent copies),Mps_cpu "
+          "(per process),runs")
     for (lib, w, th), v in rows.items():
         print(f"# {lib},{w},{th},{statistics.median(x for x, _ in v):.3f},"
               f"{statistics.median(y for _, y in v):.3f},{len(v)}")

@@ -54,7 +54,7 @@ def test_config_errors_name_the_key(tmp_path):
 
 
 @pytest.mark.slow
-def test_wet_box_is_stronger_than_dry_and_campaign_resumes(tmp_path):
+def test_wet_box_is_stronger_than_dry_and_campaign_resumes(tmp_path, monkeypatch):
     """A small shear box run from a scene file as a user runs it: dry and w = 1 % at
     σ = 300 Pa on the same texture; the wet steady τ exceeds the dry one; outputs are
     written; running the campaign again skips the finished runs (resume)."""
@@ -95,6 +95,61 @@ progress = false
     again = config.run(p, out=str(out), progress=False)
     assert os.path.getmtime(run / "result.json") == mtime
     assert [r["tau_steady"] for r in again] == [r["tau_steady"] for r in res]
+    # the wet run's list covered 2 x its largest initial bridge (liquid.list_volume) and no
+    # bridge of its frames grew beyond that volume
+    assert 0.0 < wet["bridge_volume_over_range"] < 1.0
+    _tight_list_is_exact(p, out, monkeypatch)
+
+
+def _tight_list_is_exact(p, out, monkeypatch):
+    """liquid.list_volume = 2 (the tight list) against 0 (8 x the mean liquid per grain) on
+    the campaign's texture, 1 thread, native engine: the tight list holds fewer pairs but
+    every pair within the rupture distance of 2 V_big, the same initial bridges, and 1500
+    steps of shear with bridges breaking and forming and the list rebuilt give the same
+    state bit for bit (a missed pair would change it)."""
+    (tex_file,) = [f for f in os.listdir(out) if f.startswith("texture_")]
+    tex = config.load_texture(os.path.join(out, tex_file))
+    cfg = config.load(p)
+    (_, c), = [r for r in config.runs(cfg) if r[1]["liquid"]["w"] > 0]
+    sims = {}
+    for lv in (0.0, 2.0):
+        sim, _ = ds.build(dict(c, liquid=dict(c["liquid"], list_volume=lv)), tex,
+                          tight_list=True)
+        sims[lv] = sim
+    wide, tight = sims[0.0], sims[2.0]
+    assert tight.engine_used() == "native"
+    assert not hasattr(wide, "list_bridge_volume")
+    assert ds.bridges(tight.state) == ds.bridges(wide.state)
+    n_tight, n_wide = (int(np.sum(np.asarray(s.state.nbrs.idx)[0] < s.state.particles.n))
+                       for s in (tight, wide))
+    assert n_tight < 0.8 * n_wide
+    # every pair of the wide list within D_r(2 V_big) + skin of contact is in the tight list
+    x, R = np.asarray(wide.state.particles.x, float), np.asarray(wide.state.particles.radius)
+    theta = c["liquid"]["theta"]
+    D_r = (1 + 0.5 * theta) * tight.list_bridge_volume ** (1 / 3)
+    keys = lambda s: {(int(i), int(j)) for i, j in np.asarray(s.state.nbrs.idx).T  # noqa: E731
+                      if i < s.state.particles.n}
+    near = {(i, j) for i, j in keys(wide)
+            if np.linalg.norm(x[i] - x[j]) - R[i] - R[j] < D_r + tight.model.skin}
+    assert near <= keys(tight)
+    # the JAX engine's first force evaluation (build's refresh_accelerations) sums over the
+    # list slots in its own order: float32 rounding differs with the list, so the tight
+    # run starts from the wide one's accelerations; the native steps are then exact
+    import dataclasses
+    p_w = wide.state.particles
+    tight.state = dataclasses.replace(tight.state, particles=dataclasses.replace(
+        tight.state.particles, a=p_w.a, dw=p_w.dw))
+    monkeypatch.setenv("DEM_JAX_THREADS", "1")
+    b0 = ds.bridges(tight.state)
+    for sim in (wide, tight):
+        sim.run(1500, every=500, fields=("t",), progress=False)
+    assert int(tight.state.n_rebuilds) > 0 and set(ds.bridges(tight.state)) != set(b0)
+    a, b = wide.state, tight.state
+    for f in ("x", "v", "w"):
+        np.testing.assert_array_equal(np.asarray(getattr(a.particles, f)),
+                                      np.asarray(getattr(b.particles, f)))
+    assert ds.bridges(a) == ds.bridges(b)
+    np.testing.assert_array_equal(np.asarray(a.liquid["reserve"]), np.asarray(b.liquid["reserve"]))
 
 
 def test_schedule_and_load():

@@ -84,6 +84,9 @@ SCHEMA = {
         "gamma": Key(float, 0.073, "surface tension", "N/m", lo=0, open_lo=True),
         "theta": Key(float, 0.0, "contact angle", "rad", lo=0, hi=1.5707963267948966),
         "bridge_density": Key(float, 1.0, "fraction of eligible pairs bonded", lo=0, hi=1),
+        "list_volume": Key(float, 2.0, "the neighbour list covers the rupture distance "
+                           "(eq. 2.11) of this many times the largest initial bridge volume "
+                           "(0: the engine's default, 8 x the mean liquid per grain)", lo=0),
     },
     "shear": {
         "sigma": Key(float, 300.0, "normal stress at the lid", "Pa", lo=0, open_lo=True),
@@ -152,14 +155,17 @@ def prepare_texture(cfg, cache_dir=None, progress=True, psd=None, load=None,
 
 
 def build(cfg, tex, model=None, species=None, wall_params=None, gravity=None, wet_kw=None,
-          K_n_factor=1.0):
+          K_n_factor=1.0, tight_list=False):
     """The shear Simulation on texture ``tex`` and its geometry: (sim, info) with info the
     wall indices (lower, upper, floor, lid), section S [m²], shear-plane height, ⟨D⟩.
 
     Defaults from the scene file (table 3.4 laws, :func:`laws`); a scene built on this one
     (:mod:`dem_jax.scenes.casagrande`) passes its own ``model`` (InteractionModel),
     ``species`` / ``wall_params`` tables, ``gravity`` (dim,) [m/s²] and ``wet_kw`` (the
-    liquid keywords of :meth:`~dem_jax.Simulation.create`; {} for a dry run). The lid's
+    liquid keywords of :meth:`~dem_jax.Simulation.create`; {} for a dry run).
+    ``tight_list``: with the scene's own liquid, the list range of ``liquid.list_volume``
+    (:func:`with_tight_list`; the scene's runs, :func:`run_shear`); off by default, for callers
+    that distribute other volumes on the built sample (calibration). The lid's
     mass is n^(2/3) × the mean grain mass × κ_m (its inertia scaled like the grains')."""
     from .. import drivers, liquid as dliq
     from ..integrate import refresh_accelerations
@@ -187,6 +193,7 @@ def build(cfg, tex, model=None, species=None, wall_params=None, gravity=None, we
                               y="fixed", z="fixed")
     walls = drivers.drive(walls, LID, y=drivers.force(0.0), mass=m_lid)
     S = float(np.pi * Rc**2)
+    own_liquid = wet_kw is None
     if wet_kw is None:
         wet = lq["w"] > 0
         wet_kw = {}
@@ -201,12 +208,18 @@ def build(cfg, tex, model=None, species=None, wall_params=None, gravity=None, we
         if wet:
             species.update(theta=lq["theta"], gamma=lq["gamma"], D_form=0.0)
     g = np.array([0.0, -9.81, 0.0]) if gravity is None else np.asarray(gravity, float)
-    sim = Simulation.create(P, laws=laws(wet) if model is None else model, species=species,
-                            walls=walls,
-                            wall_params=dict(mu=k["mu_wall"]) if wall_params is None
-                            else wall_params, dt=k["dt"] or None, gravity=g,
-                            dt_fraction=k["dt_fraction"], mass_factor=k["mass_factor"],
-                            engine=cfg["output"]["engine"], **wet_kw)
+
+    def create(**kw):
+        return Simulation.create(P, laws=laws(wet) if model is None else model,
+                                 species=species, walls=walls,
+                                 wall_params=dict(mu=k["mu_wall"]) if wall_params is None
+                                 else wall_params, dt=k["dt"] or None, gravity=g,
+                                 dt_fraction=k["dt_fraction"], mass_factor=k["mass_factor"],
+                                 engine=cfg["output"]["engine"], **wet_kw, **kw)
+    sim = create()
+    list_volume = lq.get("list_volume", 0.0) if own_liquid and tight_list else 0.0
+    if wet and list_volume > 0:
+        sim = with_tight_list(sim, create, list_volume)
     d_mean = 2.0 * float(np.mean(R))
     info = dict(lower=LOWER, upper=UPPER, floor=FLOOR, lid=LID, section=S, y_shear=y_s,
                 d_mean=d_mean, m_lid=m_lid, solid_mass=float(np.sum(np.asarray(P.mass))),
@@ -215,6 +228,37 @@ def build(cfg, tex, model=None, species=None, wall_params=None, gravity=None, we
     sim.state = refresh_accelerations(sim.model, sim.params,
                                       set_load(sim.state, info, sh["sigma"]))
     return sim, info
+
+
+def bridges(state) -> dict:
+    """{(i, j): V [m³]} of the bonded pairs of ``state``."""
+    idx = np.asarray(state.nbrs.idx)
+    b = np.asarray(state.pair["bonded"]) > 0
+    V = np.asarray(state.pair["V"], float)
+    return {(int(i), int(j)): float(v) for i, j, v in zip(idx[0, b], idx[1, b], V[b])}
+
+
+def with_tight_list(sim, create, factor):
+    """The wet Simulation again with a neighbour list that covers the rupture distance
+    D_r = (1 + θ/2) V^(1/3) (eq. 2.11) of ``factor`` × the largest initial bridge volume
+    V_big instead of the engine's default 8 × the mean liquid per grain (a 7307-grain,
+    w = 1 % RAY sample: V_big = 2.4e-11 m³, D_r = 0.37 mm at factor 2 instead of 0.82 mm,
+    half the listed pairs). ``create(**kw)``: Simulation.create of the scene. The tighter
+    sample is used only when its initial bridges (pairs and volumes) are those of ``sim``
+    bit for bit, else ``sim`` is returned. Nothing else changes: a pair outside the list
+    range has a gap beyond the rupture distance of every bridge up to ``factor`` V_big; a
+    bridge that grows beyond (RAY redistributes at each rebuild, RES+ re-forms from the
+    reserves) would break at the list range, which the run reports as
+    ``bridge_volume_over_range`` > 1 (the largest bridge of the frames / the covered volume)."""
+    b0 = bridges(sim.state)
+    if not b0:
+        return sim
+    V_list = factor * max(b0.values())
+    tight = create(max_bridge_volume=V_list)
+    if bridges(tight.state) != b0:
+        return sim
+    tight.list_bridge_volume = V_list
+    return tight
 
 
 #: per-frame series of a run: name -> (unit, description); the HDF5 datasets of shear.h5
@@ -317,6 +361,8 @@ def shear(sim, info, cfg, progress=True) -> ShearResult:
     floor = float(np.asarray(sim.state.walls.point)[info["floor"], 1])
     upper_driven = info["driven"] == info["upper"]
     rows = []
+    V_list = getattr(sim, "list_bridge_volume", None)
+    V_seen = 0.0
     with progress_bar(progress, n_frames * every,
                       desc=f"shear sigma={sh['sigma']:g} Pa w={cfg['liquid']['w']:g}") as bar:
         for _ in range(n_frames):
@@ -335,6 +381,9 @@ def shear(sim, info, cfg, progress=True) -> ShearResult:
                          analysis.cohesion_index(st), cls.z_c_plus, cls.z_c_minus, cls.z_minus,
                          analysis.principal_direction(analysis.fabric_tensor(st, sim.model)),
                          analysis.gap_bridge_fraction(st, sim.model)))
+            if V_list is not None:
+                V_seen = max(V_seen, float(np.max(np.where(np.asarray(st.pair["bonded"]) > 0,
+                                                           np.asarray(st.pair["V"]), 0.0))))
             bar.update(every)
             bar.set_postfix(dl_D=f"{rows[-1][0] / d_mean:.2f}", tau=f"{rows[-1][1]:.1f}")
     a = np.array(rows, float)
@@ -367,6 +416,15 @@ def shear(sim, info, cfg, progress=True) -> ShearResult:
         velocity=sh["velocity"], inertial_number=float(I), sigma_weight=float(above),
         d_mean=d_mean, steps=int(n_frames * every), dt=dt, engine=sim.engine_used(),
         tau_peak=float(tau.max()))
+    if V_list is not None:
+        summary.update(list_bridge_volume=V_list, bridge_volume_over_range=V_seen / V_list)
+        if V_seen > V_list:
+            import warnings
+            warnings.warn(f"a bridge of {V_seen:.3g} m^3 exceeded the list range's volume "
+                          f"{V_list:.3g} m^3 (liquid.list_volume = "
+                          f"{cfg['liquid']['list_volume']:g}): such a bridge breaks at the "
+                          f"list range; set liquid.list_volume larger or 0", RuntimeWarning,
+                          stacklevel=2)
     return ShearResult(*(a[:, k] for k in range(a.shape[1])), summary=summary,
                        pdf=dict(pdf, fit=fit))
 
@@ -378,7 +436,9 @@ def run_shear(cfg, tex, build_fn=None, progress=True):
     [Pa], ``tau_scatter`` (the larger window-to-window scatter of the two runs, see
     :func:`dem_jax.analysis.steady_mean`) and ``quasi_static`` = change < scatter.
     Returns (sim, res)."""
-    build_fn = build if build_fn is None else build_fn
+    if build_fn is None:
+        def build_fn(c, t):  # the scene's own run: the list range of liquid.list_volume
+            return build(c, t, tight_list=True)
     sim, info = build_fn(cfg, tex)
     res = shear(sim, info, cfg, progress=progress)
     if cfg["shear"]["half_velocity_check"]:
