@@ -371,20 +371,43 @@ def _write_result(d: str, label: str, res: dict) -> dict:
     return res
 
 
-def _worker(modname: str, c: dict, d: str, label: str, threads: int) -> None:
-    """One run in a worker process (spawned: no JAX state is inherited): the native engine's
-    threads from ``DEM_JAX_THREADS`` (set to ``threads`` unless the caller set it), no
-    progress bars, the result written atomically by :func:`_write_result`."""
+def _worker(conn, threads: int) -> None:
+    """A worker process (spawned: no JAX state is inherited) running runs one after the other
+    as the parent sends them, so that its compiled functions serve all its runs: the native
+    engine's threads from ``DEM_JAX_THREADS`` (set to ``threads`` unless the caller set it),
+    no progress bars, each result written atomically by :func:`_write_result`; it answers
+    ("done", label) or ("error", label, message) per run, and stops on None."""
+    import signal
+    import traceback
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C: the parent terminates the workers
     if threads and not os.environ.get("DEM_JAX_THREADS"):
         os.environ["DEM_JAX_THREADS"] = str(threads)
-    mod = importlib.import_module(modname)
-    _write_result(d, label, mod.run_config(c, d, progress=False))
+    while True:
+        task = conn.recv()
+        if task is None:
+            return
+        modname, c, d, label = task
+        try:
+            mod = importlib.import_module(modname)
+            _write_result(d, label, mod.run_config(c, d, progress=False))
+        except Exception as e:  # noqa: BLE001 (reported to the parent, which stops)
+            traceback.print_exc()
+            conn.send(("error", label, f"{type(e).__name__}: {e}"))
+        else:
+            conn.send(("done", label))
 
 
 def _prepare_shared(mod, pending, out, progress):
-    """Make every pending run's cached texture before the workers start, in this process, so
-    that no two workers prepare the same cache entry (a texture shared by the whole campaign is
-    made once; the others load it). Scenes without ``prepare_texture`` have nothing shared."""
+    """Make every pending run's cached texture (and the native kernel) before the workers
+    start, in this process, so that no two workers prepare the same cache entry (a texture
+    shared by the whole campaign is made once; the others load it). Scenes without
+    ``prepare_texture`` have nothing shared."""
+    if mod.__name__.startswith("dem_jax."):  # the native kernel: built here, not by each
+        from . import native                   # worker at once
+        try:
+            native.build()
+        except native.NativeUnavailable:
+            pass  # the workers fall back to the JAX engine ('auto') or report it
     prep = getattr(mod, "prepare_texture", None)
     if prep is None:
         return
@@ -394,52 +417,84 @@ def _prepare_shared(mod, pending, out, progress):
 
 
 def _run_parallel(mod, pending, out, jobs, threads, progress, n_total, n_done):
-    """Run ``pending`` (k, label, config, folder) in up to ``jobs`` spawned processes, one
-    process per run; prints one line per finished run with the campaign's ETA. Ctrl-C (or any
-    error here) terminates the workers: a run without its ``result.json`` is run again on
-    resume. A failed or killed worker stops the scheduling of new runs; the running ones
-    finish, then a RuntimeError names the failed runs."""
+    """Run ``pending`` (k, label, config, folder) in ``jobs`` spawned worker processes
+    (:func:`_worker`, each running one run at a time); prints one line per finished run with
+    the campaign's ETA. Ctrl-C (or any error here) terminates the workers: a run without its
+    ``result.json`` is run again on resume. A failed run or a killed worker stops the
+    scheduling of new runs; the running ones finish, then a RuntimeError names the failed
+    runs."""
     import multiprocessing as mp
     import time
     from multiprocessing.connection import wait
     ctx = mp.get_context("spawn")
     queue = list(pending)
-    running = {}  # sentinel -> (process, k, label, folder, start time)
+    workers = []  # [process, connection]
+    busy = {}  # worker index -> (k, label, folder, start time)
     walls, failed = [], []
     t0 = time.perf_counter()
     try:
-        while queue or running:
-            while queue and len(running) < jobs and not failed:
+        for _ in range(jobs):
+            a, b = ctx.Pipe()
+            p = ctx.Process(target=_worker, args=(b, threads), name="dem-jax run worker")
+            p.start()
+            b.close()
+            workers.append([p, a])
+        idle = list(range(jobs))
+        while queue or busy:
+            while queue and idle and not failed:
+                w = idle.pop(0)
                 k, label, c, d = queue.pop(0)
                 os.makedirs(d, exist_ok=True)
-                p = ctx.Process(target=_worker, args=(mod.__name__, c, d, label, threads),
-                                name=f"dem-jax run {label}")
-                p.start()
-                running[p.sentinel] = (p, k, label, d, time.perf_counter())
-            if not running:
+                workers[w][1].send((mod.__name__, c, d, label))
+                busy[w] = (k, label, d, time.perf_counter())
+            if not busy:
                 break
-            for s in wait(list(running)):
-                p, k, label, d, ts = running.pop(s)
-                p.join()
-                now = time.perf_counter()
-                if p.exitcode != 0 or not os.path.exists(os.path.join(d, "result.json")):
-                    failed.append(label)
-                    print(f"[{k + 1}/{n_total}] {label}: FAILED (worker exit code "
-                          f"{p.exitcode}); no result written", flush=True)
+            ready = wait([workers[w][1] for w in busy] + [workers[w][0].sentinel for w in busy])
+            for w in list(busy):
+                p, conn = workers[w]
+                if conn not in ready and p.sentinel not in ready:
                     continue
+                k, label, d, ts = busy.pop(w)
+                try:
+                    msg = conn.recv() if conn.poll() else ("died",)
+                except (EOFError, OSError):
+                    msg = ("died",)
+                now = time.perf_counter()
+                if msg[0] != "done" or not os.path.exists(os.path.join(d, "result.json")):
+                    if msg[0] == "error":
+                        why = msg[2]
+                    else:
+                        p.join(5)
+                        why = f"worker exit code {p.exitcode}"
+                    failed.append(label)
+                    print(f"[{k + 1}/{n_total}] {label}: FAILED ({why}); no result written",
+                          flush=True)
+                    if msg[0] == "error":
+                        idle.append(w)
+                    continue
+                idle.append(w)
                 walls.append(now - ts)
                 n_done += 1
                 if progress:
                     mean = sum(walls) / len(walls)
-                    left = sum(max(mean - (now - r[4]), 0.0) for r in running.values())
+                    left = sum(max(mean - (now - r[3]), 0.0) for r in busy.values())
                     eta = (left + mean * len(queue)) / jobs
                     print(f"[{k + 1}/{n_total}] {label}: done in {_minutes(now - ts)}; "
                           f"{n_done}/{n_total} done, campaign {_minutes(now - t0)} so far, "
                           f"ETA {_minutes(eta)}", flush=True)
+        for p, conn in workers:  # no more runs: the workers stop
+            if p.is_alive():
+                try:
+                    conn.send(None)
+                except OSError:
+                    pass
+        for p, _ in workers:
+            p.join(30)
     finally:
-        for p, *_ in running.values():  # Ctrl-C or an error here: no orphan workers
-            p.terminate()
-        for p, *_ in running.values():
+        for p, _ in workers:  # Ctrl-C or an error here: no orphan workers
+            if p.is_alive():
+                p.terminate()
+        for p, _ in workers:
             p.join()
     if failed:
         raise RuntimeError(f"{len(failed)} run(s) failed: {', '.join(failed)} (see the "
