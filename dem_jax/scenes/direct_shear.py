@@ -244,8 +244,9 @@ def with_tight_list(sim, create, factor):
     V_big instead of the engine's default 8 × the mean liquid per grain (a 7307-grain,
     w = 1 % RAY sample: V_big = 2.4e-11 m³, D_r = 0.37 mm at factor 2 instead of 0.82 mm,
     half the listed pairs). ``create(**kw)``: Simulation.create of the scene. The tighter
-    sample is used only when its initial bridges (pairs and volumes) are those of ``sim``
-    bit for bit, else ``sim`` is returned. Nothing else changes: a pair outside the list
+    sample is used only when its initial bridges are the pairs of ``sim``; it then takes the
+    pair state and the reserves of ``sim`` (:func:`restricted_pair_state`), else ``sim`` is
+    returned. Nothing else changes: a pair outside the list
     range has a gap beyond the rupture distance of every bridge up to ``factor`` V_big; a
     bridge that grows beyond (RAY redistributes at each rebuild, RES+ re-forms from the
     reserves) would break at the list range, which the run reports as
@@ -255,10 +256,46 @@ def with_tight_list(sim, create, factor):
         return sim
     V_list = factor * max(b0.values())
     tight = create(max_bridge_volume=V_list)
-    if bridges(tight.state) != b0:
+    if set(bridges(tight.state)) != set(b0):
         return sim
+    state = restricted_pair_state(sim.state, tight.state)
+    if state is None:
+        return sim
+    tight.state = state
     tight.list_bridge_volume = V_list
     return tight
+
+
+def restricted_pair_state(wide, tight):
+    """``tight`` with the pair state (bridges, volumes, weights, histories) and the liquid
+    reserves of ``wide``, pair by pair key (the distribution on the other list gives the same
+    bridges, but in float32 volumes that differ by an ulp: the sums run in another order);
+    None when a pair of ``wide`` with a non-zero state is not in the tight list."""
+    import dataclasses
+    import jax.numpy as jnp
+    N = int(wide.particles.n)
+
+    def keys(st):
+        idx = np.asarray(st.nbrs.idx).astype(np.int64)
+        ok = idx[0] < N
+        return np.where(ok, idx[0] * N + idx[1], -1)
+    kw, kt = keys(wide), keys(tight)
+    order = np.argsort(kw)
+    pos = np.clip(np.searchsorted(kw[order], kt), 0, len(kw) - 1)
+    src = order[pos]
+    found = (kt >= 0) & (kw[src] == kt)
+    in_tight = np.zeros(len(kw), bool)
+    in_tight[src[found]] = True
+    pair = {}
+    for f, a in wide.pair.items():
+        a = np.asarray(a)
+        live = np.any(a.reshape(len(a), -1) != 0, axis=1) & (kw >= 0)
+        if np.any(live & ~in_tight):
+            return None
+        b = np.array(tight.pair[f])
+        b[found] = a[src[found]]
+        pair[f] = jnp.asarray(b, a.dtype)
+    return dataclasses.replace(tight, pair=pair, liquid=wide.liquid)
 
 
 #: per-frame series of a run: name -> (unit, description); the HDF5 datasets of shear.h5
