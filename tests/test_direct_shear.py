@@ -132,13 +132,9 @@ def _tight_list_is_exact(p, out, monkeypatch):
     near = {(i, j) for i, j in keys(wide)
             if np.linalg.norm(x[i] - x[j]) - R[i] - R[j] < D_r + tight.model.skin}
     assert near <= keys(tight)
-    # the JAX engine's first force evaluation (build's refresh_accelerations) sums over the
-    # list slots in its own order: float32 rounding differs with the list, so the tight
-    # run starts from the wide one's accelerations; the native steps are then exact
-    import dataclasses
-    p_w = wide.state.particles
-    tight.state = dataclasses.replace(tight.state, particles=dataclasses.replace(
-        tight.state.particles, a=p_w.a, dw=p_w.dw))
+    for f in ("x", "a", "dw"):  # the accelerations of the default list's force sums
+        np.testing.assert_array_equal(np.asarray(getattr(wide.state.particles, f)),
+                                      np.asarray(getattr(tight.state.particles, f)))
     monkeypatch.setenv("DEM_JAX_THREADS", "1")
     b0 = ds.bridges(tight.state)
     for sim in (wide, tight):

@@ -216,10 +216,10 @@ def build(cfg, tex, model=None, species=None, wall_params=None, gravity=None, we
                                  else wall_params, dt=k["dt"] or None, gravity=g,
                                  dt_fraction=k["dt_fraction"], mass_factor=k["mass_factor"],
                                  engine=cfg["output"]["engine"], **wet_kw, **kw)
-    sim = create()
+    sim = base = create()
     list_volume = lq.get("list_volume", 0.0) if own_liquid and tight_list else 0.0
     if wet and list_volume > 0:
-        sim = with_tight_list(sim, create, list_volume)
+        sim = with_tight_list(base, create, list_volume)
     d_mean = 2.0 * float(np.mean(R))
     info = dict(lower=LOWER, upper=UPPER, floor=FLOOR, lid=LID, section=S, y_shear=y_s,
                 d_mean=d_mean, m_lid=m_lid, solid_mass=float(np.sum(np.asarray(P.mass))),
@@ -227,6 +227,17 @@ def build(cfg, tex, model=None, species=None, wall_params=None, gravity=None, we
                 g=float(-g[1]))
     sim.state = refresh_accelerations(sim.model, sim.params,
                                       set_load(sim.state, info, sh["sigma"]))
+    if sim is not base:
+        # the JAX engine's force sums run over the list slots: their float rounding depends on
+        # the list, so the grains' and walls' accelerations come from the default list's sums
+        # (the tight run then starts from the default run's state, bit for bit)
+        import dataclasses
+        ref = refresh_accelerations(base.model, base.params,
+                                    set_load(base.state, info, sh["sigma"]))
+        sim.state = dataclasses.replace(
+            sim.state, particles=ref.particles, wall_force=ref.wall_force,
+            wall_torque=ref.wall_torque, walls=ref.walls, clumps=ref.clumps,
+            clump_force=ref.clump_force)
     return sim, info
 
 
