@@ -128,13 +128,17 @@ class ShearObjective:
     None keeps the scene's regularized Coulomb law (``contact.K_t`` a viscosity [N·s/m]),
     ``"spring_slider"`` an elastic spring capped at μF_n (``contact.K_t`` a stiffness [N/m]):
     static friction without creep, rate-independent pre-peak response (see
-    :func:`scene_model`).
+    :func:`scene_model`); restart: None (default: one tangent run from the start) or a
+    number of shear frames r — restarted windows: the tangents of the state are zeroed at
+    the start of the shear and every r frames (the bridge weights' and volumes' kept), so
+    each frame's derivative is that of a window of ≤ r frames from a fixed configuration
+    (bounded tangents on long shears; the values are those of the full run).
     """
 
     def __init__(self, cfg, texture, sigmas, names=("mu", "bridge_density", "K_n"),
                  temperature=DEFAULT_TEMPERATURE, pre_frames=6, pre_every=4,
                  observables=("c", "tan_phi", "slope"), checkpoint=True, seeds=None,
-                 engine="jax", dry=None, tangential=None):
+                 engine="jax", dry=None, tangential=None, restart=None):
         sig = np.asarray(sigmas, float).ravel()
         if sig.size < 2 or len(set(sig.tolist())) < 2 or not np.all(sig > 0):
             raise ValueError(f"sigmas must hold >= 2 distinct normal stresses > 0 (Pa), got {sig}")
@@ -234,6 +238,17 @@ class ShearObjective:
                             K_t=c["contact"]["K_t"], alpha_n=c["contact"]["alpha_n"],
                             bridge_density=c["liquid"]["bridge_density"])
         self.steps = self.n_settle + self.pre_frames * self.pre_every + self.n_frames * self.every
+        # restarted tangent windows: the state's tangents are set to zero (stop_gradient)
+        # at the start of the shear and every ``restart`` shear frames, except those of the
+        # bridge weights and volumes (their explicit dependence on p)
+        self._restart = np.zeros(n_blocks, bool)
+        if restart is not None:
+            r = int(restart)
+            if r < 1:
+                raise ValueError(f"restart must be a number of frames >= 1, got {restart}")
+            k0 = nsb + self.pre_frames
+            self._restart[k0 + eb * np.arange(0, self.n_frames, r)] = True
+        self.restart = None if restart is None else int(restart)
         self.n_simulations = 0  # runs done (one evaluation = len(sigmas) runs)
         self._jit = {}
 
@@ -292,7 +307,10 @@ class ShearObjective:
             return dict(x=s.walls.point[drv, 0], T=s.wall_force[up, 0],
                         y=s.walls.point[lid, 1],
                         contacts=jnp.sum(ok & (D < 0)),
-                        bonds=jnp.sum(ok & (s.pair["bonded"] > 0) & (s.pair["V"] > 0)))
+                        bonds=jnp.sum(ok & (s.pair["bonded"] > 0) & (s.pair["V"] > 0)),
+                        bridges=jnp.sum(jnp.where(ok & (s.pair["bonded"] > 0)
+                                                  & (s.pair["V"] > 0), s.pair["weight"],
+                                                  0.0)))
 
         return observe
 
@@ -315,19 +333,24 @@ class ShearObjective:
         elif self.checkpoint:
             block = jax.checkpoint(block)
 
-        def outer(c, held):
+        def outer(c, flags):
+            held, restart = flags
             W = c.walls
             c = dataclasses.replace(c, walls=dataclasses.replace(
                 W, velocity=W.velocity.at[..., 0].set(jnp.where(held, 0.0, vx))))
+            if self.restart is not None:
+                c = _restart_tangents(c, restart)
             c = block(c)
             return c, observe(c)
 
-        s, obs = jax.lax.scan(outer, s, jnp.asarray(self._held))
+        s, obs = jax.lax.scan(outer, s, (jnp.asarray(self._held), jnp.asarray(self._restart)))
         return obs, s.nbrs.did_buffer_overflow
 
     def evaluate(self, u) -> dict:
         """All observables at u (traceable): c, tan_phi, slope, dh (scalars); tau_ss, slope_k,
-        dh_k (per σ, means over the seeds); the time series tau, dl (runs × frames: the wet
+        dh_k (per σ, means over the seeds); Z_L (liquid coordination 2 Σ w_k / N at the end
+        of the wet runs, mean over them); y_rest (per run: the lid height at the end of the
+        rest [m]); the time series tau, dl (runs × frames: the wet
         runs seed-major, then the dry ones); events (contacts summed over frames, bonds at the
         end; integers, for checking that a finite-difference step does not cross a contact
         event); overflow (the pair list overflowed in some run). With ``dry``: also c_dry,
@@ -345,6 +368,7 @@ class ShearObjective:
         tau = (-obs["T"] if upper_driven else obs["T"]) / S
         dl = obs["x"] - x0[:, None]
         P = self.pre_frames
+        N_grains = self.base.particles.n
         nS = len(self.sigmas)
         nw = len(self.seeds) * nS  # wet runs first, then (dry=True) one dry run per σ
         seed_mean = lambda a: jnp.mean(a[:nw].reshape(len(self.seeds), nS), axis=0)
@@ -359,7 +383,11 @@ class ShearObjective:
         out = dict(c=c, tan_phi=tan_phi, slope=jnp.mean(slope_k), dh=jnp.mean(dh_k),
                    tau_ss=tau_ss, slope_k=slope_k, dh_k=dh_k, tau=tau, dl=dl,
                    events=jnp.stack([jnp.sum(obs["contacts"]), jnp.sum(obs["bonds"][:, -1])]),
-                   overflow=jnp.any(over))
+                   overflow=jnp.any(over),
+                   # Z_L = 2 Σ_k w_k / N (bridge weights w_k of the bonded pairs holding
+                   # liquid; the discrete count at T = 0) at the end of each wet run, mean
+                   Z_L=2.0 * jnp.mean(obs["bridges"][:nw, -1]) / N_grains,
+                   y_rest=y0)
         if self.dry:
             tau_dry = tau_run[nw:]
             c_dry, tan_phi_dry = mohr_coulomb_lsq(sig, tau_dry)
@@ -470,6 +498,23 @@ class ShearObjective:
                                                         jnp.asarray(sc, self.dtype))
         self._count(dict(overflow=over))
         return float(L), np.asarray(g), np.asarray(y)
+
+
+def _restart_tangents(state, flag):
+    """The state with the tangents of every leaf zeroed where ``flag`` (the primal values
+    unchanged), except the bridge weights and volumes ``pair["weight"]``, ``pair["V"]``:
+    a restarted forward-mode window (the sensitivity of what follows to the parameters
+    at a fixed configuration; the bridge weights keep their explicit dependence on p)."""
+    keep = {k: state.pair[k] for k in ("weight", "V") if k in state.pair}
+
+    def cut(a):
+        a = jnp.asarray(a)
+        if not jnp.issubdtype(a.dtype, jnp.inexact):
+            return a
+        return jnp.where(flag, jax.lax.stop_gradient(a), a)
+
+    st = jax.tree_util.tree_map(cut, state)
+    return dataclasses.replace(st, pair=dict(st.pair, **keep))
 
 
 def bridge_temperature_bias(model, state, V_total, bridge_density, temperature, seed=0,
