@@ -3,8 +3,8 @@ the reduced direct-shear scene to the Mohr–Coulomb cohesion c_m and friction t
 experimental materials of table 3.2 and of the simulation target of table 3.5, and compare
 with the theoretical cohesion c_th of eq. 3.27.
 
-``python -m calibration.materials [--material S|BV45|BV48|BV1|sim|all] [--size recovery]
-[--steps 20] [--out DIR]``; also :func:`fit_material`. Writes ``materials.json`` (and one
+``python -m calibration.materials [--material S|BV45|BV48|BV1|sim|all] [--size
+recovery|steady] [--steps 20] [--seeds 0] [--out DIR]``; also :func:`fit_material`. Writes ``materials.json`` (and one
 ``history_<code>.npz`` per fit) in ``out``.
 
 Targets (:data:`MATERIALS`; table 3.2 and table 3.5, thesis §3.3.1 and §3.3.3): ⟨D⟩ [m],
@@ -288,6 +288,8 @@ def main(argv=None):
     ap.add_argument("--size", default="recovery", choices=sorted(SCENES))
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--out", default="materials_out")
+    ap.add_argument("--seeds", default="0",
+                    help="bridge seeds of the wet runs, comma-separated (per-σ τ averaged)")
     a = ap.parse_args(argv)
     import jax
     jax.config.update("jax_enable_x64", True)  # the native forward mode is float64 only
@@ -295,8 +297,12 @@ def main(argv=None):
     tex = scene(a.size, cache_dir=a.out)
     results = []
     for code in codes:
-        obj = objective(code, a.size, texture=tex)
+        t0 = time.perf_counter()
+        obj = objective(code, a.size, texture=tex,
+                        seeds=[int(q) for q in a.seeds.split(",")])
+        setup = time.perf_counter() - t0
         results.append(fit_material(code, a.size, a.steps, a.out, obj=obj, progress=False))
+        results[-1]["setup_s"] += setup  # the objective's build (the compile is in the fit)
         print(results[-1]["identifiability"], flush=True)
     os.makedirs(a.out, exist_ok=True)
     with open(os.path.join(a.out, "materials.json"), "w") as f:
