@@ -12,7 +12,9 @@
   unconstrained coordinates, history on disk after each step, resume, early stopping,
   a clear stop on a non-finite loss;
 * :mod:`calibration.identify` — the Jacobian's singular values/vectors: which parameter
-  combinations the observables pin down.
+  combinations the observables pin down;
+* :mod:`calibration.recover` — the synthetic recovery; :mod:`calibration.materials` — fits
+  to the thesis materials (tables 3.2, 3.5) with the capillary scaling and c_th (eq. 3.27).
 """
 
 from . import fit as fitting, identify, objective, sweep, transforms

@@ -4,7 +4,7 @@ experimental materials of table 3.2 and of the simulation target of table 3.5, a
 with the theoretical cohesion c_th of eq. 3.27.
 
 ``python -m calibration.materials [--material S|BV45|BV48|BV1|sim|all] [--size
-recovery|steady] [--steps 20] [--seeds 0] [--out DIR]``; also :func:`fit_material`. Writes ``materials.json`` (and one
+recovery|steady] [--steps 20] [--seeds 0] [--grid] [--out DIR]``; also :func:`fit_material`. Writes ``materials.json`` (and one
 ``history_<code>.npz`` per fit) in ``out``.
 
 Targets (:data:`MATERIALS`; table 3.2 and table 3.5, thesis §3.3.1 and §3.3.3): ⟨D⟩ [m],
@@ -42,9 +42,15 @@ material's κ = 0.4 N/m and ⟨D⟩.
 
 Scene (size ``recovery``, :mod:`calibration.reduced`): 60 grains relaxed under the lid in an
 8 mm cell, w = 1 % (the thesis's simulated plateau starts at 0.1 %), 1 ms of rest then
-0.06 ⟨D⟩ of shear at 5 cm/s (544 steps per run, 3 runs per evaluation). The shear is
-pre-peak (README, Calibration: forward-mode tangents grow on longer runs); see
-NOTES_materials.md for what that implies for tan φ (measured: 0.30–0.34 whatever μ).
+0.06 ⟨D⟩ of shear at 5 cm/s (544 steps per run, 3 runs per evaluation): pre-peak (README,
+Calibration: forward-mode tangents grow on longer runs). Size ``steady`` (:data:`SCENES`):
+the same texture sheared 0.6 ⟨D⟩ (3264 steps per run), τ averaged from 0.2 ⟨D⟩, the
+tangents restarted every 0.1 ⟨D⟩ (``ShearObjective(restart=2)``).
+
+Measured (NOTES_materials.md has the table): no target is reached on either scene — c
+22–58 % and tan φ 14–61 % below. The scene's tan φ is 0.30–0.34 pre-peak and 0.31–0.44 over
+0.3–1 ⟨D⟩ whatever μ (0.2–1.5), below the 0.47–0.65 of the targets; its packing fraction is
+0.486 and Z_L ≤ 4.5 (table 3.5: 0.6 and 6–9), so its eq. 3.27 is ≈ 0.4–0.55× table 3.5's.
 """
 
 from __future__ import annotations
@@ -208,11 +214,30 @@ def measured_c_th(obj, e, kappa=None):
     return dict(Z_L=Z_L, packing=packing, tan_phi=tp, s=s, d_mean=d, kappa=kappa, c_th=c_th)
 
 
+#: the coarse grid of :func:`fit_material` (``grid=True``): μ × p, primal runs only
+GRID = dict(mu=(0.2, 0.4, 0.8, 1.5), bridge_density=(0.3, 0.6, 0.9))
+
+
+def grid_start(obj, target, grid=GRID):
+    """The grid point of least loss Σ((y − y*)/y*)² (primal evaluations of ``obj``, no
+    tangents) and the table of (μ, p, loss, c, tan φ) over the grid."""
+    rows = []
+    for mu in grid["mu"]:
+        for p in grid["bridge_density"]:
+            e = obj.observe(obj.u_of(dict(mu=mu, bridge_density=p)))
+            y = np.array([float(e[k]) for k in obj.observables])
+            rows.append((mu, p, float(np.sum(((y - target) / np.abs(target)) ** 2)), *y))
+    best = min(rows, key=lambda r: r[2])
+    return dict(mu=best[0], bridge_density=best[1]), rows
+
+
 def fit_material(code, size="recovery", steps=20, out=None, start=START, obj=None,
-                 progress=True, cache_dir=None, tol=1e-8):
+                 progress=True, cache_dir=None, tol=1e-8, grid=False):
     """Fit (μ, p) of the scene to material ``code``'s (c_m, tan φ); returns a dict of the
     results (fitted values, residuals, steps, simulations, wall time, identifiability,
-    c_th measured and of table 3.5). ``out``: directory of the fit's history."""
+    c_th measured and of table 3.5). ``out``: directory of the fit's history. ``grid``:
+    start LM from the best point of the coarse grid :data:`GRID` (primal runs, counted in
+    the simulations and the wall time) instead of ``start``."""
     from . import identify
     from .fit import fit
 
@@ -233,6 +258,9 @@ def fit_material(code, size="recovery", steps=20, out=None, start=START, obj=Non
             os.remove(hist)  # a fresh fit (the wall time is part of the result)
     sims0 = obj.n_simulations
     t1 = time.perf_counter()
+    rows = None
+    if grid:
+        start, rows = grid_start(obj, target)
     r = fit(None, np.asarray(obj.u_of(start)), method="gauss_newton", steps=steps, tol=tol,
             history=hist, names=obj.names, to_theta=obj.space.to_params, residuals=residuals,
             progress=progress, count=lambda: obj.n_simulations)
@@ -260,7 +288,8 @@ def fit_material(code, size="recovery", steps=20, out=None, start=START, obj=Non
         setup_s=t1 - t0, measured=th,
         c_th_fitted=th["c_th"], c_m=m.c_m, c_th_table=m.c_th_35, c_th_table_recomputed=m.c_th(),
         singular_values=rep.singular_values.tolist(), combinations=rep.V.tolist(),
-        identifiability=rep.report(), loss_history=np.asarray(r.history["loss"]).tolist())
+        identifiability=rep.report(), loss_history=np.asarray(r.history["loss"]).tolist(),
+        grid=rows)
     return res
 
 
@@ -288,6 +317,8 @@ def main(argv=None):
     ap.add_argument("--size", default="recovery", choices=sorted(SCENES))
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--out", default="materials_out")
+    ap.add_argument("--grid", action="store_true",
+                    help="start LM from the best point of a coarse (mu, p) grid (primal runs)")
     ap.add_argument("--seeds", default="0",
                     help="bridge seeds of the wet runs, comma-separated (per-σ τ averaged)")
     a = ap.parse_args(argv)
@@ -301,7 +332,8 @@ def main(argv=None):
         obj = objective(code, a.size, texture=tex,
                         seeds=[int(q) for q in a.seeds.split(",")])
         setup = time.perf_counter() - t0
-        results.append(fit_material(code, a.size, a.steps, a.out, obj=obj, progress=False))
+        results.append(fit_material(code, a.size, a.steps, a.out, obj=obj, progress=False,
+                                    grid=a.grid))
         results[-1]["setup_s"] += setup  # the objective's build (the compile is in the fit)
         print(results[-1]["identifiability"], flush=True)
     os.makedirs(a.out, exist_ok=True)

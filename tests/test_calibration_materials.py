@@ -31,6 +31,21 @@ def test_targets_c_th_and_scaling():
         mt.scaling("S", 0.0)
 
 
+def test_grid_start_picks_the_least_loss():
+    class Stub:  # observables c = 100 p, tan phi = mu
+        observables = ("c", "tan_phi")
+
+        def u_of(self, th):
+            return th
+
+        def observe(self, th):
+            return dict(c=100.0 * th["bridge_density"], tan_phi=th["mu"])
+
+    start, rows = mt.grid_start(Stub(), np.array([60.0, 0.4]))
+    assert start == dict(mu=0.4, bridge_density=0.6) and len(rows) == 12
+    assert min(r[2] for r in rows) == 0.0
+
+
 @pytest.mark.skipif(not native.available(), reason="native kernel unavailable")
 def test_material_fit_step_reduces_the_loss(tmp_path):
     jax.config.update("jax_enable_x64", True)
