@@ -53,6 +53,9 @@ one pass carrying k tangents, memory independent of the run length) or reverse m
 ``jax.checkpoint``-ed: memory ∝ blocks × one state + one block's steps).
 ``engine="native"``: the runs on the native engine (one kernel call per block), forward mode
 only, float64 — the kernel's dual numbers carry the k tangents (dem_jax.native.steps).
+``restart=r``: restarted tangent windows — the state's tangents zeroed at the start of the
+shear and every r frames (the bridge weights' and volumes' kept), bounded derivatives on long
+shears (the values unchanged; :mod:`calibration.materials` measures what they are worth).
 """
 
 from __future__ import annotations
