@@ -4,8 +4,9 @@ experimental materials of table 3.2 and of the simulation target of table 3.5, a
 with the theoretical cohesion c_th of eq. 3.27.
 
 ``python -m calibration.materials [--material S|BV45|BV48|BV1|sim|all] [--size
-recovery|steady] [--steps 20] [--seeds 0] [--grid] [--out DIR]``; also :func:`fit_material`. Writes ``materials.json`` (and one
-``history_<code>.npz`` per fit) in ``out``.
+recovery|steady] [--steps 20] [--seeds 0] [--grid] [--out DIR]``; also :func:`fit_material`.
+Writes ``materials.json`` (and one ``history_<code>.npz`` per fit) in ``out``. Recommended
+(NOTES_materials.md): ``--size steady --grid --steps 15``.
 
 Targets (:data:`MATERIALS`; table 3.2 and table 3.5, thesis §3.3.1 and §3.3.3): ⟨D⟩ [m],
 friction angle φ [deg] (target tan φ = tan φ of table 3.2; for ``sim`` tan φ = 0.48 of
