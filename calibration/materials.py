@@ -4,9 +4,10 @@ experimental materials of table 3.2 and of the simulation target of table 3.5, a
 with the theoretical cohesion c_th of eq. 3.27.
 
 ``python -m calibration.materials [--material S|BV45|BV48|BV1|sim|all] [--size
-recovery|steady] [--steps 20] [--seeds 0] [--grid] [--out DIR]``; also :func:`fit_material`.
-Writes ``materials.json`` (and one ``history_<code>.npz`` per fit) in ``out``. Recommended
-(NOTES_materials.md): ``--size steady --grid --steps 15``.
+steady|recovery] [--steps 15] [--seeds 0] [--no-grid] [--out DIR]``; also
+:func:`fit_material`. Writes ``materials.json`` (and one ``history_<code>.npz`` per fit) in
+``out``. The defaults (the ``steady`` scene, LM from the best point of :data:`GRID`) are the
+fits of NOTES_materials.md's first table.
 
 Targets (:data:`MATERIALS`; table 3.2 and table 3.5, thesis §3.3.1 and §3.3.3): ⟨D⟩ [m],
 friction angle φ [deg] (target tan φ = tan φ of table 3.2; for ``sim`` tan φ = 0.48 of
@@ -315,11 +316,12 @@ def table(results) -> str:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--material", default="all", choices=sorted(MATERIALS) + ["all"])
-    ap.add_argument("--size", default="recovery", choices=sorted(SCENES))
-    ap.add_argument("--steps", type=int, default=20)
+    ap.add_argument("--size", default="steady", choices=sorted(SCENES))
+    ap.add_argument("--steps", type=int, default=15)
     ap.add_argument("--out", default="materials_out")
-    ap.add_argument("--grid", action="store_true",
-                    help="start LM from the best point of a coarse (mu, p) grid (primal runs)")
+    ap.add_argument("--no-grid", dest="grid", action="store_false",
+                    help="start LM from mu = 0.4, p = 0.6 instead of the best point of the "
+                         "coarse (mu, p) grid of primal runs")
     ap.add_argument("--seeds", default="0",
                     help="bridge seeds of the wet runs, comma-separated (per-σ τ averaged)")
     a = ap.parse_args(argv)
