@@ -25,7 +25,10 @@ from dem_jax.scenes import direct_shear as ds
 
 SIZES = {
     "tiny": dict(n=40, diameter=8e-3, distance=0.04, window=0.02, frames=2, settle=1e-4),
-    "small": dict(n=40, diameter=8e-3, distance=0.12, window=0.06, frames=4, settle=2e-4),
+    # K_t = 0.05 (S = 1.1): at the former 0.1 N.s/m (S = 2.15, the measurements of
+    # calibration.chaos and recover.py on this size) ShearObjective now refuses it
+    "small": dict(n=40, diameter=8e-3, distance=0.12, window=0.06, frames=4, settle=2e-4,
+                  K_t=0.05),
     # the synthetic recovery (calibration.recover): relaxed texture, native engine, K_t low
     # enough that the tangents of the regularized Coulomb law stay bounded (see recover.py)
     "recovery": dict(n=60, diameter=8e-3, distance=0.06, window=0.02, frames=4,
