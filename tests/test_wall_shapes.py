@@ -366,14 +366,15 @@ def test_hopper_trap_opens_at_t0():
     laws = dj.InteractionModel("linear", dj.Damping(), tangential="spring_slider")
     sim = dj.Simulation.create(P, laws, dict(K_n=2e5, alpha_n=0.3, mu=0.3, K_t=5e4),
                                walls=walls, dt=dt, capacity_multiplier=4.0, engine="jax")
-    r1 = sim.run(3500, every=500, fields=("x", "v", "wall_point"), progress=False)  # t0 − 0.01 s
+    fields = ("t", "x", "v", "wall_point")  # the same record in both runs: one compilation
+    r1 = sim.run(3500, every=500, fields=fields, progress=False)  # t0 − 0.01 s
     xb, vb = r1["x"][-1], r1["v"][-1]
     assert np.all(xb[:, 1] > y_trap), "a grain passed the closed trap"
     assert np.all(np.abs(xb[:, 0]) < half)
     assert np.abs(vb).max() < 0.01  # at rest on the floor and the trap
     assert (np.abs(xb[:, 0]) < gap).sum() >= 3  # some rest on the trap
     np.testing.assert_array_equal(r1["wall_point"][:, -1], np.tile([-gap - 2 * mm, y_trap], (7, 1)))
-    r2 = sim.run(6000, every=500, fields=("t", "x", "wall_point"), progress=False)
+    r2 = sim.run(6000, every=500, fields=fields, progress=False)
     xa = r2["x"][-1]
     fell = xa[:, 1] < y_trap - 2 * mm
     assert fell.sum() >= 10, f"only {fell.sum()} grains flowed through the trap"
