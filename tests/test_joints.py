@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 import dem_jax as dj
+from _fdcheck import assert_value_and_grad_matches_fd
 from _gradcheck import assert_grad_matches_fd
 from dem_jax.integrate import pair_forces
 from dem_jax.laws.joint import quat_mul, rotation_vector
@@ -320,9 +321,12 @@ def test_gradient_of_a_bonded_rollout():
             sp[name] = jnp.full_like(sp[name], v)
         params = dataclasses.replace(sim.params, species=sp)
         s, _ = dj.rollout(sim.model, params, sim.state, 2, 25)  # stays in traction
-        return s.particles.x[1, 0] * 1e4 + s.particles.x[1, 1] * 1e3 + s.particles.w[1, 2] * 1e-3
+        obs = s.particles.x[1, 0] * 1e4 + s.particles.x[1, 1] * 1e3 + s.particles.w[1, 2] * 1e-3
+        return obs, jnp.sum((s.pair["joint"] > 0) & (s.nbrs.idx[0] < s.particles.n))  # intact
 
-    assert_grad_matches_fd(final, tuple(jnp.asarray(SP[k]) for k in names))
+    # value, gradient and the central differences from one compiled value_and_grad
+    intact = assert_value_and_grad_matches_fd(final, tuple(jnp.asarray(SP[k]) for k in names))
+    assert int(intact) == 1  # the joint carried the load through the rollout
 
 
 # --- engine: rebuilds, never-created joints, cantilever, validation --------------------
