@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import dem_jax as dj
+from _fdcheck import assert_value_and_grad_matches_fd
 from _gradcheck import assert_grad_matches_fd
 from dem_jax.laws import cohesion as coh
 from dem_jax.laws import contact
@@ -230,14 +231,15 @@ def test_grad_of_jkr_rollout_matches_fd():
 
     def sep(w, K):
         sp = {**params.species, "w_adh": jnp.full((1,), w), "K_jkr": jnp.full((1,), K)}
-        final, _ = dj.rollout(model, dataclasses.replace(params, species=sp), state, 5, 100,
-                              observe=lambda s: s.t)
-        return final.particles.x[1, 0] - final.particles.x[0, 0]
+        final, D = dj.rollout(model, dataclasses.replace(params, species=sp), state, 5, 100,
+                              observe=lambda s: s.particles.x[1, 0] - s.particles.x[0, 0] - 2 * R)
+        return final.particles.x[1, 0] - final.particles.x[0, 0], (final.pair["bonded"].max(),
+                                                                    D.max())
 
-    final, D = dj.rollout(model, params, state, 5, 100,
-                          observe=lambda s: s.particles.x[1, 0] - s.particles.x[0, 0] - 2 * R)
-    assert float(final.pair["bonded"].max()) == 1.0 and float(D.max()) < 0  # held contact
-    assert_grad_matches_fd(sep, (W_ADH, K_JKR))
+    # value, gradient, central differences and the unperturbed run's contact record, all
+    # from one compiled value_and_grad
+    bonded, D_max = assert_value_and_grad_matches_fd(sep, (W_ADH, K_JKR))
+    assert float(bonded) == 1.0 and float(D_max) < 0  # held contact
 
 
 @pytest.mark.parametrize("normal, cohesion", [("jkr_simplified", None), ("hertz", "dmt"),
