@@ -14,12 +14,15 @@ import pytest
 
 import dem_jax as dj
 from _engines import both_engines, used
-from _gradcheck import assert_grad_matches_fd
+from _fdcheck import assert_value_and_grad_matches_fd
 from dem_jax import neighbor
 
 D = 1e-3
 LAWS = dj.InteractionModel("linear", dj.Damping(), tangential="spring_slider")
 SPECIES = dict(K_n=1e4, alpha_n=0.2, mu=0.5, K_t=2857.0)
+# how the shear_setup runs record (every 500 steps, these fields): one compiled host chunk
+# (per model and list size) serves every such run in this file
+REC = dict(every=500, fields=("t", "x", "v", "w", "wall_force"))
 
 
 def random_pack(n, box, rng, d=D):
@@ -100,7 +103,7 @@ def test_trajectory_independent_of_rebuild_frequency(engine):
     ra, rb, history = {"x": [], "w": []}, {"x": [], "w": []}, False
     for _ in range(12):
         for sim, rec in ((a, ra), (b, rb)):
-            r = sim.run(500, every=500, fields=("x", "w"), progress=False)
+            r = sim.run(500, **REC, progress=False)
             for k in rec:
                 rec[k].append(r[k][-1])
         history |= bool(np.any(np.abs(np.asarray(a.state.pair["xi"])) > 0))
@@ -113,13 +116,16 @@ def test_trajectory_independent_of_rebuild_frequency(engine):
 
 @pytest.mark.slow
 def test_overflow_is_recovered_and_physics_unchanged():
-    # no spare capacity: the settling bed gains pairs, the list overflows and is re-allocated
-    # (the JAX engine's list; tests/test_native.py covers the native one)
-    a = shear_setup(capacity_multiplier=3.0, engine="jax")
+    # no spare capacity: the settling bed gains pairs, the list overflows (near step 3000)
+    # and is re-allocated (the JAX engine's list; tests/test_native.py covers the native
+    # one). The reference keeps the default spare capacity (1.5) and never overflows; it is
+    # the model of the rebuild-frequency test, recorded the same way (REC), so within this
+    # file its compiled chunk is reused
+    a = shear_setup(engine="jax")
     b = shear_setup(capacity_multiplier=1.0, engine="jax")
     assert b.state.nbrs.idx.shape[1] < a.state.nbrs.idx.shape[1]
-    ra = a.run(4000, every=1000, fields=("x", "w"), progress=False)
-    rb = b.run(4000, every=1000, fields=("x", "w"), progress=False)
+    ra = a.run(4000, **REC, progress=False)
+    rb = b.run(4000, **REC, progress=False)
     assert a.n_reallocations == 0 and b.n_reallocations >= 1
     np.testing.assert_allclose(ra["x"], rb["x"], rtol=0, atol=1e-12)
     np.testing.assert_allclose(ra["w"], rb["w"], rtol=1e-8, atol=1e-8)
@@ -171,37 +177,49 @@ def with_species(params, **kw):
     return dataclasses.replace(params, species={**params.species, **sp}, walls={**params.walls, **wl})
 
 
-@pytest.mark.slow
-def test_grad_through_rollout_matches_finite_differences():
+@pytest.fixture(scope="module")
+def scene_rollout():
+    """small_scene's 1000-step rollout (10 frames of 100 steps) as a function of the grains'
+    and walls' (K_n, mu, alpha_n), and its value_and_grad, compiled once for this file:
+    ``vg(K_n, mu, alpha_n) -> ((observable, final x), (∂/∂K_n, ∂/∂mu, ∂/∂alpha_n))``.
+    The observable Σ_i i x_i + 1e-3 Σ v² (SI) weighs every grain's position and speed."""
     model, params, state = small_scene()
 
     def observable(K_n, mu, alpha_n):
         p = with_species(params, K_n=K_n, mu=mu, alpha_n=alpha_n)
         final, _ = dj.rollout(model, p, state, 10, 100, observe=lambda s: s.t)  # 1000 steps
         P = final.particles
-        return jnp.sum(P.x[:, 0] * jnp.arange(1, P.n + 1)) + 1e-3 * jnp.sum(P.v**2)
+        return jnp.sum(P.x[:, 0] * jnp.arange(1, P.n + 1)) + 1e-3 * jnp.sum(P.v**2), P.x
 
-    assert_grad_matches_fd(observable, [params.species[k][0] for k in ("K_n", "mu", "alpha_n")])
+    vg = jax.value_and_grad(observable, argnums=(0, 1, 2), has_aux=True)
+    return vg, jax.jit(vg), [params.species[k][0] for k in ("K_n", "mu", "alpha_n")]
 
 
 @pytest.mark.slow
-def test_vmap_over_params_equals_loop_and_grad_commutes():
-    model, params, state = small_scene()
+def test_grad_through_rollout_matches_finite_differences(scene_rollout):
+    # reverse-mode gradient w.r.t. each of (K_n, mu, alpha_n) equals the central difference
+    # (f(a + h) − f(a − h)) / 2h, h = 1e-6 a, rtol 1e-4 (the rule of tests/_gradcheck.py);
+    # f(a ± h) from the same compiled value_and_grad (one compilation, not two)
+    vg_fn, vg, args = scene_rollout
+    assert_value_and_grad_matches_fd(vg_fn, args, vg=vg)
+
+
+@pytest.mark.slow
+def test_vmap_over_params_equals_loop_and_grad_commutes(scene_rollout):
+    # one batched compilation, vmap(value_and_grad) over K_n, against the file's compiled
+    # unbatched value_and_grad called per K_n: the final positions (vmap of the rollout)
+    # and the gradients w.r.t. (K_n, mu, alpha_n) (vmap commutes with grad) are equal
+    vg_fn, vg, (_, mu, alpha_n) = scene_rollout
     Ks = jnp.array([5e3, 1e4, 2e4])
-
-    def final_x(K):
-        p = with_species(params, K_n=K)
-        return dj.rollout(model, p, state, 4, 100, observe=lambda s: s.t)[0].particles.x
-
-    batched = jax.jit(jax.vmap(final_x))(Ks)
-    one = jax.jit(final_x)  # compiled once, outside the loop
-    looped = jnp.stack([one(K) for K in Ks])
-    np.testing.assert_allclose(batched, looped, rtol=0, atol=1e-13)
-    obs = lambda K: jnp.sum(final_x(K)[:, 1])
-    gv = jax.jit(jax.vmap(jax.grad(obs)))(Ks)
-    grad_one = jax.jit(jax.grad(obs))  # a jit(grad) built per K recompiled it every time
-    gl = jnp.stack([grad_one(K) for K in Ks])
-    np.testing.assert_allclose(gv, gl, rtol=1e-9, atol=1e-14)
+    (_, xb), gb = jax.jit(jax.vmap(vg_fn, in_axes=(0, None, None)))(Ks, mu, alpha_n)
+    looped = [vg(K, mu, alpha_n) for K in Ks]  # compiled once, outside the loop
+    xl = jnp.stack([r[0][1] for r in looped])
+    np.testing.assert_allclose(xb, xl, rtol=0, atol=1e-13)
+    assert not np.allclose(xl[0], xl[2])  # K_n matters: a batch of copies would not pass
+    for k in range(3):
+        gl = jnp.stack([r[1][k] for r in looped])
+        assert float(jnp.min(jnp.abs(gl))) > 0
+        np.testing.assert_allclose(gb[k], gl, rtol=1e-9, atol=1e-14)
 
 
 @pytest.mark.slow
@@ -220,13 +238,14 @@ def test_step_compiles_once_per_model():
     p2 = with_species(params, K_n=params.species["K_n"] * 2, mu=params.species["mu"] * 0.5)
     s = f(model, p2, s)
     assert len(traces) == 1
-    # the host driver reuses its compiled chunk too
+    # the host driver reuses its compiled chunk too (recorded as in the rebuild-frequency
+    # test, so within this file that test's chunk serves here)
     from dem_jax.integrate import run_frames
     sim = shear_setup()
-    sim.run(200, every=100, progress=False)
+    sim.run(500, **REC, progress=False)
     n0 = run_frames._cache_size()
-    sim.run(300, every=100, progress=False)  # another length: same compiled chunk
-    sim.run(5000, every=100, progress=False)
+    sim.run(1500, **REC, progress=False)  # another length: same compiled chunk
+    sim.run(5000, **REC, progress=False)  # several chunks
     assert run_frames._cache_size() == n0
 
 
@@ -323,25 +342,26 @@ def test_nan_is_reported_with_step_and_particles():
 
 @pytest.mark.slow
 def test_checkpoint_resume_is_bit_identical(tmp_path):
+    # all runs recorded as REC: the file's compiled chunk serves them all
     a = shear_setup()
-    a.run(1000, every=500, progress=False)
+    a.run(1000, **REC, progress=False)
     a.save(tmp_path / "ck.h5")
-    ra = a.run(1000, every=500, fields=("x", "v"), progress=False)
+    ra = a.run(1000, **REC, progress=False)
     b = shear_setup()
-    b.run(1000, every=500, progress=False)  # same structure (and capacity) as a at save time
+    b.run(1000, **REC, progress=False)  # same structure (and capacity) as a at save time
     b.load(tmp_path / "ck.h5")
-    rb = b.run(1000, every=500, fields=("x", "v"), progress=False)
-    np.testing.assert_array_equal(ra["x"], rb["x"])
-    np.testing.assert_array_equal(ra["v"], rb["v"])
+    rb = b.run(1000, **REC, progress=False)
+    for f in ("t", "x", "v", "w"):
+        np.testing.assert_array_equal(ra[f], rb[f])
 
 
 def test_hdf5_output_is_written_per_frame(tmp_path):
     sim = shear_setup()
-    sim.run(1000, every=250, fields=("t", "x", "wall_force"), progress=False, output=tmp_path / "t.h5")
+    sim.run(2000, **REC, progress=False, output=tmp_path / "t.h5")  # the file's chunk
     tr = dj.io.read_trajectory(tmp_path / "t.h5")
-    assert tr["frames"]["x"].shape == (4, 48, 3)
+    assert tr["frames"]["x"].shape == (4, 48, 3) and tr["frames"]["wall_force"].shape[0] == 4
     assert tr["static"]["radius"].shape == (48,)
-    np.testing.assert_allclose(tr["frames"]["t"], np.arange(1, 5) * 250 * 1e-6)
+    np.testing.assert_allclose(tr["frames"]["t"], np.arange(1, 5) * 500 * 1e-6)
 
 
 @pytest.mark.slow
