@@ -228,7 +228,14 @@ def _jax_stages(model, params, state):
     )
 
 
-_jax_stages_jit = jax.jit(_jax_stages, static_argnums=0)
+# The stage functions run op by op (eager XLA), not as one jitted program: every op is
+# compiled once per shape and dtype and reused by every later case, whereas a jitted
+# _jax_stages compiles a whole program per (combination, geometry, precision) case (~2-4 s
+# of CPU each, ~2/3 of this file's time). The jitted (fused) engine against the kernel:
+# test_run_native_vs_jax, test_run_walls_native_vs_jax; DEM_JAX_CONTRACT_JIT=1 runs the
+# stages jitted here too.
+_jax_stages_jit = (jax.jit(_jax_stages, static_argnums=0)
+                   if os.environ.get("DEM_JAX_CONTRACT_JIT") == "1" else _jax_stages)
 
 
 def _native_stages(model, params, state):
