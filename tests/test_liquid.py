@@ -141,12 +141,13 @@ def test_rupture_splits_onto_reserves_and_reformation(model):
     R1, R2, V = 5e-4, 3e-4, 1e-12
     sim = two_grains(model, R1, R2, V)
     assert float(jnp.sum(sim.state.pair["bonded"])) == 1
-    sim.run(2000, progress=False)  # gap 0.2 mm > D_rupt = 0.1 mm: the bridge broke
+    # both runs record every 100 steps: one compiled chunk (steps_per_frame is static)
+    sim.run(2000, every=100, progress=False)  # gap 0.2 mm > D_rupt = 0.1 mm: the bridge broke
     assert float(jnp.sum(sim.state.pair["bonded"])) == 0
     res = np.asarray(sim.state.liquid["reserve"])
     np.testing.assert_allclose(res, [V * R1 / (R1 + R2), V * R2 / (R1 + R2)], rtol=1e-12)  # 3.4
     set_velocity(sim, -0.1)
-    sim.run(2100, progress=False)  # back into contact
+    sim.run(2100, every=100, progress=False)  # back into contact
     bonded = float(jnp.sum(sim.state.pair["bonded"]))
     if model == "RES+":  # re-formed with the summed reserves, which are emptied
         assert bonded == 1
@@ -206,11 +207,11 @@ def test_gravn_cascades_the_excess_and_discards_the_rest():
     sim = stack(R, [True, True, True], wet=[False, True, True, True], model="GRAVn", V=V,
                 V_max=V_max)
     # equal radii: each bridge takes V/2 = 1.5e-12 > V_max, the cascade acts at once
-    sim.run(1, progress=False)
+    sim.run(1, every=1, progress=False)  # every=1 in both runs: one compiled chunk
     vb = bridge_volumes(sim)
     assert max(vb.values()) <= V_max * (1 + 1e-12)
     assert float(liquid.total(sim.state)) == pytest.approx(V, rel=1e-12)
-    sim.run(2000, progress=False)
+    sim.run(2000, every=1, progress=False)
     vb = bridge_volumes(sim)
     assert (2, 3) not in vb and all(v <= V_max * (1 + 1e-12) for v in vb.values())
     assert vb[(1, 2)] == pytest.approx(V_max, rel=1e-12)  # refilled to the maximum
@@ -250,14 +251,16 @@ def shear_sim(model, n_regen=None, steps=None, **kw):
                                 engine="jax")
 
 
+SHEAR_FIELDS = ("liquid_total", "pair_bonded", "pair_V", "reserve")
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("model, kw", [("RAY", {}), ("RES+", {}), ("RES0", {}), ("GRAV1", {}),
                                        ("GRAVn", {"V_max": 4e-12})])
 def test_liquid_conserved_at_every_step_under_shear(model, kw):
     sim = shear_sim(model, **kw)
     V = sim.liquid_volume
-    r = sim.run(3000, every=5, fields=("liquid_total", "pair_bonded", "pair_V", "reserve"),
-                progress=False)
+    r = sim.run(3000, every=5, fields=SHEAR_FIELDS, progress=False)
     np.testing.assert_allclose(r["liquid_total"], V, rtol=1e-12)
     nb = (r["pair_bonded"] > 0).sum(1)
     assert nb.min() < nb[0]  # bridges broke during the shear
@@ -278,7 +281,9 @@ def test_liquid_conserved_at_every_step_under_shear(model, kw):
 def test_liquid_state_independent_of_rebuild_frequency():
     a = shear_sim("RES+")
     b = shear_sim("RES+", n_regen=1)
-    a.run(600, progress=False)
+    # a records as test_liquid_conserved_at_every_step_under_shear[RES+] does: its compiled
+    # chunk serves (the same model, frame length and fields)
+    a.run(600, every=5, fields=SHEAR_FIELDS, progress=False)
     b.run(600, progress=False)
     assert b.state.n_rebuilds == 600 and a.state.n_rebuilds < 200
     np.testing.assert_allclose(a.state.particles.x, b.state.particles.x, rtol=0, atol=1e-12)
