@@ -196,10 +196,22 @@ def _setup(geometry, combo, dtype):
     return model, params, state
 
 
+_update_list_jit = jax.jit(I.update_list, static_argnums=0)
+_NO_LAWS = dj.InteractionModel("linear", None)
+
+
+def _update_list(model, params, state, d):
+    """I.update_list, jitted with the model's laws replaced by one fixed set: the neighbour
+    update reads the space, cutoff, skin and rebuild period, not the laws, so one compilation
+    serves every combination of a geometry and precision with the same pair-state layout (op
+    by op its cond would compile at every case)."""
+    return _update_list_jit(dataclasses.replace(model, laws=_NO_LAWS), params, state, d)
+
+
 def _jax_stages(model, params, state):
     """One step by the JAX engine's stage functions, every intermediate field kept."""
     d = I.drift(model, params, state)
-    lst = I.update_list(model, params, state, d)
+    lst = _update_list(model, params, state, d)
     k = I.kinematics(model, params, state.particles, d.x, d.v, d.w, lst.nbrs, d.walls,
                      I.predictor_acceleration(model, state))
     st = dataclasses.replace(state, nbrs=lst.nbrs, pair=lst.pair, walls=d.walls)
@@ -231,9 +243,9 @@ def _jax_stages(model, params, state):
 # The stage functions run op by op (eager XLA), not as one jitted program: every op is
 # compiled once per shape and dtype and reused by every later case, whereas a jitted
 # _jax_stages compiles a whole program per (combination, geometry, precision) case (~2-4 s
-# of CPU each, ~2/3 of this file's time). The jitted (fused) engine against the kernel:
-# test_run_native_vs_jax, test_run_walls_native_vs_jax; DEM_JAX_CONTRACT_JIT=1 runs the
-# stages jitted here too.
+# of CPU each, ~2/3 of this file's time); the neighbour update alone is jitted
+# (_update_list). The jitted (fused) engine against the kernel: test_run_native_vs_jax,
+# test_run_walls_native_vs_jax; DEM_JAX_CONTRACT_JIT=1 runs the stages jitted here too.
 _jax_stages_jit = (jax.jit(_jax_stages, static_argnums=0)
                    if os.environ.get("DEM_JAX_CONTRACT_JIT") == "1" else _jax_stages)
 
