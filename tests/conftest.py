@@ -17,8 +17,9 @@ SLOW_ELSEWHERE = {
 
 
 # The contract test (tests/test_contract.py) compiles one JAX step per law combination,
-# geometry and precision (265 cases, ~4 min since the stages run op by op): the fast tier keeps one combination in eight
-# on the 'mixed' geometry (both precisions) and its whole runs; `make test` runs them all.
+# geometry and precision (265 cases, ~4 min: the stages run op by op): the fast tier keeps
+# one combination in eight on the 'mixed' geometry (both precisions) and its whole runs;
+# `make test` runs them all.
 FAST_CONTRACT_STRIDE = 8
 
 
