@@ -5,21 +5,32 @@ import jax.numpy as jnp
 import numpy as np
 
 
-def assert_grad_matches_fd(f, args, rel=1e-6, rtol=1e-4):
-    """jax.grad of scalar f w.r.t. every positional arg equals (f(a+h) − f(a−h))/2h.
+def assert_value_and_grad_matches_fd(f, args, rel=1e-6, rtol=1e-4, vg=None):
+    """jax.grad of f w.r.t. every positional arg equals (f(a+h) − f(a−h))/2h, h = rel a.
 
-    The discrete DEM map is piecewise smooth (stick/slip, contact onset): a large step
-    straddles such events, hence the small relative step ``rel`` (float64).
+    ``f(*args) -> (scalar, aux)``; returns the aux of the unperturbed call. The value, the
+    gradient and the differences all come from ONE compiled ``value_and_grad`` (for a
+    rollout the compilation is the costly part of the check); ``vg``: an already compiled
+    ``jit(value_and_grad(f, argnums=all, has_aux=True))`` to reuse. The discrete DEM map is
+    piecewise smooth (stick/slip, contact onset): a large step straddles such events, hence
+    the small relative step ``rel`` (float64).
     """
-    g = jax.jit(jax.grad(f, argnums=tuple(range(len(args)))))(*args)
-    fj = jax.jit(f)
+    if vg is None:
+        vg = jax.jit(jax.value_and_grad(f, argnums=tuple(range(len(args))), has_aux=True))
+    (_, aux), g = vg(*args)
     for k in range(len(args)):
         h = rel * args[k]
         up = [a + (h if m == k else 0.0) for m, a in enumerate(args)]
         dn = [a - (h if m == k else 0.0) for m, a in enumerate(args)]
-        fd = (fj(*up) - fj(*dn)) / (2 * h)
+        fd = (vg(*up)[0][0] - vg(*dn)[0][0]) / (2 * h)
         assert float(jnp.abs(g[k])) > 0, f"zero gradient for argument {k}"
         np.testing.assert_allclose(g[k], fd, rtol=rtol)
+    return aux
+
+
+def assert_grad_matches_fd(f, args, rel=1e-6, rtol=1e-4):
+    """The same check for a scalar ``f`` without aux."""
+    assert_value_and_grad_matches_fd(lambda *a: (f(*a), None), args, rel, rtol)
 
 
 def assert_jacobian_matches_fd(observe, observables, u, J, e0, H=1e-6, tol=1e-4):

@@ -11,8 +11,7 @@ import numpy as np
 import pytest
 
 import dem_jax as dj
-from _fdcheck import assert_value_and_grad_matches_fd
-from _gradcheck import assert_grad_matches_fd
+from _gradcheck import assert_grad_matches_fd, assert_value_and_grad_matches_fd
 from dem_jax.laws import cohesion as coh
 from dem_jax.laws import contact
 from dem_jax.laws.geometry import pair_geometry

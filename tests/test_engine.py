@@ -14,7 +14,7 @@ import pytest
 
 import dem_jax as dj
 from _engines import both_engines, used
-from _fdcheck import assert_value_and_grad_matches_fd
+from _gradcheck import assert_value_and_grad_matches_fd
 from dem_jax import neighbor
 
 D = 1e-3

@@ -17,8 +17,7 @@ import numpy as np
 import pytest
 
 import dem_jax as dj
-from _fdcheck import assert_value_and_grad_matches_fd
-from _gradcheck import assert_grad_matches_fd
+from _gradcheck import assert_grad_matches_fd, assert_value_and_grad_matches_fd
 from dem_jax.integrate import pair_forces
 from dem_jax.laws.joint import quat_mul, rotation_vector
 
