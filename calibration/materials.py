@@ -247,11 +247,8 @@ def fit_material(code, size="recovery", steps=20, out=None, start=START, obj=Non
     t0 = time.perf_counter()
     obj = obj if obj is not None else objective(code, size, cache_dir=cache_dir)
     target = np.array([m.c_m, m.tan_phi])
-    scale = np.abs(target)
 
-    def residuals(u):
-        y, J = obj.observables_and_jacobian(u, "fwd")
-        return (y - target) / scale, J / scale[:, None], y
+    residuals = obj.relative_residuals(target)
 
     hist = os.path.join(out, f"history_{code}.npz") if out else None
     if hist:

@@ -433,6 +433,18 @@ class ShearObjective:
         self._count(out)
         return jax.tree_util.tree_map(np.asarray, out)
 
+    def relative_residuals(self, target, mode="fwd"):
+        """``residuals(u) -> ((y − y*)/|y*|, J/|y*|, y)``: the observables relative to the
+        targets ``target`` (one per observable) and their Jacobian, for the Gauss–Newton /
+        Levenberg–Marquardt fit (:func:`calibration.fit`, ``residuals=``)."""
+        target = np.asarray(target, float)
+        scale = np.abs(target)
+
+        def residuals(u):
+            y, J = self.observables_and_jacobian(u, mode)
+            return (y - target) / scale, J / scale[:, None], y
+        return residuals
+
     def observables_and_jacobian(self, u, mode="fwd", details=False):
         """(observable vector (m,), Jacobian d obs/d u (m, k)) at u, compiled; with
         ``details`` also the dict of :meth:`evaluate` (numpy) of the same pass.

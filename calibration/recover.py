@@ -113,9 +113,7 @@ def recover(size="recovery", method="gauss_newton", steps=50, out=None, baseline
     target = np.array([float(e[k]) for k in obj.observables])
     scale = np.abs(target)
 
-    def residuals(u):
-        y, J = obj.observables_and_jacobian(u, "fwd")
-        return (y - target) / scale, J / scale[:, None], y
+    residuals = obj.relative_residuals(target)
 
     def fun(u):
         return obj.value_and_grad(u, target, mode="fwd")
