@@ -28,6 +28,12 @@ the bridge seed changes nothing), in the same batched call, which adds
 
 * (``c_dry`` [Pa], ``tan_phi_dry``): the Mohr–Coulomb line of the dry τ_ss(σ_k) — friction
   only: depends on μ (and weakly K_n), not on p;
+* ``tau_dry`` [Pa]: the mean dry steady stress ⟨τ_ss,dry(σ_k)⟩_k — also friction only, and
+  monotone in μ where tan φ_dry is not: every τ_ss,dry(σ_k) grows with μ, but their
+  difference (the slope of a line through few σ_k) need not, the intercept c_dry taking up
+  the rise (measured on the recovery scene, σ = 300 and 600 Pa: tan φ_dry(μ) rises to
+  μ ≈ 0.48, falls by 5 % to μ ≈ 0.62 and then stays flat, while c_dry grows 1.8 → 33 Pa and
+  the mean dry τ grows by 30 % over μ = 0.2–1.2; :mod:`calibration.recover`);
 * ``excess`` [Pa]: the capillary excess ⟨τ_ss,wet(σ_k) − τ_ss,dry(σ_k)⟩_k, the wet-minus-dry
   steady stress: ∝ the bridge count (∝ p) × the friction it mobilises;
 * ``compression`` [m]: the dry lid's settlement y_lid(0) − y_lid(end of rest) under σ_k, mean
@@ -77,9 +83,9 @@ from .sweep import stack_states
 from .transforms import Unconstrained
 
 PARAMETERS = ("mu", "bridge_density", "K_n", "K_t", "alpha_n")
-OBSERVABLES = ("c", "tan_phi", "slope", "dh", "c_dry", "tan_phi_dry", "excess", "compression",
-               "pull")
-DRY_OBSERVABLES = ("c_dry", "tan_phi_dry", "excess", "compression", "pull")
+OBSERVABLES = ("c", "tan_phi", "slope", "dh", "c_dry", "tan_phi_dry", "tau_dry", "excess",
+               "compression", "pull")
+DRY_OBSERVABLES = ("c_dry", "tan_phi_dry", "tau_dry", "excess", "compression", "pull")
 DEFAULT_TEMPERATURE = 0.05
 
 
@@ -357,7 +363,7 @@ class ShearObjective:
         runs seed-major, then the dry ones); events (contacts summed over frames, bonds at the
         end; integers, for checking that a finite-difference step does not cross a contact
         event); overflow (the pair list overflowed in some run). With ``dry``: also c_dry,
-        tan_phi_dry, excess [Pa], compression, pull [m] (scalars); tau_ss_dry,
+        tan_phi_dry, tau_dry, excess [Pa], compression, pull [m] (scalars); tau_ss_dry,
         compression_k, pull_k, slope_dry_k (per σ)."""
         th = self.theta(u)
         params = self._params(th)
@@ -398,6 +404,7 @@ class ShearObjective:
             comp_k = y_init - y0[nw:]
             pull_k = seed_mean(y_init - y0) - comp_k
             out.update(c_dry=c_dry, tan_phi_dry=tan_phi_dry, tau_ss_dry=tau_dry,
+                       tau_dry=jnp.mean(tau_dry),
                        excess=jnp.mean(tau_ss - tau_dry), compression=jnp.mean(comp_k),
                        pull=jnp.mean(pull_k), pull_k=pull_k,
                        compression_k=comp_k, slope_dry_k=slopes[nw:])

@@ -78,7 +78,7 @@ import numpy as np
 TRUE = dict(mu=0.4, bridge_density=0.6, K_n=1e3)
 START = dict(mu=0.4 * 1.4, bridge_density=0.6 * 0.6, K_n=1e3 * 1.4)  # ±40 %
 SIGMAS = (300.0, 600.0)
-OBSERVABLES = ("tan_phi_dry", "excess", "compression", "pull")
+OBSERVABLES = ("tau_dry", "excess", "compression", "pull")
 #: per size: bridge seeds of the wet runs, relaxation time of the texture [s]
 SETUPS = {"recovery": dict(seeds=(0,), relax=0.1),
           "recovery_200": dict(seeds=(0, 1), relax=0.4),
@@ -155,6 +155,62 @@ def recover(size="recovery", method="gauss_newton", steps=50, out=None, baseline
     return res
 
 
+#: the 8 corners of the ±40 % box, as multipliers of the truth (μ, p, K_n)
+CORNERS = tuple((a, b, c) for a in (0.6, 1.4) for b in (0.6, 1.4) for c in (0.6, 1.4))
+
+
+def corners(size="recovery", steps=50, out=None, obj=None, true=TRUE, factors=CORNERS,
+            progress=False, baseline=True, sigmas=SIGMAS, observables=OBSERVABLES):
+    """:func:`recover` from every start of ``factors`` (default: the 8 corners of the ±40 %
+    box, :data:`CORNERS`) on one objective (one compilation; ``progress``: print each row of
+    :func:`table` as it comes); ``out/<corner>/`` holds each
+    fit's ``recovery.json`` and ``history.npz``, ``out/corners.json`` the list of results.
+    Returns that list (each :func:`recover`'s dict with ``factors`` added)."""
+    t = time.perf_counter()
+    obj = obj if obj is not None else objective(size, cache_dir=out, sigmas=sigmas,
+                                                observables=observables)
+    setup = time.perf_counter() - t
+    rows = []
+    for f in factors:
+        start = {n: true[n] * q for n, q in zip(("mu", "bridge_density", "K_n"), f)}
+        d = os.path.join(out, "start_" + "_".join(f"{q:g}" for q in f)) if out else None
+        r = recover(size, steps=steps, out=d, baseline=baseline, progress=False,
+                    true=true, start=start, obj=obj)
+        r["factors"] = list(f)
+        r["objective_setup_s"] = setup
+        rows.append(r)
+        if progress:
+            print(table(rows[-1:], header=not rows[:-1]), flush=True)
+    if out:
+        with open(os.path.join(out, "corners.json"), "w") as fh:
+            json.dump(rows, fh, indent=1, default=float)
+    return rows
+
+
+def table(rows, header=True) -> str:
+    """A markdown table of :func:`recover` results (start, first step within tolerance, steps,
+    simulations, wall, final errors, the Nelder–Mead baseline on the same simulations)."""
+    pc = lambda x: f"{100 * x:+.2g} %" if abs(x) >= 1e-4 else f"{100 * x:+.0e} %"
+    lines = ["| start (μ, p, K_n) | within 5/5/10 % from step | steps | simulations | wall s "
+             "| errors μ, p, K_n (loss) | Nelder–Mead, same simulations |",
+             "|---|---|---|---|---|---|---|"] if header else []
+    for r in rows:
+        f = r.get("factors") or [r["start"][n] / r["true"][n] for n in ("mu", "bridge_density",
+                                                                        "K_n")]
+        e, b = r["relative_error"], r.get("baseline")
+        err = ", ".join(pc(e[n]) for n in ("mu", "bridge_density", "K_n"))
+        nm = "—" if not b else (", ".join(pc(b["relative_error"][n]) for n in
+                                          ("mu", "bridge_density", "K_n"))
+                                + f" (loss {b['loss']:.2g}, {b['simulations']} sims, "
+                                  f"{b['wall_s']:.0f} s)")
+        ok = r["first_step_within_tolerance"]
+        lines.append(f"| {', '.join(f'{100 * (q - 1):+.0f} %' for q in f)} | "
+                     f"{'**never**' if ok is None else ok} | {r['optimiser_steps']} | "
+                     f"{r['simulations']} | {r['wall_s']:.0f} | {err} (loss {r['loss']:.1g}) "
+                     f"| {nm} |")
+    return "\n".join(lines)
+
+
 def _ok(th, true):
     return (abs(th["mu"] / true["mu"] - 1) <= 0.05
             and abs(th["bridge_density"] / true["bridge_density"] - 1) <= 0.05
@@ -193,6 +249,12 @@ def main(argv=None):
     ap.add_argument("--no-baseline", action="store_true")
     ap.add_argument("--sigmas", default=",".join(f"{q:g}" for q in SIGMAS),
                     help="normal stresses [Pa], comma-separated (>= 2)")
+    ap.add_argument("--corners", action="store_true",
+                    help="run from all 8 corners of the +-40 %% box (one objective) and print "
+                         "the table; writes OUT/corners.json")
+    ap.add_argument("--observables", default=",".join(OBSERVABLES),
+                    help="the recovery's observables, comma-separated (calibration.objective."
+                         "OBSERVABLES)")
     ap.add_argument("--start", default="1.4,0.6,1.4",
                     help="start / truth for mu, bridge_density, K_n "
                          "(default +40 %%, -40 %%, +40 %%)")
@@ -205,8 +267,15 @@ def main(argv=None):
     import jax
     jax.config.update("jax_enable_x64", True)  # the native forward mode is float64 only
     sig = tuple(float(q) for q in a.sigmas.split(","))
+    ob = tuple(a.observables.split(","))
+    if a.corners:
+        rows = corners(a.size, a.steps, a.out, baseline=not a.no_baseline, sigmas=sig,
+                       observables=ob, progress=True)
+        print(table(rows))
+        return
+    obj = objective(a.size, cache_dir=a.out, sigmas=sig, observables=ob)
     res = recover(a.size, a.method, a.steps, a.out, baseline=not a.no_baseline, start=start,
-                  sigmas=sig)
+                  sigmas=sig, obj=obj)
     print(res["identifiability"])
     print(json.dumps({k: v for k, v in res.items()
                       if k not in ("identifiability", "combinations")}, indent=1, default=float))

@@ -34,7 +34,8 @@ def test_dry_and_wet_observables(obj):
     e = obj.observe(obj.u_of({}))
     # the dry runs carry no bridge; the wet ones do
     assert e["tau_ss_dry"].shape == (2,) and e["tau_ss"].shape == (2,)
-    assert 0 < e["tan_phi_dry"] < 1.5 and e["excess"] > 0      # bridges add shear strength
+    assert 0 < e["tan_phi_dry"] < 1.5 and e["excess"] > 0
+    assert e["tau_dry"] == pytest.approx(np.mean(e["tau_ss_dry"]))      # bridges add shear strength
     assert np.all(e["compression_k"][1] > e["compression_k"][0])  # more load, more settlement
     assert np.all(e["pull_k"] > 0)  # the bridges pull the wet sample down further
 
@@ -44,7 +45,7 @@ def test_recovery_jacobian_matches_central_differences(obj):
     y, J, e0 = obj.observables_and_jacobian(u, "fwd", details=True)
     assert_jacobian_matches_fd(obj.observe, obj.observables, u, J, e0)
     # the dry observables do not depend on the bridge density
-    i = [obj.observables.index(o) for o in ("tan_phi_dry", "compression")]  # dry runs only
+    i = [obj.observables.index(o) for o in ("tau_dry", "compression")]  # dry runs only
     assert np.all(J[i, obj.names.index("bridge_density")] == 0)
 
 
