@@ -2,11 +2,12 @@
 native (forward mode, float64).
 
 60 grains relaxed under the lid, dry and wet runs at σ = 300 and 600 Pa (4 runs of 544 steps
-per evaluation). The forward-mode Jacobian of the recovery's observables (tan φ_dry, the
+per evaluation). The forward-mode Jacobian of the recovery's observables (the mean dry τ, the
 capillary excess, the lid compression, the capillary settlement ``pull``) equals central
-finite differences at steps that cross no contact or bond event; Levenberg–Marquardt from
-±40 % recovers μ, p within 5 % and K_n within 10 % in ≤ 15 steps, and the result reports the
-Nelder–Mead baseline on the same number of simulations. One objective (one compile per
+finite differences at steps that cross no contact or bond event; the μ observable tau_dry
+(the mean dry τ) is monotone in μ where tan φ_dry is not; Levenberg–Marquardt from two ±40 %
+corners recovers μ, p within 5 % and K_n within 10 % in ≤ 15 steps, and the result reports
+the Nelder–Mead baseline on the same number of simulations. One objective (one compile per
 entry point) for the file."""
 
 import json
@@ -49,10 +50,25 @@ def test_recovery_jacobian_matches_central_differences(obj):
     assert np.all(J[i, obj.names.index("bridge_density")] == 0)
 
 
-def test_recovery_from_40_percent(obj, tmp_path):
+def test_tau_dry_is_monotone_in_mu_where_tan_phi_dry_is_not(obj):
+    """The μ observable: the mean dry steady stress grows with μ; the dry Mohr–Coulomb slope
+    of the same runs (two σ) rises to μ ≈ 0.48 and falls back above (its intercept takes up
+    the rise), which left LM in spurious minima at μ +47 % / +122 % from two corners."""
+    e = [obj.observe(obj.u_of({"mu": m})) for m in (0.3, 0.4, 0.48, 0.65, 0.9)]
+    tau = [float(q["tau_dry"]) for q in e]
+    tp = [float(q["tan_phi_dry"]) for q in e]
+    assert np.all(np.diff(tau) > 0), tau
+    assert tp[3] < tp[2] and tp[4] < tp[2], tp  # tan φ_dry not monotone
+
+
+@pytest.mark.parametrize("factors", [(1.4, 0.6, 0.6), (1.4, 1.4, 0.6)])
+def test_recovery_from_40_percent(obj, tmp_path, factors):
+    """Two corners of the ±40 % box that failed with tan φ_dry as the μ observable (50 steps:
+    μ +47 %, p +2.8 %; μ +122 %, p +6 %) and are recovered with tau_dry in 11 and 10 steps."""
     from calibration import recover
+    start = {n: recover.TRUE[n] * q for n, q in zip(("mu", "bridge_density", "K_n"), factors)}
     res = recover.recover("recovery", steps=15, out=str(tmp_path), progress=False,
-                          obj=obj)
+                          obj=obj, start=start)
     assert res["success"], res["relative_error"]
     assert res["first_step_within_tolerance"] <= 15
     assert abs(res["relative_error"]["mu"]) <= 0.05
@@ -62,3 +78,4 @@ def test_recovery_from_40_percent(obj, tmp_path):
     assert b["method"] == "Nelder-Mead" and b["simulations"] <= res["simulations"]
     with open(tmp_path / "recovery.json") as f:
         assert json.load(f)["simulations"] == res["simulations"]
+    assert "| +40 %" in recover.table([res])
