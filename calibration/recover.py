@@ -100,9 +100,22 @@ def objective(size="recovery", cache_dir=None, observables=OBSERVABLES, sigmas=S
                           seeds=su["seeds"], pre_frames=4, pre_every=4)
 
 
+#: the observables of the dry runs alone (no bridge density in them): the first stage of a
+#: ``staged`` recovery fits (μ, K_n) to these
+DRY_ONLY = ("tau_dry", "tan_phi_dry", "c_dry", "compression")
+
+
 def recover(size="recovery", method="gauss_newton", steps=50, out=None, baseline=True,
-            progress=True, lr=None, true=TRUE, start=START, obj=None, sigmas=SIGMAS):
-    """Run the recovery; returns a dict of the results (see the module docstring)."""
+            progress=True, lr=None, true=TRUE, start=START, obj=None, sigmas=SIGMAS,
+            staged=True, stage_tol=1e-8):
+    """Run the recovery; returns a dict of the results (see the module docstring).
+
+    staged (Levenberg–Marquardt only): first fit the parameters other than the bridge
+    density (μ, K_n) to the dry-run observables of the objective (:data:`DRY_ONLY`: they do
+    not depend on p) with p held at its start, until their loss is ≤ ``stage_tol``, then all
+    parameters to all observables from there; both stages count in ``steps`` (the budget),
+    the simulations and the wall time (the Jacobian is triangular, dry → (μ, K_n), wet → p
+    given μ: the first stage keeps a jump of a wet run's τ from pulling μ into its basin)."""
     import jax
     from . import identify
     from .fit import fit
@@ -125,14 +138,44 @@ def recover(size="recovery", method="gauss_newton", steps=50, out=None, baseline
             os.remove(hist)  # a fresh fit (the wall time is part of the result)
     sims0 = obj.n_simulations
     t1 = time.perf_counter()
-    r = fit(fun, np.asarray(obj.u_of(start)), method=method, steps=steps,
+    u0 = np.asarray(obj.u_of(start), float)
+    stage1 = None
+    if staged:
+        if method != "gauss_newton":
+            raise ValueError("staged needs method='gauss_newton'")
+        rows = [i for i, o in enumerate(obj.observables) if o in DRY_ONLY]
+        free = [i for i, n in enumerate(obj.names) if n != "bridge_density"]
+        if not rows or len(free) == len(obj.names):
+            raise ValueError("staged needs dry observables (calibration.recover.DRY_ONLY) "
+                             "and bridge_density among the parameters")
+
+        def full(v):
+            u = u0.copy()
+            u[free] = np.asarray(v, float)
+            return u
+
+        def res1(v):
+            r_, J_, y_ = residuals(full(v))
+            return r_[rows], J_[np.ix_(rows, free)], y_
+
+        h1 = os.path.join(out, "history_stage1.npz") if out else None
+        if h1 and os.path.exists(h1):
+            os.remove(h1)
+        stage1 = fit(None, u0[free], method="gauss_newton", steps=steps - 1, history=h1,
+                     tol=stage_tol, names=[obj.names[i] for i in free],
+                     to_theta=lambda v: obj.space.to_params(full(v)), residuals=res1,
+                     progress=progress, count=lambda: obj.n_simulations)
+        u0 = full(stage1.u)
+    r = fit(fun, u0, method=method, steps=steps - (stage1.steps if stage1 else 0),
             lr=lr or dict(adam=0.05, lbfgs=0.5).get(method, 1.0), history=hist, tol=1e-12,
             names=obj.names, to_theta=obj.space.to_params, residuals=residuals,
             progress=progress, count=lambda: obj.n_simulations)
     wall = time.perf_counter() - t1
     rel = {n: r.theta[n] / true[n] - 1.0 for n in obj.names}
-    # first step at which all three tolerances hold (μ, p within 5 %, K_n within 10 %)
-    th_hist = [{n: float(v) for n, v in obj.space.to_params(u).items()} for u in r.history["u"]]
+    # first step at which all three tolerances hold (μ, p within 5 %, K_n within 10 %), over
+    # both stages
+    us = ([full(v) for v in stage1.history["u"]] if stage1 else []) + list(r.history["u"])
+    th_hist = [{n: float(v) for n, v in obj.space.to_params(u).items()} for u in us]
     ok_at = next((k for k, th in enumerate(th_hist) if _ok(th, true)), None)
     ok = _ok(r.theta, true)
     rep = identify.identify(obj, r.u)
@@ -141,7 +184,12 @@ def recover(size="recovery", method="gauss_newton", steps=50, out=None, baseline
                runs_per_evaluation=obj.runs_per_evaluation, true=true, start=start,
                target=dict(zip(obj.observables, target.tolist())), method=method,
                fitted=r.theta, relative_error=rel, success=bool(ok), loss=r.loss,
-               optimiser_steps=r.steps, first_step_within_tolerance=ok_at, stop=r.reason,
+               optimiser_steps=r.steps + (stage1.steps if stage1 else 0),
+               staged=bool(staged), stage1_steps=stage1.steps if stage1 else 0,
+               stage1_loss_history=(np.asarray(stage1.history["loss"]).tolist() if stage1
+                                    else []),
+               stage1_loss=stage1.loss if stage1 else None,
+               first_step_within_tolerance=ok_at, stop=r.reason,
                wall_s=wall, simulations=obj.n_simulations - sims0, setup_s=t1 - t0,
                singular_values=rep.singular_values.tolist(), combinations=rep.V.tolist(),
                identifiability=rep.report(), device=str(jax.devices()[0]),
@@ -160,7 +208,8 @@ CORNERS = tuple((a, b, c) for a in (0.6, 1.4) for b in (0.6, 1.4) for c in (0.6,
 
 
 def corners(size="recovery", steps=50, out=None, obj=None, true=TRUE, factors=CORNERS,
-            progress=False, baseline=True, sigmas=SIGMAS, observables=OBSERVABLES):
+            progress=False, baseline=True, sigmas=SIGMAS, observables=OBSERVABLES,
+            staged=True):
     """:func:`recover` from every start of ``factors`` (default: the 8 corners of the ±40 %
     box, :data:`CORNERS`) on one objective (one compilation; ``progress``: print each row of
     :func:`table` as it comes); ``out/<corner>/`` holds each
@@ -175,7 +224,7 @@ def corners(size="recovery", steps=50, out=None, obj=None, true=TRUE, factors=CO
         start = {n: true[n] * q for n, q in zip(("mu", "bridge_density", "K_n"), f)}
         d = os.path.join(out, "start_" + "_".join(f"{q:g}" for q in f)) if out else None
         r = recover(size, steps=steps, out=d, baseline=baseline, progress=False,
-                    true=true, start=start, obj=obj)
+                    true=true, start=start, obj=obj, staged=staged)
         r["factors"] = list(f)
         r["objective_setup_s"] = setup
         rows.append(r)
@@ -252,6 +301,9 @@ def main(argv=None):
     ap.add_argument("--corners", action="store_true",
                     help="run from all 8 corners of the +-40 %% box (one objective) and print "
                          "the table; writes OUT/corners.json")
+    ap.add_argument("--no-staged", dest="staged", action="store_false",
+                    help="one LM fit of all parameters from the start (default: first fit "
+                         "(mu, K_n) to the dry observables, then all, both in --steps)")
     ap.add_argument("--observables", default=",".join(OBSERVABLES),
                     help="the recovery's observables, comma-separated (calibration.objective."
                          "OBSERVABLES)")
@@ -270,12 +322,12 @@ def main(argv=None):
     ob = tuple(a.observables.split(","))
     if a.corners:
         rows = corners(a.size, a.steps, a.out, baseline=not a.no_baseline, sigmas=sig,
-                       observables=ob, progress=True)
+                       observables=ob, progress=True, staged=a.staged)
         print(table(rows))
         return
     obj = objective(a.size, cache_dir=a.out, sigmas=sig, observables=ob)
     res = recover(a.size, a.method, a.steps, a.out, baseline=not a.no_baseline, start=start,
-                  sigmas=sig, obj=obj)
+                  sigmas=sig, obj=obj, staged=a.staged)
     print(res["identifiability"])
     print(json.dumps({k: v for k, v in res.items()
                       if k not in ("identifiability", "combinations")}, indent=1, default=float))

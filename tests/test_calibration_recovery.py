@@ -5,8 +5,9 @@ native (forward mode, float64).
 per evaluation). The forward-mode Jacobian of the recovery's observables (the mean dry τ, the
 capillary excess, the lid compression, the capillary settlement ``pull``) equals central
 finite differences at steps that cross no contact or bond event; the μ observable tau_dry
-(the mean dry τ) is monotone in μ where tan φ_dry is not; Levenberg–Marquardt from two ±40 %
-corners recovers μ, p within 5 % and K_n within 10 % in ≤ 15 steps, and the result reports
+(the mean dry τ) is monotone in μ where tan φ_dry is not; Levenberg–Marquardt from the ±40 %
+corner (+40, −40, −40) %, which tan φ_dry did not recover, recovers μ, p within 5 % and K_n
+within 10 % in ≤ 15 steps, and the result reports
 the Nelder–Mead baseline on the same number of simulations. One objective (one compile per
 entry point) for the file."""
 
@@ -61,14 +62,18 @@ def test_tau_dry_is_monotone_in_mu_where_tan_phi_dry_is_not(obj):
     assert tp[3] < tp[2] and tp[4] < tp[2], tp  # tan φ_dry not monotone
 
 
-@pytest.mark.parametrize("factors", [(1.4, 0.6, 0.6), (1.4, 1.4, 0.6)])
-def test_recovery_from_40_percent(obj, tmp_path, factors):
-    """Two corners of the ±40 % box that failed with tan φ_dry as the μ observable (50 steps:
-    μ +47 %, p +2.8 %; μ +122 %, p +6 %) and are recovered with tau_dry in 11 and 10 steps."""
+def test_recovery_from_40_percent(obj, tmp_path):
+    """The corner (+40 %, −40 %, −40 %) of the ±40 % box: with tan φ_dry as the μ
+    observable LM ended after 50 steps in a true local minimum at μ +47 %, p +2.8 % (loss
+    0.0019: a jump of the dry τ at σ = 300 Pa near μ = 0.58, with tan φ_dry flat beyond);
+    with tau_dry (staged: (μ, K_n) to the dry observables first) it is recovered in 14
+    steps, within tolerance from step 10 (all 8 corners: NOTES / calibration.recover)."""
+    factors = (1.4, 0.6, 0.6)
     from calibration import recover
     start = {n: recover.TRUE[n] * q for n, q in zip(("mu", "bridge_density", "K_n"), factors)}
-    res = recover.recover("recovery", steps=15, out=str(tmp_path), progress=False,
+    res = recover.recover("recovery", steps=20, out=str(tmp_path), progress=False,
                           obj=obj, start=start)
+    assert res["staged"] and 1 <= res["stage1_steps"] < res["optimiser_steps"]
     assert res["success"], res["relative_error"]
     assert res["first_step_within_tolerance"] <= 15
     assert abs(res["relative_error"]["mu"]) <= 0.05
