@@ -4,40 +4,60 @@ away, a gradient-based fit (forward-mode Jacobian; Levenberg–Marquardt by defa
 L-BFGS) and a gradient-free baseline (scipy's Nelder–Mead) on the same number of simulations.
 
 ``python -m calibration.recover [--size recovery] [--method gauss_newton] [--steps 50]
-[--out DIR]``; also :func:`recover`. Prints and writes ``recovery.json`` (and the fit's
-``history.npz``) in ``out``.
+[--start 1.4,0.6,1.4] [--sigmas 300,600] [--observables ...] [--no-staged] [--out DIR]``;
+also :func:`recover`. Prints and writes ``recovery.json`` (and the fit's ``history.npz``) in
+``out``. ``--corners``: from all 8 corners of the ±40 % box (:func:`corners`, one objective,
+one compilation), prints the table (:func:`table`) and writes ``out/corners.json``.
 
 The scene (size ``recovery``, the default): 60 grains of diameters 1.08–1.2 mm relaxed under
 the lid in an 8 mm cell (:func:`calibration.reduced.relaxed_texture`), 1 ms of rest under σ
 then 0.06 ⟨D⟩ of shear at 5 cm/s (544 steps per run), on the native engine (forward mode,
 float64) at σ = 300 and 600 Pa, wet (w = 1 %, bridge seed 0) and dry
 (:class:`calibration.objective.ShearObjective` with ``dry=True``): 4 runs per evaluation.
-Observables (:data:`OBSERVABLES`): the dry friction tan φ_dry (μ), the capillary shear excess
-⟨τ_wet − τ_dry⟩ (p and μ), the dry lid compression under σ (K_n) and the capillary
-settlement ``pull`` (wet minus dry compression: p, K_n). Common random numbers: one texture
-and fixed bridge seeds for every evaluation, so the loss is a deterministic function of θ
-and is zero at the truth. At the truth the scaled Jacobian's singular vectors are nearly
-the parameters themselves: K_n (σ = 3.33), p (0.63), μ (0.15); condition 22.
+Observables (:data:`OBSERVABLES`): the mean dry steady stress ``tau_dry`` = ⟨τ_ss,dry(σ_k)⟩
+(μ), the capillary shear excess ⟨τ_wet − τ_dry⟩ (p and μ), the dry lid compression under σ
+(K_n) and the capillary settlement ``pull`` (wet minus dry compression: p, K_n). Common
+random numbers: one texture and fixed bridge seeds for every evaluation, so the loss is a
+deterministic function of θ and is zero at the truth.
 
-Measured (2-core machine shared with other jobs, load 14–17, 1 thread; LM stops at loss
-≤ 1e-12):
+Levenberg–Marquardt (:func:`calibration.fit.fit`, stop at loss ≤ 1e-12), *staged* by default:
+first (μ, K_n) to the dry observables (``tau_dry``, ``compression``: no p in them) with p held
+at its start, to a loss ≤ 1e-8, then all three to all four; both stages count in the 50-step
+budget, the simulations and the wall time.
 
-* start +40 %, −40 %, +40 % (μ, p, K_n): Levenberg–Marquardt within tolerance from step 7,
-  stopped after 11 steps at loss 3e-17 (errors < 1e-6 %), 48 runs, 74 s (setup with
-  compilation 84 s); Nelder–Mead on the same 48 runs: μ +39 %, p −41 %, K_n −2.5 % (loss
-  0.22).
-* start −40 %, +40 %, −40 %: within tolerance from step 9, stopped after 13 steps (loss 4e-16),
-  56 runs, 78 s; Nelder–Mead (56 runs): μ −36 %, p +37 %, K_n +2.3 % (loss 0.21).
-* start +40 %, +40 %, +40 %: within tolerance from step 10, stopped after 15 steps (loss 5e-14,
-  errors < 1e-4 %), 64 runs, 40 s; Nelder–Mead (64 runs): +38 %, +39 %, +10 % (loss 0.23).
-* start −40 %, −40 %, −40 %: NOT recovered — after 50 steps (204 runs, 50 s at load 7.9)
-  μ −23 %, p −4.9 %, K_n −0.08 % (loss 0.013; stalled from step ≈ 30, λ of LM grown to 10:
-  steps refused on a rugged stretch of the weak μ direction); Nelder–Mead (204 runs) −37 %,
-  −39 %, −2.8 % (loss 0.090). With 4
-  normal stresses (``--sigmas 300,400,500,600``) no better: μ −37 %, p −9 %, K_n +0.2 %
-  (loss 0.0049, 30 steps, 248 runs).
+Measured (2-core machine shared with other jobs, load 6–8, 1 thread, ``--corners``): all 8
+corners within 5/5/10 % from step 10–13, stopped at loss ≤ 1e-12 after 14–17 steps (errors
+≤ 2e-4 %), 60–72 simulations, 6–13 s each (48 s for the first, with the Jacobian's
+compilation; 184 s for the whole command, 90 s CPU); Nelder–Mead on the same simulations
+stays 36–43 % off in μ and p from every corner (it moves K_n only). Unstaged
+(``--no-staged``): 8/8 in 10–14 steps, 44–60 simulations; 10 random starts inside the box:
+10/10 in 6–10 steps. At 4 normal stresses (``--sigmas 300,400,500,600``, 8 runs per
+evaluation) staged 8/8 in 13–17 steps (112–144 simulations); unstaged 6/8.
 
-What did not work (measured, same machine):
+Why (the diagnosis; loss scans along μ at the true p, K_n): the former μ observable, the dry
+Mohr–Coulomb slope tan φ_dry of the two σ, is not monotone in μ — each τ_ss,dry(σ_k) grows
+with μ, but the intercept c_dry takes up the rise (1.8 → 33 Pa over μ = 0.2–1.2) and tan φ_dry
+rises to μ ≈ 0.48, falls by 5 % to 0.62 and stays flat. With it LM ended in two corners in
+true minima of the rugged loss: from (+40, −40, −40) % at μ +47 %, p +2.8 % (loss 0.0019: a
+jump of τ_ss,dry at 300 Pa near μ = 0.58 with tan φ_dry flat beyond; the loss rises to 0.007
+at μ = 0.56 on the same line), from (+40, +40, −40) % at μ +122 %, p +6 % (loss 0.0012, the
+plateau); 6/8 corners (the (−40, −40, −40) % corner, which ended at μ −23 % with an earlier
+build, was recovered in 17 steps on this one: outcome on the edge of such minima depends on
+round-off). The mean dry τ is monotone over μ = 0.2–1.2 (−10 % … +17 %) and the loss along μ
+with it has its one minimum at the truth. Staging guards against jumps of the wet runs: at
+4 σ, unstaged, two corners ended at μ −36 / −40 %, p −9 / −8 % (loss 0.005) where the wet
+τ_ss at 400 Pa jumps by −42 Pa (−19 %) at μ ≈ 0.255, a spurious minimum of ``excess``; the
+dry-only first stage brings μ to the truth before the wet rows enter. Not the cause: the LM
+damping (the minima are minima of the primal loss) or the softplus scale of μ
+(dμ/du = 1 − e^−μ = 0.21–0.43 over the box). Staging alone does not suffice: with tan φ_dry
+it recovered 5/8 — from the three μ +40 % corners its first stage lands on other roots of
+tan φ_dry(μ) = target, μ = 0.505 (dry loss 8e-10) and 0.554 (stalled at 4e-7).
+
+At the truth the scaled Jacobian's singular vectors are nearly the parameters themselves:
+K_n (σ = 3.32), p (0.63), μ (0.19); condition 17 (22 with tan φ_dry: μ 0.15).
+
+What did not work (measured, same machine; earlier runs, with tan φ_dry as the μ observable and
+unstaged):
 
 * without ``pull`` (tan φ_dry, excess, compression, wet c and tan φ): recovered from
   +40/−40/+40 (15 steps, 64 runs) but not from −40/+40/−40 (LM stalls at μ −21 %, p +45 %,
