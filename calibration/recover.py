@@ -130,7 +130,7 @@ def recover(size="recovery", method="gauss_newton", steps=50, out=None, baseline
             staged=True, stage_tol=1e-8):
     """Run the recovery; returns a dict of the results (see the module docstring).
 
-    staged (Levenberg–Marquardt only): first fit the parameters other than the bridge
+    staged (Levenberg–Marquardt only; ignored by the other methods): first fit the parameters other than the bridge
     density (μ, K_n) to the dry-run observables of the objective (:data:`DRY_ONLY`: they do
     not depend on p) with p held at its start, until their loss is ≤ ``stage_tol``, then all
     parameters to all observables from there; both stages count in ``steps`` (the budget),
@@ -160,9 +160,8 @@ def recover(size="recovery", method="gauss_newton", steps=50, out=None, baseline
     t1 = time.perf_counter()
     u0 = np.asarray(obj.u_of(start), float)
     stage1 = None
+    staged = bool(staged) and method == "gauss_newton"
     if staged:
-        if method != "gauss_newton":
-            raise ValueError("staged needs method='gauss_newton'")
         rows = [i for i, o in enumerate(obj.observables) if o in DRY_ONLY]
         free = [i for i, n in enumerate(obj.names) if n != "bridge_density"]
         if not rows or len(free) == len(obj.names):
