@@ -133,9 +133,10 @@ def recover(size="recovery", method="gauss_newton", steps=50, out=None, baseline
     staged (Levenberg–Marquardt only; ignored by the other methods): first fit the
     parameters other than the bridge density (μ, K_n) to the dry-run observables of the
     objective (:data:`DRY_ONLY`: they do not depend on p) with p held at its start, until
-    their loss is ≤ ``stage_tol``, then all parameters to all observables from there; both stages count in ``steps`` (the budget),
-    the simulations and the wall time (the Jacobian is triangular, dry → (μ, K_n), wet → p
-    given μ: the first stage keeps a jump of a wet run's τ from pulling μ into its basin)."""
+    their loss is ≤ ``stage_tol``, then all parameters to all observables from there; both
+    stages count in ``steps`` (the budget), the simulations and the wall time (the Jacobian
+    is triangular, dry → (μ, K_n), wet → p given μ: the first stage keeps a jump of a wet
+    run's τ from pulling μ into its basin)."""
     import jax
     from . import identify
     from .fit import fit
