@@ -133,10 +133,10 @@ def recover(size="recovery", method="gauss_newton", steps=50, out=None, baseline
     staged (Levenberg–Marquardt only; ignored by the other methods): first fit the
     parameters other than the bridge density (μ, K_n) to the dry-run observables of the
     objective (:data:`DRY_ONLY`: they do not depend on p) with p held at its start, until
-    their loss is ≤ ``stage_tol``, then all parameters to all observables from there; both
-    stages count in ``steps`` (the budget), the simulations and the wall time (the Jacobian
-    is triangular, dry → (μ, K_n), wet → p given μ: the first stage keeps a jump of a wet
-    run's τ from pulling μ into its basin)."""
+    their loss is ≤ ``stage_tol`` (or ``steps // 2`` steps), then all parameters to all
+    observables from there; both stages count in ``steps`` (the budget), the simulations
+    and the wall time (the Jacobian is triangular, dry → (μ, K_n), wet → p given μ: the
+    first stage keeps a jump of a wet run's τ from pulling μ into its basin)."""
     import jax
     from . import identify
     from .fit import fit
@@ -181,8 +181,8 @@ def recover(size="recovery", method="gauss_newton", steps=50, out=None, baseline
         h1 = os.path.join(out, "history_stage1.npz") if out else None
         if h1 and os.path.exists(h1):
             os.remove(h1)
-        stage1 = fit(None, u0[free], method="gauss_newton", steps=steps - 1, history=h1,
-                     tol=stage_tol, names=[obj.names[i] for i in free],
+        stage1 = fit(None, u0[free], method="gauss_newton", steps=max(1, steps // 2),
+                     history=h1, tol=stage_tol, names=[obj.names[i] for i in free],
                      to_theta=lambda v: obj.space.to_params(full(v)), residuals=res1,
                      progress=progress, count=lambda: obj.n_simulations)
         u0 = full(stage1.u)
