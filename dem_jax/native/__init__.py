@@ -192,14 +192,22 @@ def available() -> bool:
         return False
 
 
+def _lift(a):
+    """(..., 2) in-plane vectors to (..., 3) with z = 0."""
+    return jnp.concatenate([a, jnp.zeros(a.shape[:-1] + (1,), a.dtype)], -1)
+
+
+def _lift_spin(w):
+    """(..., 1) spins about Z to (..., 3) = (0, 0, ω)."""
+    return jnp.concatenate([jnp.zeros(w.shape[:-1] + (2,), w.dtype), w], -1)
+
+
 def unsupported(model, state) -> str | None:
     """Why this scene needs the JAX engine (None when the native engine covers it)."""
     laws = model.laws
     why = []
     if jax.default_backend() != "cpu":
         why.append(f"the default JAX backend is {jax.default_backend()!r} (the kernel is CPU-only)")
-    if model.dim != 3:
-        why.append("2D scenes")
     for slot, law in laws.slots().items():  # the registry rows say what the kernel covers
         if law.native is None:
             why.append(f"{slot}={getattr(laws, slot)!r}")
@@ -211,7 +219,8 @@ def unsupported(model, state) -> str | None:
         why.append("clumps")
     walls = state.walls
     if walls.n:  # the kinds and drivers the kernel has a code for (interface.py)
-        kinds = set(walls.kinds or ("plane",)) - set(interface.WALL_KINDS)
+        kinds = set(walls.kinds or ("plane",)) - set(interface.WALL_KINDS if model.dim == 3
+                                                     else _WALL_KINDS_2D)
         if kinds:
             why.append(f"wall kinds {sorted(kinds)}")
         drv = {a for dr in walls.drivers for a in dr} if walls.drivers else set()
@@ -219,6 +228,10 @@ def unsupported(model, state) -> str | None:
             why.append(f"wall drivers {sorted(drv - set(interface.WALL_DRIVERS))}")
     return ", ".join(why) if why else None
 
+
+# the wall kinds the kernel covers in 2D (those tested against the JAX engine's 2D geometry:
+# tests/test_native_2d.py)
+_WALL_KINDS_2D = ("plane", "segment", "cylinder")
 
 # liquid model -> the kernel's code (attribute ``liquid``); GRAV1/GRAVn stay on the JAX engine
 LIQUID_MODELS = {"RAY": 1, "RES+": 2, "RES0": 3}
@@ -406,8 +419,11 @@ def steps(model, params, state, n_steps: int, threads: int | None = None, probe=
     i32 = jnp.int32
     laws = model.laws
     spring = laws.tangential == "spring_slider"
-    xi = state.pair["xi"] if spring else jnp.zeros((C, 3), dt_)
-    wxi = state.wall_pair["xi"] if spring and W else jnp.zeros((N, W, 3), dt_)
+    two = model.dim == 2  # disks: lifted to z = 0, spin (0, 0, ω) (engine.cc, 2D scenes)
+    up = _lift if two else (lambda a: a)
+    upw = _lift_spin if two else (lambda a: a)
+    xi = up(state.pair["xi"]) if spring else jnp.zeros((C, 3), dt_)
+    wxi = up(state.wall_pair["xi"]) if spring and W else jnp.zeros((N, W, 3), dt_)
     pp, wp, cq = _tables(model, params, dt_)
     f_ = lambda a: jnp.asarray(a).astype(dt_)  # every real input in the grains' precision
     coh, ps = _COHESION[laws.cohesion][0], state.pair
@@ -418,37 +434,48 @@ def steps(model, params, state, n_steps: int, threads: int | None = None, probe=
     weight = f_(ps["weight"]) if "weight" in ps else jnp.zeros((C,), dt_)
     reserve = (f_(state.liquid["reserve"]) if lm is not None else jnp.zeros((N,), dt_))
     space = model.space
+    lo, length, periodic = space.lo, space.length, space.periodic
+    if two:  # one free layer in z
+        lo, length, periodic = (*lo, 0.0), (*length, 1.0), (*periodic, False)
     sc = jnp.concatenate([
         jnp.stack([params.dt, state.t, state.t_err]).astype(dt_),
-        params.gravity.astype(dt_), jnp.reshape(params.mass_factor, (1,)).astype(dt_),
-        jnp.asarray(space.lo, dt_), jnp.asarray(space.length, dt_),
+        up(jnp.asarray(params.gravity)).astype(dt_),
+        jnp.reshape(params.mass_factor, (1,)).astype(dt_),
+        jnp.asarray(lo, dt_), jnp.asarray(length, dt_),
         jnp.asarray([model.skin, model.cutoff + model.skin], dt_), jnp.zeros((1,), dt_)])
     alarm = state.alarm if state.alarm is not None else jnp.full((2,), -1, i32)
     ints = jnp.concatenate([jnp.stack([state.step, state.since_rebuild, state.n_rebuilds,
                                        state.bad_step]).astype(i32), alarm.astype(i32)])
-    drv = np.array([[interface.WALL_DRIVERS.index(a) for a in dr] for dr in walls.drivers],
+    drivers = [tuple(dr) + (("fixed",) if two else ()) for dr in walls.drivers]
+    drv = np.array([[interface.WALL_DRIVERS.index(a) for a in dr] for dr in drivers],
                    np.int32).reshape(W, 3) if W else np.zeros((0, 3), np.int32)
     wkind = np.array([interface.WALL_KINDS.index(k) for k in (walls.kinds or ("plane",) * W)],
                      np.int32)
-    w = P.w if P.w.shape[1] == 3 else jnp.zeros((N, 3), dt_)
-    dw = P.dw if P.dw.shape[1] == 3 else jnp.zeros((N, 3), dt_)
+    if two:
+        w, dw = upw(P.w), upw(P.dw)
+    else:
+        w = P.w if P.w.shape[1] == 3 else jnp.zeros((N, 3), dt_)
+        dw = P.dw if P.dw.shape[1] == 3 else jnp.zeros((N, 3), dt_)
     f = f_
-    ins = dict(x=P.x, v=f(P.v), w=f(w), a=f(P.a), dw=f(dw), radius=f(P.radius),
+    wf = lambda a: f(up(a))  # a wall's (W, dim) vector, lifted
+    drive = (jnp.concatenate([walls.drive, jnp.zeros((W, 1, 3), walls.drive.dtype)], 1)
+             if two else walls.drive)
+    ins = dict(x=up(P.x), v=f(up(P.v)), w=f(w), a=f(up(P.a)), dw=f(dw), radius=f(P.radius),
                mass=f(P.mass), inertia=f(P.inertia), species=P.species.astype(i32),
                blocked=P.blocked.astype(i32), idx=nbrs.idx.astype(i32),
-               ref=f(nbrs.reference_position), xi=f(xi), wall_point=f(walls.point),
-               wall_normal=f(walls.normal), wall_velocity=f(walls.velocity),
+               ref=f(up(nbrs.reference_position)), xi=f(xi), wall_point=wf(walls.point),
+               wall_normal=wf(walls.normal), wall_velocity=wf(walls.velocity),
                wall_driver=jnp.asarray(drv), wall_xi=f(wxi), wall_kind=jnp.asarray(wkind),
-               wall_size=f(walls.size), wall_origin=f(walls.origin), wall_accel=f(walls.accel),
-               wall_drive=f(walls.drive), wall_mass=f(walls.mass), pair_table=pp, wall_table=wp,
-               scalars=sc, ints=ints, cohesion_table=cq, bond=bond, weight=weight,
-               reserve=reserve)
-    attrs = dict(n_steps=n_steps, normal=int(NORMAL_LAWS[laws.normal].native),
+               wall_size=f(walls.size), wall_edge=wf(walls.edge), wall_origin=wf(walls.origin),
+               wall_accel=wf(walls.accel), wall_drive=f(drive), wall_mass=f(walls.mass),
+               pair_table=pp, wall_table=wp, scalars=sc, ints=ints, cohesion_table=cq,
+               bond=bond, weight=weight, reserve=reserve)
+    attrs = dict(n_steps=n_steps, dim=model.dim, normal=int(NORMAL_LAWS[laws.normal].native),
                  damping=0 if laws.damping is None else (2 if laws.damping.allow_attractive
                                                          else 1),
                  tangential=0 if laws.tangential is None
                  else int(TANGENTIAL_LAWS[laws.tangential].native),
-                 periodic=sum(1 << k for k, p in enumerate(space.periodic) if p),
+                 periodic=sum(1 << k for k, p in enumerate(periodic) if p),
                  n_regen=model.n_regen or 0,
                  threads=int(os.environ.get("DEM_JAX_THREADS") or 0) if threads is None
                  else int(threads), cohesion=coh, probe=int(probe),
@@ -457,6 +484,15 @@ def steps(model, params, state, n_steps: int, threads: int | None = None, probe=
     S = int(pp.shape[0])
     o = call_kernel(ins, attrs, dict(N=N, C=C, W=W, S=S, Q=C if probe else 0,
                                      M=N if probe else 0), dt_)
+    if two:  # back to the plane: (x, y) components, the spin's z
+        down, downw = (lambda a: a[..., :2]), (lambda a: a[..., 2:])
+        for k in ("x", "v", "a", "ref", "xi", "wall_point", "wall_velocity", "wall_xi",
+                  "wall_accel", "wall_force", "pair_force", "probe_n"):
+            o[k] = down(o[k])
+        for k in ("w", "dw", "wall_torque", "probe_torque_i", "probe_torque_j"):
+            o[k] = downw(o[k])
+        for k in ("probe_pair_sum", "probe_total_sum"):  # [F (2), M_z]
+            o[k] = o[k][:, jnp.array([0, 1, 5])]
     x, v, w_, a, dw_ = (o[k] for k in ("x", "v", "w", "a", "dw"))
     sco, io = o["scalars"], o["ints"]
     slot = lambda slots, name: [n for n, _ in slots].index(name)  # one-long slots
@@ -465,7 +501,7 @@ def steps(model, params, state, n_steps: int, threads: int | None = None, probe=
     nbrs = dataclasses.replace(
         nbrs, idx=o["idx"].astype(nbrs.idx.dtype), reference_position=o["ref"],
         error=nbrs.error.update(PartitionErrorCode.NEIGHBOR_LIST_OVERFLOW, overflow))
-    if P.w.shape[1] != 3:
+    if not two and P.w.shape[1] != 3:
         w_, dw_ = P.w, P.dw
     P = dataclasses.replace(P, x=x, v=v, w=w_, a=a, dw=dw_)
     walls = (dataclasses.replace(walls, point=o["wall_point"], velocity=o["wall_velocity"],

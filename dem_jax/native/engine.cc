@@ -1,10 +1,10 @@
-// dem_jax native engine: K velocity-Verlet steps of a 3D scene in one XLA FFI call.
+// dem_jax native engine: K velocity-Verlet steps of a 3D (or 2D) scene in one XLA FFI call.
 //
 // Same physics, same evaluation order and the same state layout as the JAX engine
 // (dem_jax/integrate.py, laws/): normal linear | Hertz, viscous damping (clipped at zero or
 // attractive), tangential none | regularized Coulomb | spring-slider with history, cohesion
 // none | uniform | affine | Soulie capillary bridges of constant volume (grain-grain), walls
-// of kinds plane | cylinder | shear_box with per-axis drivers fixed | velocity | cyclic |
+// of kinds plane | cylinder | shear_box | segment (2D) with per-axis drivers fixed | velocity | cyclic |
 // after | force | ramp (a force-driven wall moves under its load, dem_jax/drivers.py),
 // mono/multi-periodic axes, blocked grains, mass factor kappa. The pair list is the JAX engine's (2, C) list (i < j, padded with N);
 // it is rebuilt here with a cell list when a grain moved more than skin/2 since the last
@@ -15,6 +15,13 @@
 // attributes are declared once, by name, in interface.py, which writes engine_io.h (enums
 // dj_io::IN_*, OUT_*, SC_*, IV_*, SO_*, IO_*, the field table checked by dispatch() and
 // DJ_ATTRS); see there what each field holds.
+//
+// 2D scenes (attribute dim = 2; dem_jax/native/__init__.py lifts them): disks in the plane
+// z = 0, every vector with z = 0 and the spin (0, 0, omega), so that each 3D expression
+// below reduces to the JAX engine's 2D one operation for operation (a zero term added is
+// exact: dot3 = the 2D dot, cross3(w, r) = omega (-r_y, r_x), the moment's z = r_x f_y -
+// r_y f_x); the cell list has one layer in z. What differs in 2D is written out: the
+// segment wall kind, and the in-plane perpendicular of an axisymmetric wall's axis.
 
 #include <omp.h>
 
@@ -264,7 +271,7 @@ namespace {
 
 template <typename T>
 struct Scene {
-  int N, C, W, S;
+  int N, C, W, S, dim;
   int normal, damping, tangential, n_regen, cohesion;
   bool per[3];
   T dt, g[3], kappa, lo[3], L[3], skin, r_list;
@@ -273,7 +280,7 @@ struct Scene {
   // walls: kind (dj_io::WallKind), axisymmetric section, drivers per axis (dj_io::WallDriver)
   // with their values (W, 3, 3), reference points at t = 0, masses
   const int32_t *wkind, *wdrv;
-  const T *wsize, *wdrive, *worigin, *wmass;
+  const T *wsize, *wdrive, *worigin, *wmass, *wedge;
   bool all_plane, any_force;
 };
 
@@ -312,7 +319,11 @@ inline void slab(T u, T lo, T hi, T& q, T& sg) {
 // A unit vector normal to the unit axis a (primitives.py _perpendicular): a x e_k, k the
 // axis of the smallest |a_k| (the first one on ties), normalised.
 template <typename T>
-inline void perpendicular(const T* a, T* c) {
+inline void perpendicular(const T* a, T* c, int dim = 3) {
+  if (dim == 2) {  // in the plane: (-a_y, a_x) (primitives.py _perpendicular, 2D)
+    c[0] = -a[1], c[1] = a[0], c[2] = T(0);
+    return;
+  }
   int k = 0;
   for (int m = 1; m < 3; ++m)
     if (std::abs(a[m]) < std::abs(a[k])) k = m;
@@ -331,8 +342,48 @@ inline void perpendicular(const T* a, T* c) {
 //                         meridian section size = (rho_min, rho_max, z_min, z_max) from its
 //                         faces and edge (section_box), z = dx.a, rho = |dx - z a|;
 //                         n = n_rho rho^ + n_z a.
+//   segment (2D)          D_n = |x - q| - h - R, q the closest point of [a, b] (size = (h,
+//                         owns_end, t_prev)): in the frame (u along t = e/|e| from a, v
+//                         along the left normal) of the nearest image about the midpoint,
+//                         the distance to the sheet [0, |e|] x [0, 0] (section_box); 1e6
+//                         (walls.NO_CONTACT) where the closest feature is a neighbour's
+//                         (the start on the previous segment's face, an end not owned).
+template <typename T>
+inline T segment_geometry(const Scene<T>& s, int wI, const T* x, T R, const T* wp, T* n,
+                          T* dx) {
+  const T* e = s.wedge + 3 * wI;
+  const T Ls = std::sqrt(dot3(e, e));
+  const T t[3] = {e[0] / Ls, e[1] / Ls, e[2] / Ls};
+  const T nr[3] = {-t[1], t[0], T(0)};
+  const T mid[3] = {wp[0] + T(0.5) * e[0], wp[1] + T(0.5) * e[1], wp[2] + T(0.5) * e[2]};
+  T dxm[3];
+  displacement(s, x, mid, dxm);
+  const T u = dot3(dxm, t) + T(0.5) * Ls, v = dot3(dxm, nr);
+  T qu, su, qv, sv, d, cu, cv;
+  slab(u, T(0), Ls, qu, su);
+  slab(v, T(0), T(0), qv, sv);
+  if (qu > T(0) && qv > T(0)) {  // an end point
+    d = std::sqrt(qu * qu + qv * qv);
+    cu = (su * qu) / d;
+    cv = (sv * qv) / d;
+  } else if (qu >= qv) {
+    d = qu, cu = su, cv = T(0);
+  } else {  // the interior, either side
+    d = qv, cu = T(0), cv = sv;
+  }
+  for (int k = 0; k < 3; ++k) {
+    dx[k] = dxm[k] + T(0.5) * e[k];
+    n[k] = cu * t[k] + cv * nr[k];
+  }
+  const T* sz = s.wsize + 4 * wI;
+  const bool foreign_start = u <= T(0) && (dx[0] * sz[2] + dx[1] * sz[3]) < T(0);
+  const bool foreign_end = u >= Ls && sz[1] <= T(0);
+  return foreign_start || foreign_end ? T(1.0e6) : (d - sz[0]) - R;
+}
+
 template <typename T>
 inline T wall_geometry(const Scene<T>& s, int wI, const T* x, T R, const T* wp, T* n, T* dx) {
+  if (s.wkind[wI] == dj_io::WK_SEGMENT) return segment_geometry(s, wI, x, R, wp, n, dx);
   displacement(s, x, wp, dx);
   const T* a = s.wnormal + 3 * wI;
   if (s.wkind[wI] == dj_io::WK_PLANE) {
@@ -346,7 +397,7 @@ inline T wall_geometry(const Scene<T>& s, int wI, const T* x, T R, const T* wp, 
   if (rho > T(0))
     for (int k = 0; k < 3; ++k) rh[k] = r[k] / rho;
   else
-    perpendicular(a, rh);
+    perpendicular(a, rh, s.dim);
   const T* sz = s.wsize + 4 * wI;
   T qu, su, qv, sv, d, nu, nv;
   slab(rho, sz[0], sz[1], qu, su);
@@ -1131,6 +1182,8 @@ ffi::Error run(const Io& bufs, const dj_io::Attrs& at) {
   s.wdrive = inT(dj_io::IN_WALL_DRIVE);
   s.worigin = inT(dj_io::IN_WALL_ORIGIN);
   s.wmass = inT(dj_io::IN_WALL_MASS);
+  s.wedge = inT(dj_io::IN_WALL_EDGE);
+  s.dim = int(at.dim);
   s.all_plane = true;
   for (int wI = 0; wI < s.W; ++wI) s.all_plane = s.all_plane && s.wkind[wI] == dj_io::WK_PLANE;
   s.any_force = false;
@@ -1714,6 +1767,16 @@ ffi::Error run(const Io& bufs, const dj_io::Attrs& at) {
         for (int wI = 0; wI < W; ++wI) {
           const T* n = s.wnormal + 3 * wI;
           const T* wp = wpoint + 3 * wI;
+          if (s.wkind[wI] == dj_io::WK_SEGMENT) {  // (few grains near a door: the exact law)
+            const int bit = wI < 32 ? wI : 31;
+            for (int q = 0; q < nb; ++q) {
+              const T Rq = s.radius[b0 + q];
+              T n_[3], dx_[3];
+              const T D_n = segment_geometry(s, wI, x + 3 * size_t(b0 + q), Rq, wp, n_, dx_);
+              fb[q] |= uint32_t(D_n < T(1e-3) * Rq) << bit;
+            }
+            continue;
+          }
           if (s.wkind[wI] == dj_io::WK_PLANE) {
             wall_flags(nb, x + 3 * size_t(b0), s.radius + b0, n[0], n[1], n[2], wp[0], wp[1],
                        wp[2], pm[0], pm[1], pm[2], iL[0], iL[1], iL[2], wI < 32 ? wI : 31, fb);

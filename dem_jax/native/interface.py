@@ -8,6 +8,9 @@ generated index, checks every buffer's dtype and size against the table before i
 and reports the table's signature (:func:`signature`), which :func:`dem_jax.native.load`
 compares with this one. A field cannot be mis-numbered on one side only.
 
+2D scenes travel lifted to 3D (positions (x, y, 0), spin (0, 0, omega), in-plane walls;
+attribute ``dim`` = 2): one declaration serves both.
+
 Shapes use the symbols N (grains), C (pair-list capacity), W (walls), S (species) and
 Q, M (probe sizes: C and N when the ``probe`` attribute is set, else 0). Kinds: "T" the
 grains' float type (float32 or float64), "I" int32.
@@ -37,7 +40,7 @@ INTS_OUT = (("step", 1), ("since_rebuild", 1), ("n_rebuilds", 1), ("bad_step", 1
 
 
 # codes of the wall kinds and axis drivers the kernel covers (state.WALL_KINDS, DRIVERS)
-WALL_KINDS = ("plane", "cylinder", "shear_box")
+WALL_KINDS = ("plane", "cylinder", "shear_box", "segment")
 WALL_DRIVERS = ("fixed", "velocity", "cyclic", "after", "force", "ramp")
 
 
@@ -65,7 +68,9 @@ INPUTS = (
     Field("wall_driver", "I", ("W", 3), "driver of each axis: WALL_DRIVERS code"),
     Field("wall_xi", "T", ("N", "W", 3), "grain-wall spring-slider history"),
     Field("wall_kind", "I", ("W",), "WALL_KINDS code"),
-    Field("wall_size", "T", ("W", 4), "axisymmetric kinds: (rho_min, rho_max, z_min, z_max)"),
+    Field("wall_size", "T", ("W", 4), "axisymmetric kinds: (rho_min, rho_max, z_min, z_max); "
+          "segment: (h, owns_end, t_prev_x, t_prev_y)"),
+    Field("wall_edge", "T", ("W", 3), "segment: end - start (z = 0)"),
     Field("wall_origin", "T", ("W", 3), "reference point at t = 0 (cyclic, after)"),
     Field("wall_accel", "T", ("W", 3), "force-driven axes: acceleration"),
     Field("wall_drive", "T", ("W", 3, 3), "driver values per axis (state.Walls.drive)"),
@@ -115,6 +120,7 @@ OUTPUTS = (
 
 ATTRS = (
     ("n_steps", "steps in this call"),
+    ("dim", "3: spheres; 2: disks in the plane z = 0 (inputs lifted, spin (0, 0, omega))"),
     ("normal", "0 linear, 1 hertz"),
     ("damping", "0 none, 1 clipped, 2 attractive"),
     ("tangential", "0 none, 1 coulomb, 2 spring_slider"),
