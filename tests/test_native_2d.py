@@ -9,14 +9,18 @@ vertex wedge and the foreign start next to it) and a 2D 'cylinder' (a bar).
   kernel's probes): the hopper's laws (linear, clipped damping, Coulomb; dry, uniform,
   capillary) and Hertz + attractive damping + spring-slider + affine cohesion (the 2D
   history vectors, grain-grain and grain-wall); float64 to 1e-9 and float32 to 2e-4 of each
-  field's scale (test_contract.TOL_STEP); the segment cases one by one;
+  field's scale (test_contract.TOL_STEP); the segment cases one by one (float64);
 * whole runs through Simulation.run (600 steps in three chunks): list rebuilds, the door
-  opening at step 200, blocked disks, gravity, uniform cohesion (float64, float32) and the
-  capillary law (float64): every grain and wall field, counters and pair state, float64 to
-  1e-9 and float32 to 1e-3 of the field's scale.
+  opening at step 200, blocked disks, gravity, uniform cohesion (float64) and the capillary
+  law (float32): every grain and wall field, counters and pair state, float64 to 1e-9 and
+  float32 to 1e-3 of the field's scale.
+
+Default: the cases that cover each path in each precision once (the test-time budget);
+``DEM_JAX_NATIVE2D_FULL=1``: every law set in both precisions, both runs in both.
 """
 
 import dataclasses
+import os
 
 import jax
 import jax.numpy as jnp
@@ -39,6 +43,7 @@ SPECIES = dict(K_n=[1e3, 2e3], alpha_n=0.2, mu=[0.5, 0.3], K_t=[0.5, 0.3], E=[1e
                V_b=[2e-12, 1e-12])
 WALLS = dict(K_n=1e3, alpha_n=0.3, mu=0.4, K_t=0.5, E=1e8, nu=0.3)
 HOPPER = ("linear", "clipped", "coulomb")  # scenes/hopper.py laws()
+FULL = os.environ.get("DEM_JAX_NATIVE2D_FULL") == "1"  # every case (see STAGE_CASES, RUNS)
 
 
 def _laws(normal, damping, tangential, cohesion):
@@ -124,6 +129,9 @@ def _sim(P, walls, laws, sp, wp, engine="jax", dt=2e-6, skin=0.1e-3):
                                 unused="ignore")
 
 
+# jitted: the 2D shapes share no op-by-op compilation with test_contract's 3D cases, and one
+# compiled step per case costs less than compiling each op of the first case
+_jax_stages_jit = jax.jit(_jax_stages, static_argnums=0)
 _BASE = {}
 
 
@@ -185,13 +193,16 @@ def _native_stages(model, params, state):
     )
 
 
-STAGE_CASES = [  # the hopper's laws (scenes/hopper.py laws()), then the 2D history vectors
-    (HOPPER + (None,), ("float64",)),
-    (HOPPER + ("uniform",), ("float64",)),
-    (HOPPER + ("capillary",), ("float64", "float32")),
-    (("hertz", "attractive", "spring_slider", "affine"), ("float64", "float32")),
+# the hopper's laws (scenes/hopper.py laws()), then the 2D history vectors; (combo, dtypes
+# run by default, dtypes run with DEM_JAX_NATIVE2D_FULL=1): every case compiles a JAX step
+# (~5 s of CPU), so the default set is the least that covers each new path in each precision
+STAGE_CASES = [
+    (HOPPER + (None,), (), ("float64", "float32")),
+    (HOPPER + ("uniform",), (), ("float64", "float32")),
+    (HOPPER + ("capillary",), ("float64", "float32"), ("float64", "float32")),
+    (("hertz", "attractive", "spring_slider", "affine"), ("float64",), ("float64", "float32")),
 ]
-_STAGE = [(c, d) for c, ds in STAGE_CASES for d in ds]
+_STAGE = [(c, d) for c, ds, full in STAGE_CASES for d in (full if FULL else ds)]
 
 
 @pytest.mark.parametrize("combo,dtype", _STAGE, ids=["-".join(map(str, c)) + f"-{d}"
@@ -200,7 +211,9 @@ def test_stage_native_vs_jax_2d(combo, dtype):
     """engine: native (2D) against jax (2D), one step, every stage field by field."""
     model, params, state = _setup(combo, dtype)
     assert model.dim == 2 and native.unsupported(model, state) is None
-    ref = jax.device_get(_jax_stages(model, params, state))
+    assert "orientation" in native.unsupported(dataclasses.replace(model, orientation=True),
+                                               state)
+    ref = jax.device_get(_jax_stages_jit(model, params, state))
     nat = jax.device_get(_native_stages(model, params, state))
     assert np.sum(np.asarray(ref["pair_geometry"]["D_n"]) < 0) >= 20
     wf = np.asarray(ref["wall_contacts"]["wall_force"])
@@ -219,22 +232,11 @@ def test_segment_cases_native_vs_jax():
     k0, want = FEATURES
     touching = np.asarray(D_n)[k0:] < 0
     assert [list(np.flatnonzero(r)) for r in touching] == want
-    ref = jax.device_get(_jax_stages(model, params, state))
+    ref = jax.device_get(_jax_stages_jit(model, params, state))
     nat = jax.device_get(_native_stages(model, params, state))
     Fw = lambda s: (np.asarray(s["wall_contacts"]["F"]) - np.asarray(s["scatter"]["F"]))[k0:]
     assert np.all(np.linalg.norm(Fw(ref), axis=1) > 0)
     _close("wall share of F", Fw(nat), Fw(ref), 1e-9)
-
-
-def test_unsupported_2d():
-    """engine: native admits the 2D hopper (planes, segments, 'after', blocked grains,
-    cohesion) and keeps orientation on the JAX engine."""
-    P, walls = _scene()
-    laws = _laws(*HOPPER, "capillary")
-    sim = _sim(P, walls, laws, *_params(laws, "coulomb"))
-    assert native.unsupported(sim.model, sim.state) is None
-    assert "orientation" in native.unsupported(dataclasses.replace(sim.model, orientation=True),
-                                               sim.state)
 
 
 # --- whole runs --------------------------------------------------------------------------
@@ -246,12 +248,15 @@ def _run_sim(cohesion, dtype, engine):
     laws = _laws(*HOPPER, cohesion)
     sp, wp = _params(laws, "coulomb")
     if cohesion == "uniform":
-        sp.update(D_form=2e-5, D_rupt=2e-5)  # hopper.species_for: no hysteresis
+        sp.update(D_form=6e-5, D_rupt=6e-5)  # hopper.species_for: no hysteresis
     P = dataclasses.replace(P, v=P.v * 4.0)  # faster: rebuilds within the run
-    return _sim(P, walls, laws, sp, wp, engine=engine, skin=0.05e-3)
+    return _sim(P, walls, laws, sp, wp, engine=engine)
 
 
-RUNS = [("uniform", "float64"), ("uniform", "float32"), ("capillary", "float64")]
+# (cohesion, dtype); the others with DEM_JAX_NATIVE2D_FULL=1 (each compiles a JAX run)
+RUNS = [("uniform", "float64"), ("capillary", "float32")]
+if FULL:
+    RUNS += [("uniform", "float32"), ("capillary", "float64")]
 
 
 @pytest.mark.parametrize("cohesion,dtype", RUNS, ids=[f"{c}-{d}" for c, d in RUNS])
