@@ -1,4 +1,4 @@
-"""Native engine: many velocity-Verlet steps of a 3D scene in one compiled call.
+"""Native engine: many velocity-Verlet steps of a 3D or 2D scene in one compiled call.
 
 XLA:CPU runs the JAX engine's gathers, scatters and small per-pair kernels at a few
 hundred ns per particle-step, an order of magnitude behind hand-written DEM codes. For the
@@ -11,15 +11,18 @@ carries the pair history by pair key. It is a drop-in replacement of
 twin, differentiable in forward mode (``jax.jvp``, ``jax.jacfwd``: the kernel on dual
 numbers, see :func:`steps`).
 
-Covered: 3D; normal 'linear' | 'hertz'; damping (clipped or attractive) or none;
-tangential None | 'coulomb' | 'spring_slider'; cohesion None | 'uniform' | 'affine' |
-'capillary' (Soulié bridges of volume V_b, eqs. 2.9–2.11; grain–grain only, as in the JAX
-engine) | 'capillary_liquid' (Soulié bridges whose volumes the liquid models RAY, RES+, RES0
-manage: the liquid exchange of dem_jax/liquid.py runs in the kernel, the liquid conserved as
-there); no rolling, joints, GRAV1/GRAVn, clumps or orientation; walls of kinds 'plane',
-'cylinder' and 'shear_box' whose axes have any driver ('fixed', 'velocity', 'cyclic',
-'after', 'force', 'ramp'); any periodic axes. :func:`unsupported` names what keeps a scene
-on the JAX engine.
+Covered: 3D, and 2D (disks in the XY plane, spin about Z, the masses and inertias the scene
+set: lifted to z = 0 and spin (0, 0, ω) for the kernel, the results projected back; the 3D
+expressions then reduce to the JAX engine's 2D ones, see engine.cc); normal 'linear' |
+'hertz'; damping (clipped or attractive) or none; tangential None | 'coulomb' |
+'spring_slider'; cohesion None | 'uniform' | 'affine' | 'capillary' (Soulié bridges of volume
+V_b, eqs. 2.9–2.11; grain–grain only, as in the JAX engine) | 'capillary_liquid' (Soulié
+bridges whose volumes the liquid models RAY, RES+, RES0 manage: the liquid exchange of
+dem_jax/liquid.py runs in the kernel, the liquid conserved as there); no rolling, joints,
+GRAV1/GRAVn, clumps or orientation; walls of kinds 'plane', 'cylinder' and 'shear_box' (3D),
+'plane', 'segment' and 'cylinder' (2D), whose axes have any driver ('fixed', 'velocity',
+'cyclic', 'after', 'force', 'ramp'); any periodic axes. :func:`unsupported` names what keeps
+a scene on the JAX engine.
 
 The kernel is compiled on first use with the system C++ compiler (``$CXX``, default g++)
 into ``$DEM_JAX_CACHE`` (default ``~/.cache/dem_jax``), keyed by a hash of the source,
