@@ -18,11 +18,11 @@ expressions then reduce to the JAX engine's 2D ones, see engine.cc); normal 'lin
 'spring_slider'; cohesion None | 'uniform' | 'affine' | 'capillary' (Soulié bridges of volume
 V_b, eqs. 2.9–2.11; grain–grain only, as in the JAX engine) | 'capillary_liquid' (Soulié
 bridges whose volumes the liquid models RAY, RES+, RES0 manage: the liquid exchange of
-dem_jax/liquid.py runs in the kernel, the liquid conserved as there); no rolling, joints,
-GRAV1/GRAVn, clumps or orientation; walls of kinds 'plane', 'cylinder' and 'shear_box' (3D),
-'plane', 'segment' and 'cylinder' (2D), whose axes have any driver ('fixed', 'velocity',
-'cyclic', 'after', 'force', 'ramp'); any periodic axes. :func:`unsupported` names what keeps
-a scene on the JAX engine.
+dem_jax/liquid.py runs in the kernel, the liquid conserved as there; 3D only); no
+rolling, joints, GRAV1/GRAVn, clumps or orientation; walls of kinds 'plane', 'cylinder' and
+'shear_box' (3D), 'plane', 'segment' and 'cylinder' (2D), whose axes have any driver
+('fixed', 'velocity', 'cyclic', 'after', 'force', 'ramp'); any periodic axes.
+:func:`unsupported` names what keeps a scene on the JAX engine.
 
 The kernel is compiled on first use with the system C++ compiler (``$CXX``, default g++)
 into ``$DEM_JAX_CACHE`` (default ``~/.cache/dem_jax``), keyed by a hash of the source,
@@ -214,7 +214,9 @@ def unsupported(model, state) -> str | None:
     for slot, law in laws.slots().items():  # the registry rows say what the kernel covers
         if law.native is None:
             why.append(f"{slot}={getattr(laws, slot)!r}")
-    if model.liquid is not None and model.liquid.model not in LIQUID_MODELS:
+    if model.dim == 2 and model.liquid is not None:
+        why.append("2D liquid models (not checked against the JAX engine in 2D)")
+    elif model.liquid is not None and model.liquid.model not in LIQUID_MODELS:
         why.append(f"the liquid model {model.liquid.model!r} (native: {list(LIQUID_MODELS)})")
     if model.orientation:
         why.append("orientation=True")
