@@ -4,12 +4,13 @@
 // (dem_jax/integrate.py, laws/): normal linear | Hertz, viscous damping (clipped at zero or
 // attractive), tangential none | regularized Coulomb | spring-slider with history, cohesion
 // none | uniform | affine | Soulie capillary bridges of constant volume (grain-grain), walls
-// of kinds plane | cylinder | shear_box | segment (2D) with per-axis drivers fixed | velocity | cyclic |
-// after | force | ramp (a force-driven wall moves under its load, dem_jax/drivers.py),
-// mono/multi-periodic axes, blocked grains, mass factor kappa. The pair list is the JAX engine's (2, C) list (i < j, padded with N);
-// it is rebuilt here with a cell list when a grain moved more than skin/2 since the last
-// build (or every n_regen steps) and the pair history follows its pair key. A list that
-// would exceed C pairs stops the run with the overflow flag set (the host re-allocates).
+// of kinds plane | cylinder | shear_box | segment (2D) with per-axis drivers fixed |
+// velocity | cyclic | after | force | ramp (a force-driven wall moves under its load,
+// dem_jax/drivers.py), mono/multi-periodic axes, blocked grains, mass factor kappa. The pair
+// list is the JAX engine's (2, C) list (i < j, padded with N); it is rebuilt here with a cell
+// list when a grain moved more than skin/2 since the last build (or every n_regen steps) and
+// the pair history follows its pair key. A list that would exceed C pairs stops the run with
+// the overflow flag set (the host re-allocates).
 //
 // Interface: the inputs, outputs (T = float or double, I = int32), packed scalar slots and
 // attributes are declared once, by name, in interface.py, which writes engine_io.h (enums
