@@ -414,7 +414,11 @@ def steps(model, params, state, n_steps: int, threads: int | None = None, probe=
     outputs of :mod:`.interface`, prefix dropped): ``D_n`` (C,), ``n`` (C, 3)
     (pair_geometry), ``torque_i``, ``torque_j`` (C, 3) (pair_laws), ``pair_sum`` (N, 6)
     (scatter: [F, T] per grain), ``total_sum`` (N, 6) (after wall_contacts), in the order of
-    the returned list."""
+    the returned list; in 2D n (C, 2), the moments (C, 1) and the sums (N, 3) = [F (2), M_z].
+
+    2D scenes (``model.dim == 2``) go to the kernel lifted to z = 0 (vectors (…, 2) →
+    (…, 3), spins (…, 1) → (0, 0, ω), walls' z axes 'fixed', a free z axis) and come back
+    projected; the state keeps its 2D layout."""
     from jax_md.partition import PartitionErrorCode
     load()
     P, walls, nbrs = state.particles, state.walls, state.nbrs
