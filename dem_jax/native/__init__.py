@@ -224,8 +224,7 @@ def unsupported(model, state) -> str | None:
         why.append("clumps")
     walls = state.walls
     if walls.n:  # the kinds and drivers the kernel has a code for (interface.py)
-        kinds = set(walls.kinds or ("plane",)) - set(interface.WALL_KINDS if model.dim == 3
-                                                     else _WALL_KINDS_2D)
+        kinds = set(walls.kinds or ("plane",)) - set(_WALL_KINDS[model.dim])
         if kinds:
             why.append(f"wall kinds {sorted(kinds)}")
         drv = {a for dr in walls.drivers for a in dr} if walls.drivers else set()
@@ -234,9 +233,10 @@ def unsupported(model, state) -> str | None:
     return ", ".join(why) if why else None
 
 
-# the wall kinds the kernel covers in 2D (those tested against the JAX engine's 2D geometry:
-# tests/test_native_2d.py)
-_WALL_KINDS_2D = ("plane", "segment", "cylinder")
+# the wall kinds the kernel covers (interface.WALL_KINDS) by dimension: 'segment' is 2D only
+# (the JAX engine refuses it in 3D); in 2D those checked against the JAX engine's 2D geometry
+# (tests/test_native_2d.py)
+_WALL_KINDS = {3: ("plane", "cylinder", "shear_box"), 2: ("plane", "segment", "cylinder")}
 
 # liquid model -> the kernel's code (attribute ``liquid``); GRAV1/GRAVn stay on the JAX engine
 LIQUID_MODELS = {"RAY": 1, "RES+": 2, "RES0": 3}
