@@ -299,11 +299,17 @@ def test_dry_yield_locus_goes_through_the_origin(tmp_path):
     sheared dry over 3 ⟨D⟩ at σ = 300, 500, 700 Pa: the Mohr–Coulomb line of the steady τ
     against the shear plane's σ passes through the origin within the standard error of c
     propagated from the τ windows (`dem-jax run`, float32: −3.6 ± 44 Pa and 28.5 ± 44 Pa
-    for seeds 0, 1;
+    for seeds 0, 1 at the quick file's former δt = 4.02e-6 s and K_t = 1 N·s/m;
     a spurious dry cohesion, e.g. an attractive force left in a dry law, fails it), with a
-    friction coefficient of a granular packing."""
+    friction coefficient of a granular packing. Run at the quick file's former setting
+    (5 % of the critical step, 4.02e-6 s: a quarter of the file's steps; K_t = 1 N·s/m, S =
+    21.5, it warns) to keep the test's time: on common textures its dry τ is within
+    2.4 ± 2.2 Pa of the file's δt = 1e-6 s, K_t = 0.25 (NOTES_sheardt). A stable K_t = 0.09
+    at that δt makes friction viscous below μF_n/K_t, which lowers τ most at the lowest σ
+    and gives a spurious negative c (this test fails with it)."""
     over = ['campaign.liquid.w=[0.0]', 'campaign.shear.sigma=[300.0, 500.0, 700.0]',
-            "shear.distance=3.0", "shear.window=1.0", "output.vtu=false", "output.plots=false"]
+            "shear.distance=3.0", "shear.window=1.0", "output.vtu=false", "output.plots=false",
+            "contact.dt=0.0", "contact.K_t=1.0"]
     res = config.run("low_stress_shear_quick.toml", out=str(tmp_path), overrides=over,
                      progress=False)
     assert [r["engine"] for r in res] == ["native"] * 3
