@@ -28,6 +28,8 @@ def test_shipped_configs_validate():
     assert laws["law"]["soft_factor"] == 0.01
     quick = config.load("casagrande_quick.toml")
     assert quick["sample"]["n"] < 1000 and len(config.runs(quick)) == 3
+    # 1.25 % of the critical step: 5 % was 9 % low in tau (NOTES_sheardt); table 3.1's K_t
+    assert quick["contact"]["dt_fraction"] == 0.0125 and quick["contact"]["K_t"] == 0.6e6
 
 
 def test_config_errors_name_the_key():
@@ -106,8 +108,10 @@ def test_law_cases_build_their_laws(monkeypatch):
 
 def _reduced_run():
     """The run of the shipped quick file at a reduced size (200 beads, 16 mm box, φ0 =
-    0.54, 0.5 ⟨D⟩ of shear, σ = 120 kPa, seed 0)."""
+    0.54, 0.5 ⟨D⟩ of shear, σ = 120 kPa, seed 0) at the file's former time step, 5 % of the
+    critical step (a quarter of its steps: the test's time)."""
     cfg = config.load("casagrande_quick.toml", [
+        "contact.dt_fraction=0.05",
         "sample.n=200", "cell.diameter=16e-3", "sample.phi=0.54", "sample.deposit_time=0.05",
         "shear.distance=0.5", "shear.window=0.25", "shear.frames=10", "shear.settle=0.001",
         "output.progress=false", "output.engine=jax", "sample.seed=0"])
@@ -194,13 +198,15 @@ def column_texture(d=3e-3, radius=1.6e-3, layers=4, dtype=np.float64):
 @pytest.fixture(scope="module", params=["float64", "float32"])
 def weight_runs(request):
     """A column of 4 beads of 3 mm in the box at rest under σ = 50 kPa (the driven half
-    held, frictionless walls), one build per weight convention; native engine, in both
+    held, frictionless walls; 5 % of the critical step, the quick file's former one), one
+    build per weight convention; native engine, in both
     precisions (float32: what ``dem-jax run`` runs)."""
     tex = column_texture(dtype=np.dtype(request.param))
     out = {}
     for scaled in (False, True):
         cfg = config.load("casagrande_quick.toml", [
             f"contact.weight_scaled={str(scaled).lower()}", "contact.mu_wall=0.0",
+            "contact.dt_fraction=0.05",
             "shear.sigma=50e3", "output.engine=native"])
         c = cg.resolve(cfg, tex)
         sim, info = cg.build(c, tex)
