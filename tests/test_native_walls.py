@@ -124,10 +124,12 @@ def lattice_texture(cfg, seed=0):
 @pytest.fixture(scope="module")
 def dry_shear():
     """The dry run (w = 0) of low_stress_shear_quick.toml built on each engine, the driven
-    half and lid moving; 2 x 150 steps."""
+    half and lid moving; 2 x 150 steps at the file's former time step (5 % of the critical
+    step, K_t = 1 N·s/m: 300 steps bring the grains onto the lid; at the file's 1e-6 s they
+    do not reach it)."""
     from dem_jax import config
     from dem_jax.scenes import direct_shear as ds
-    cfg = config.load("low_stress_shear_quick.toml")
+    cfg = config.load("low_stress_shear_quick.toml", ["contact.dt=0.0", "contact.K_t=1.0"])
     (_, cfg), = [r for r in config.runs(cfg) if r[1]["liquid"]["w"] == 0.0]
     tex = lattice_texture(cfg)
     sims = {}
