@@ -233,8 +233,19 @@ def tangential_stability(laws, params, particles, walls=None, clumps=None):
     return rows
 
 
+# what to change, for a forward run (measured on the compression, hopper and shear scenes,
+# README *Engine*): the chattering force stays at the Coulomb cap and holds a contact, while a
+# K_t lowered to S < 2 at the same dt makes friction viscous (the samples 5 % weaker)
+FORWARD_ADVICE = ("for gradients keep S < 2 (lower dt, or K_t); in a forward run the force "
+                  "stays at the Coulomb cap (a chattering contact moves by ~mu F_n (c1 + c2) "
+                  "dt^2 per step), and lowering K_t at this dt makes friction viscous below "
+                  "v = mu F_n / K_t: lower dt, or lower K_t only if mu F_n (c1 + c2) dt is "
+                  "small against the sliding velocities (or raise the mass factor where the "
+                  "scene has one)")
+
+
 def check_tangential_stability(rows, action="warn", bound=STICK_BOUND, stacklevel=2,
-                               advice="lower K_t or dt (or raise mass_factor)"):
+                               advice=FORWARD_ADVICE):
     """Warn (``action='warn'``), raise ``ValueError`` ('raise') or do nothing ('ignore')
     when a row of :func:`tangential_stability` has S > ``bound``; the message names the
     pair, K_t, δt, S and the largest stable K_t and δt, then ``advice`` (what to change, in
