@@ -76,7 +76,7 @@ def test_flat_layer_has_no_measurable_slope_and_cone_flanks():
         heap.side_slope(r.xc, r.h, fractions=(0.8, 0.2))
 
 
-# 2. The scene (engine="jax": the native engine is 3D only), reduced from the shipped
+# 2. The scene (engine="auto", as users run it: the native engine), reduced from the shipped
 #    hopper_quick.toml: 250 disks twice the thesis's size (1.2–2.8 mm, so the capillary
 #    Bond number is 4x lower and a 9 d deep deposit already flows) in a 60 mm box with a
 #    25 mm trap, no attraction phase, dt = 20 % of the critical step, up to 0.3 s of flow;
@@ -86,7 +86,7 @@ QUICK = [("sample.n", 250), ("sample.d_min", 1.2e-3), ("sample.d_max", 2.8e-3),
          ("box.floor_d", 2e-3), ("box.width", 0.06), ("box.trap", 0.025),
          ("box.lower_height", 0.03), ("deposit.attraction_steps", 0),
          ("contact.dt_fraction", 0.2), ("deposit.max_time", 0.15), ("flow.duration", 0.3),
-         ("flow.min_time", 0.1), ("flow.stabilize", 0.005), ("output.engine", "jax"),
+         ("flow.min_time", 0.1), ("flow.stabilize", 0.005), ("output.engine", "auto"),
          ("output.vtu", False),
          ("output.progress", False)]
 
@@ -95,7 +95,12 @@ QUICK = [("sample.n", 250), ("sample.d_min", 1.2e-3), ("sample.d_max", 2.8e-3),
 def hopper_runs(tmp_path_factory):
     from dem_jax import config
     out = tmp_path_factory.mktemp("hopper")
-    res = config.run("hopper_quick.toml", out=str(out), overrides=QUICK, progress=False)
+    # one kernel thread: the discharge is chaotic and the native kernel's sums depend on the
+    # thread count (2 threads: other heaps, 33.7 deg dry / 43.6 deg wet against 24.4 / 63.6
+    # on 1), so the heap angles asserted below are one reproducible sample
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("DEM_JAX_THREADS", "1")
+        res = config.run("hopper_quick.toml", out=str(out), overrides=QUICK, progress=False)
     return {r["w"]: r for r in res}, out
 
 
@@ -110,7 +115,7 @@ def test_hopper_grains_pass_the_trap_and_the_wet_heap_is_steeper(hopper_runs):
               f"({r['theta_left']:.1f} / {r['theta_right']:.1f}), T_g = {r['T_g_final']:.3f}, "
               f"eta rest/flow = {r['eta_rest']:.2f}/{r['eta_flow']:.2f}, t_end = "
               f"{r['t_end']:.3f} s, at rest {r['at_rest']}, {r['wall_s']:.0f} s")
-    assert dry["engine"] == "jax" and wet["engine"] == "jax"
+    assert dry["engine"] == "native" and wet["engine"] == "native"
     with h5py.File(out / "w=0" / "hopper.h5") as f:
         Tg, Q, v2 = f["T_g"][()], f["Q"][()], f["v2"][()]
     assert Tg[0] < 0.05 < 0.2 < Tg[-1]          # the grains pass the trap: T_g grows

@@ -1,5 +1,6 @@
 """2D trafficability under a track shoe (thesis §4.3, ../shared/scenes.md F), reduced from
-the shipped traffic_quick.toml (engine="jax": the native engine is 3D only): 100 soil disks
+the shipped traffic_quick.toml (engine="jax": the shoe is a clump, which the native
+engine does not cover): 100 soil disks
 6–12 mm (≈ 7 cm of soil) under the 1000 N shoe over 3 cm of travel, F° = 0 and 100 N
 (at this size and travel, F° = 20 N raises ⟨R_h⟩ by 30 N, within 1σ of its fluctuations;
 100 N, a strongly cemented soil, stands out of them)."""
