@@ -151,3 +151,43 @@ def cone_sides(x, R, lo, hi, bin_width=None):
     xc, h = free_surface(x, R, lo, hi, bin_width)
     k = int(np.nanargmax(h))
     return (lo, float(xc[k])), (float(xc[k]), hi)
+
+
+@dataclasses.dataclass
+class EquivalentAngle:
+    """θ_eq = mean of the two sides' equivalent angles [deg], variability = their
+    difference [deg], the per-side angles and the areas under the free surface [m²]."""
+
+    theta: float
+    variability: float
+    angles: tuple
+    areas: tuple
+
+
+def equivalent_angle(x, R, sides, base, bin_width=None) -> EquivalentAngle:
+    """The equivalent angle of each side of a heap: the slope of the right triangle with
+    the same area as the free surface over that side (an integral, so it does not depend
+    on which columns a fit keeps; a companion of :func:`repose_angle`, not in the thesis).
+
+    Each side (lo, hi) [m] holds one slope rising from height ``base`` [m] at one end to
+    the other end (a residual heap from a trap's edge to its wall); with A = ∫ (h(x) −
+    base)⁺ dx over the side (rule 1's surface, empty columns at ``base``) and L = hi − lo,
+    A = ½ L² tan θ_eq, so θ_eq = atan(2A/L²) [deg]. A heap whose top is cut (a plateau, a
+    cliff short of the end) reads lower than its slope; the surface roughness (≈ R) biases
+    tan θ_eq by ≈ −2R/L."""
+    x, R = _xr(x, R)
+    if len(sides) != 2:
+        raise ValueError(f"sides must hold two intervals ((x0, x1), (x2, x3)) (m), got {sides}")
+    bw = float(R.mean()) if bin_width is None else float(bin_width)
+    angles, areas = [], []
+    for lo, hi in sides:
+        L = float(hi - lo)
+        if not L > 0:
+            raise ValueError(f"a side must have lo < hi (m), got {(lo, hi)}")
+        xc, h = free_surface(x, R, lo, hi, bw, base)
+        h = np.where(np.isfinite(h), h, base)
+        A = float(np.sum(np.maximum(h - base, 0.0)) * (L / len(xc)))
+        areas.append(A)
+        angles.append(float(np.degrees(np.arctan(2.0 * A / L ** 2))))
+    return EquivalentAngle(float(0.5 * (angles[0] + angles[1])), float(abs(angles[0] - angles[1])),
+                           tuple(angles), tuple(areas))

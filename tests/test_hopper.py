@@ -59,6 +59,29 @@ def test_repose_angle_of_a_synthetic_heap_within_one_degree(theta_l, theta_r, d_
         assert left.slope < 0 < right.slope  # the residual slopes go down towards the trap
 
 
+@pytest.mark.parametrize("theta_l, theta_r, d_min, d_max, noise", [
+    (18.0, 18.0, 1.0e-3, 1.0e-3, 0.0),
+    (35.0, 31.0, 0.6e-3, 1.4e-3, 0.0),
+    (12.0, 40.0, 0.6e-3, 1.4e-3, 0.05e-3),
+])
+def test_equivalent_angle_of_a_synthetic_heap(theta_l, theta_r, d_min, d_max, noise):
+    # the triangle of equal area under the free surface: 1-2 deg low (the disks lie wholly
+    # under the line, their tops ~R below it; tan bias ~ -2R/L), the two sides' difference kept
+    for seed in range(3):
+        x, R, sides = synthetic_heap(theta_l, theta_r, d_min, d_max, noise, seed, top=0.08)
+        e = heap.equivalent_angle(x, R, sides, base=0.0)
+        for got, want in zip(e.angles, (theta_l, theta_r)):
+            assert -2.5 < got - want < 0.0
+        assert e.variability == pytest.approx(abs(theta_l - theta_r), abs=1.0)
+        assert e.theta == pytest.approx(0.5 * sum(e.angles))
+    # a flat layer of one diameter over a 60 mm side: ~1 deg, not a slope
+    x = np.column_stack([np.arange(0.5e-3, 0.12, 1e-3), np.full(120, 0.5e-3)])
+    e = heap.equivalent_angle(x, np.full(120, 0.5e-3), ((0.0, 0.06), (0.06, 0.12)), base=0.0)
+    assert e.theta < 2.0
+    with pytest.raises(ValueError, match="lo < hi"):
+        heap.equivalent_angle(x, np.full(120, 0.5e-3), ((0.06, 0.0), (0.06, 0.12)), base=0.0)
+
+
 def test_flat_layer_has_no_measurable_slope_and_cone_flanks():
     # a flat bed: h_max - h_min below one diameter -> NaN (no measurable angle)
     rng = np.random.default_rng(1)
@@ -112,7 +135,8 @@ def test_hopper_grains_pass_the_trap_and_the_wet_heap_is_steeper(hopper_runs):
     dry, wet = runs[0.0], runs[0.005]
     for r in (dry, wet):
         print(f"w = {r['w']}: theta_R = {r['theta_R']:.1f} +- {r['theta_variability']:.1f} deg "
-              f"({r['theta_left']:.1f} / {r['theta_right']:.1f}), T_g = {r['T_g_final']:.3f}, "
+              f"({r['theta_left']:.1f} / {r['theta_right']:.1f}), theta_eq = {r['theta_eq']:.1f}, "
+              f"T_g = {r['T_g_final']:.3f}, "
               f"eta rest/flow = {r['eta_rest']:.2f}/{r['eta_flow']:.2f}, t_end = "
               f"{r['t_end']:.3f} s, at rest {r['at_rest']}, {r['wall_s']:.0f} s")
     assert dry["engine"] == "native" and wet["engine"] == "native"
@@ -125,6 +149,7 @@ def test_hopper_grains_pass_the_trap_and_the_wet_heap_is_steeper(hopper_runs):
     assert wet["V_b"] > 0
     assert np.isfinite(dry["theta_R"]) and np.isfinite(wet["theta_R"])
     assert wet["theta_R"] > dry["theta_R"] + 5.0
+    assert wet["theta_eq"] > dry["theta_eq"] + 3.0  # the integral measure agrees
     assert (out / "repose.csv").exists()
 
 

@@ -45,7 +45,12 @@ Set-up (every choice the thesis leaves open is a key, with the default stated he
    height above the floor's top, the toe; each side runs from its wall to a quarter of the
    trap into it, with the grains above the floor's top: a cliff standing at the trap's edge
    is kept, grains falling through the middle are not; :func:`residual_repose`), θ_R their mean and the variability their difference (§4.2.3); the lower heap's
-   two flanks are reported too (``theta_lower``).
+   two flanks are reported too (``theta_lower``). Beside the fitted θ_R, the *equivalent
+   angle* θ_eq of each residual heap (:func:`residual_equivalent`): the triangle of the same
+   area under the free surface, from the wall to the trap's edge — an integral measure that
+   does not depend on which columns a fit keeps (on the reduced scenes a fitted side moves by
+   up to ≈ 20° between runs that differ only in δt; the same integral taken over the grains'
+   area moved by 1–3°, README). It reads 1–2° low on synthetic heaps (surface roughness).
 """
 
 from __future__ import annotations
@@ -345,6 +350,16 @@ def residual_repose(x, R, geo):
     return heap.repose_angle(x[up], R[up], ((0.0, g0 + q), (g1 - q, W)), toe=geo["floor_top"])
 
 
+def residual_equivalent(x, R, geo):
+    """θ_eq of the residual heaps (:func:`dem_jax.heap.equivalent_angle`): the triangle of
+    the same area under the free surface of the grains above the floor's top, over each
+    side from its wall to the trap's edge (base: the floor's top)."""
+    from .. import heap
+    up = x[:, 1] > geo["floor_top"]
+    (g0, g1), W = geo["gap"], geo["width"]
+    return heap.equivalent_angle(x[up], R[up], ((0.0, g0), (g1, W)), base=geo["floor_top"])
+
+
 @dataclasses.dataclass
 class HopperResult:
     t: np.ndarray        # time since the door opened [s]
@@ -399,6 +414,7 @@ def discharge(sim, info, cfg, progress=True) -> HopperResult:
     x = np.asarray(sim.state.particles.x)[mobile]
     R = np.asarray(sim.state.particles.radius)[mobile]
     rep = residual_repose(x, R, geo)
+    eq = residual_equivalent(x, R, geo)
     up = x[:, 1] > geo["y_door"]
     W = geo["width"]
     low = ~up
@@ -412,6 +428,7 @@ def discharge(sim, info, cfg, progress=True) -> HopperResult:
         law=c["law"], f0=c["f0"], D0=c["D0"], w=c["w"], V_b=info["V_b"],
         theta_R=rep.theta, theta_variability=rep.variability,
         theta_left=rep.sides[0].angle, theta_right=rep.sides[1].angle,
+        theta_eq=eq.theta, theta_eq_left=eq.angles[0], theta_eq_right=eq.angles[1],
         theta_lower=np.nan if lower is None else lower.theta,
         theta_lower_variability=np.nan if lower is None else lower.variability,
         T_g_final=float(Tg[-1]), t_flow=float(t[np.argmax(Tg >= 0.95 * Tg[-1])]) if Tg[-1] > 0
@@ -488,8 +505,8 @@ def plot_run(res: HopperResult, x, R, info, path):
 def summarize(cfg, results, out) -> dict:
     """θ_R of a campaign against the cohesion (w or F°) and against η during flow
     (fig. 4.22–4.23). Writes ``repose.json``, ``repose.csv`` and, with plots, ``repose.png``."""
-    keys = ("law", "f0", "D0", "w", "theta_R", "theta_variability", "theta_lower", "eta_rest",
-            "eta_flow", "T_g_final", "t_flow", "Q_mean", "wall_s", "particle_steps_per_s")
+    keys = ("law", "f0", "D0", "w", "theta_R", "theta_variability", "theta_eq", "theta_lower",
+            "eta_rest", "eta_flow", "T_g_final", "t_flow", "Q_mean", "wall_s", "particle_steps_per_s")
     rows = [{k: r.get(k) for k in keys} for r in results]
     with open(os.path.join(out, "repose.json"), "w") as f:
         json.dump(rows, f, indent=1)
