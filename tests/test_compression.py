@@ -167,6 +167,7 @@ def test_wet_sample_is_stronger_than_dry(runs):
     dry, wet = r[0.0], r[0.02]
     assert dry["engine"] == wet["engine"] == "jax"
     assert dry["precision"] == wet["precision"] == "float32"
+    assert wet["S_t"] > 2.0 and dry["S_t"] == wet["S_t"]  # table 4.2's K_t: recorded, chatters
     assert wet["sigma_rupt"] > 100.0 and dry["sigma_rupt"] < 0.1 * wet["sigma_rupt"]
     assert wet["Z_L_initial"] > 3.0 and wet["n_tensile"] > 0
     # bridges lateral, contacts more axial than bridges (the fabric of so small a sample is

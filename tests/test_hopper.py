@@ -147,6 +147,7 @@ def test_hopper_grains_pass_the_trap_and_the_wet_heap_is_steeper(hopper_runs):
     assert Q.max() > 0 and v2.max() > 3 * v2[-1]   # a flow, slowing down
     assert dry["eta_rest"] == 0.0 and wet["eta_rest"] > 0.1  # eq. 3.9: dry has no tension
     assert wet["V_b"] > 0
+    assert dry["S_t"] == pytest.approx(6.53e4, rel=0.01)  # table 4.4's K_t, recorded
     assert np.isfinite(dry["theta_R"]) and np.isfinite(wet["theta_R"])
     assert wet["theta_R"] > dry["theta_R"] + 5.0
     assert wet["theta_eq"] > dry["theta_eq"] + 3.0  # the integral measure agrees

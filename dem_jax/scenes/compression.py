@@ -387,6 +387,7 @@ def compress(sim, info, cfg, progress=True) -> CompressionResult:
     still, h_cone, r_cone = immobile_cone(x0, x1, R, floor, cp["immobile"] * d_mean)
     k = int(np.argmax(a[:, 3]))
     summary = dict(
+        S_t=float((sim.tangential_stability() or [{"S": 0.0}])[0]["S"]),  # stick S
         w=cfg["liquid"]["w"], model=cfg["liquid"]["model"] if wet else "dry",
         bridge_density=cfg["liquid"]["bridge_density"], sigma_rupt=float(a[k, 3]),
         strain_at_peak=float(a[k, 2]), t_peak=float(a[k, 0]), sigma_final=float(a[-1, 3]),

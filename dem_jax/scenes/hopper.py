@@ -425,6 +425,7 @@ def discharge(sim, info, cfg, progress=True) -> HopperResult:
     flowing[0] = True
     c = cfg["cohesion"]
     summary = dict(
+        S_t=float((sim.tangential_stability() or [{"S": 0.0}])[0]["S"]),  # stick S
         law=c["law"], f0=c["f0"], D0=c["D0"], w=c["w"], V_b=info["V_b"],
         theta_R=rep.theta, theta_variability=rep.variability,
         theta_left=rep.sides[0].angle, theta_right=rep.sides[1].angle,
