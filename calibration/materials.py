@@ -7,7 +7,7 @@ with the theoretical cohesion c_th of eq. 3.27.
 steady|recovery] [--steps 15] [--seeds 0] [--no-grid] [--out DIR]``; also
 :func:`fit_material`. Writes ``materials.json`` (and one ``history_<code>.npz`` per fit) in
 ``out``. The defaults (the ``steady`` scene, LM from the best point of :data:`GRID`) are the
-fits of NOTES_materials.md's first table.
+fits of the README's table (*Calibration*, the thesis materials).
 
 Targets (:data:`MATERIALS`; table 3.2 and table 3.5, thesis §3.3.1 and §3.3.3): ⟨D⟩ [m],
 friction angle φ [deg] (target tan φ = tan φ of table 3.2; for ``sim`` tan φ = 0.48 of
@@ -49,7 +49,7 @@ Calibration: forward-mode tangents grow on longer runs). Size ``steady`` (:data:
 the same texture sheared 0.6 ⟨D⟩ (3264 steps per run), τ averaged from 0.2 ⟨D⟩, the
 tangents restarted every 0.1 ⟨D⟩ (``ShearObjective(restart=2)``).
 
-Measured (NOTES_materials.md has the table): no target is reached on either scene — c
+Measured (the README's *Calibration* has the table): no target is reached on either scene — c
 22–58 % and tan φ 14–61 % below. The scene's tan φ is 0.30–0.34 pre-peak and 0.31–0.44 over
 0.3–1 ⟨D⟩ whatever μ (0.2–1.5), below the 0.47–0.65 of the targets; its packing fraction is
 0.486 and Z_L ≤ 4.5 (table 3.5: 0.6 and 6–9), so its eq. 3.27 is ≈ 0.4–0.55× table 3.5's.

@@ -28,7 +28,7 @@ def test_shipped_configs_validate():
     assert laws["law"]["soft_factor"] == 0.01
     quick = config.load("casagrande_quick.toml")
     assert quick["sample"]["n"] < 1000 and len(config.runs(quick)) == 3
-    # 1.25 % of the critical step: 5 % was 9 % low in tau (NOTES_sheardt); table 3.1's K_t
+    # 1.25 % of the critical step: 5 % was 9 % low in tau (README, Engine); table 3.1's K_t
     assert quick["contact"]["dt_fraction"] == 0.0125 and quick["contact"]["K_t"] == 0.6e6
 
 
@@ -41,6 +41,9 @@ def test_config_errors_name_the_key():
         config.load("casagrande_quick.toml", ["sample.d_std=-1e-5"])
     with pytest.raises(ConfigError, match=r"unknown key 'law\.cas' \(did you mean 'case'\?\)"):
         config.load("casagrande_quick.toml", ["law.cas=CTC1"])
+    # the direct-shear key this scene does not use is refused, not ignored
+    with pytest.raises(ConfigError, match=r"unknown key 'liquid\.list_volume'"):
+        config.load("casagrande_quick.toml", ["liquid.list_volume=2.0"])
 
 
 def lattice_texture(d=3e-3, radius=6e-3, layers=4):

@@ -304,7 +304,7 @@ def test_dry_yield_locus_goes_through_the_origin(tmp_path):
     friction coefficient of a granular packing. Run at the quick file's former setting
     (5 % of the critical step, 4.02e-6 s: a quarter of the file's steps; K_t = 1 N·s/m, S =
     21.5, it warns) to keep the test's time: on common textures its dry τ at 300 Pa is within
-    2.3 ± 4.9 Pa of the file's δt = 1e-6 s, K_t = 0.25 (NOTES_sheardt). A stable K_t = 0.09
+    2.3 ± 4.9 Pa of the file's δt = 1e-6 s, K_t = 0.25 (README, Engine, the tangential bound). A stable K_t = 0.09
     at that δt makes friction viscous below a slip velocity μF_n/K_t that grows with σ,
     which lowers τ most at the highest σ: c = 62 ± 32 Pa, tan φ = 0.43 (seed 0; it fails)."""
     over = ['campaign.liquid.w=[0.0]', 'campaign.shear.sigma=[300.0, 500.0, 700.0]',

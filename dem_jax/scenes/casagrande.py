@@ -98,6 +98,7 @@ def _schema():
         weight_scaled=Key(bool, False, "weight x kappa_m during the shear (eq. 2.33 literal)"))
     set_("liquid", "w", default=0.0235, doc="water content of COH1 (V_l = 3 ml: 2.35 %)")
     set_("liquid", "model", choices=("RAY",), doc="liquid model of COH1 (RAY, §3.2.4)")
+    del sch["liquid"]["list_volume"]  # the RAY runs here build the wide list (ds.build)
     sch["liquid"].update(
         f0=Key(float, 0.0, "F of COH2/COH3 (0: mean threshold of the RAY bridges)", "N",
                lo=0),
