@@ -251,17 +251,19 @@ _jax_stages_jit = (jax.jit(_jax_stages, static_argnums=0)
 
 
 def _native_stages(model, params, state):
+    """One kernel step with its probes, in the layout of :func:`_jax_stages` (2D or 3D: the
+    per-grain sums are [F (dim), M (1 or 3)])."""
     new, pr = native.steps(model, params, state, 1, probe=True)
-    laws = model.laws
-    pair = {k: new.pair[k] for k in laws.state_spec(3)}
+    d = model.dim
+    pair = {k: new.pair[k] for k in model.laws.state_spec(d)}
     return dict(
         drift=dict(x=new.particles.x, t=new.t),
         update_list=dict(idx=new.nbrs.idx, rebuilt=new.n_rebuilds - state.n_rebuilds),
         pair_geometry=dict(D_n=pr["D_n"], n=pr["n"]),
         pair_laws=dict(F_n=new.pair_out["F_n"], force=new.pair_out["force"],
                        torque_i=pr["torque_i"], torque_j=pr["torque_j"], **pair),
-        scatter=dict(F=pr["pair_sum"][:, :3], T=pr["pair_sum"][:, 3:]),
-        wall_contacts=dict(F=pr["total_sum"][:, :3], T=pr["total_sum"][:, 3:],
+        scatter=dict(F=pr["pair_sum"][:, :d], T=pr["pair_sum"][:, d:]),
+        wall_contacts=dict(F=pr["total_sum"][:, :d], T=pr["total_sum"][:, d:],
                            wall_force=new.wall_force, wall_torque=new.wall_torque,
                            **{f"wall_{k}": v for k, v in new.wall_pair.items()}),
         bodies=dict(point=new.walls.point, velocity=new.walls.velocity,

@@ -31,7 +31,7 @@ import dem_jax as dj
 from dem_jax import native
 from dem_jax.params import make_params
 from test_contract import (DAMPING, TOL_STEP, _by_key, _close, _compare_stages, _floats,
-                           _jax_stages)
+                           _jax_stages, _native_stages)
 
 pytestmark = pytest.mark.skipif(not native.available(), reason="no C++ compiler for the kernel")
 
@@ -169,28 +169,6 @@ def _setup(combo, dtype):
     P = dataclasses.replace(P, a=jnp.asarray(rng.normal(0, 5.0, (N, 2)), rdt),
                             dw=jnp.asarray(rng.normal(0, 500.0, (N, 1)), rdt))
     return model, params, dataclasses.replace(st, particles=P, pair=pair, wall_pair=wpair)
-
-
-def _native_stages(model, params, state):
-    """One kernel step with its probes, in the layout of test_contract._jax_stages (2D)."""
-    new, pr = native.steps(model, params, state, 1, probe=True)
-    pair = {k: new.pair[k] for k in model.laws.state_spec(2)}
-    return dict(
-        drift=dict(x=new.particles.x, t=new.t),
-        update_list=dict(idx=new.nbrs.idx, rebuilt=new.n_rebuilds - state.n_rebuilds),
-        pair_geometry=dict(D_n=pr["D_n"], n=pr["n"]),
-        pair_laws=dict(F_n=new.pair_out["F_n"], force=new.pair_out["force"],
-                       torque_i=pr["torque_i"], torque_j=pr["torque_j"], **pair),
-        scatter=dict(F=pr["pair_sum"][:, :2], T=pr["pair_sum"][:, 2:]),
-        wall_contacts=dict(F=pr["total_sum"][:, :2], T=pr["total_sum"][:, 2:],
-                           wall_force=new.wall_force, wall_torque=new.wall_torque,
-                           **{f"wall_{k}": v for k, v in new.wall_pair.items()}),
-        bodies=dict(point=new.walls.point, velocity=new.walls.velocity,
-                    accel=new.walls.accel),
-        kick=dict(a=new.particles.a, dw=new.particles.dw, v=new.particles.v,
-                  w=new.particles.w),
-        checks=dict(bad_step=new.bad_step, alarm=new.alarm),
-    )
 
 
 # the hopper's laws (scenes/hopper.py laws()), then the 2D history vectors; (combo, dtypes
