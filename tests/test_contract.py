@@ -166,7 +166,15 @@ def _setup(geometry, combo, dtype):
     wp = {k: v for k, v in WALLS.items() if k in laws.required_params(walls=True) or k in hertz}
     if coulomb:
         wp["K_t"] = 0.5
+    return randomized(base, laws, sp, wp, combo)
+
+
+def randomized(base, laws, sp, wp, combo):
+    """(model, params, state) of ``base`` (a Simulation, 2D or 3D) with ``laws`` and the
+    species / wall tables ``sp`` / ``wp``: random history on every listed pair and
+    grain-wall pair, random bonds and bridge volumes, random accelerations (the drift)."""
     model = dataclasses.replace(base.model, laws=laws)
+    d, nr = model.dim, 3 if model.dim == 3 else 1  # translations, rotations
     st = base.state
     rdt = st.particles.x.dtype
     prm = make_params(laws, 2, model.n_walls, sp, wp, dt=float(base.params.dt), dtype=rdt)
@@ -175,11 +183,10 @@ def _setup(geometry, combo, dtype):
     C = st.nbrs.idx.shape[1]
     N, W = st.particles.n, st.walls.n
     valid = np.asarray(st.nbrs.idx[0]) < N
-    spec = laws.state_spec(3)
     pair = {}
-    for k, shp in spec.items():
+    for k, shp in laws.state_spec(d).items():
         if k == "xi":
-            v = rng.normal(0, 2e-6, (C, 3))
+            v = rng.normal(0, 2e-6, (C, d))
         elif k == "bonded":
             v = (rng.uniform(size=C) < 0.6).astype(float)
         elif k == "V":
@@ -188,12 +195,11 @@ def _setup(geometry, combo, dtype):
             raise AssertionError(f"pair state {k!r}: add it to the contract test")
         pair[k] = jnp.asarray(np.where(valid.reshape((C,) + (1,) * len(shp)), v, 0.0), rdt)
     wpair = {k: jnp.asarray(rng.normal(0, 2e-6, (N, W) + tuple(shp)), rdt)
-             for k, shp in laws.state_spec(3, walls=True).items()}
+             for k, shp in laws.state_spec(d, walls=True).items()}
     P = st.particles
-    P = dataclasses.replace(P, a=jnp.asarray(rng.normal(0, 5.0, (N, 3)), rdt),
-                            dw=jnp.asarray(rng.normal(0, 500.0, (N, 3)), rdt))
-    state = dataclasses.replace(st, particles=P, pair=pair, wall_pair=wpair)
-    return model, params, state
+    P = dataclasses.replace(P, a=jnp.asarray(rng.normal(0, 5.0, (N, d)), rdt),
+                            dw=jnp.asarray(rng.normal(0, 500.0, (N, nr)), rdt))
+    return model, params, dataclasses.replace(st, particles=P, pair=pair, wall_pair=wpair)
 
 
 _update_list_jit = jax.jit(I.update_list, static_argnums=0)

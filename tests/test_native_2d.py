@@ -29,9 +29,8 @@ import pytest
 
 import dem_jax as dj
 from dem_jax import native
-from dem_jax.params import make_params
-from test_contract import (DAMPING, TOL_STEP, _by_key, _close, _compare_stages, _floats,
-                           _jax_stages, _native_stages)
+from test_contract import (DAMPING, TOL_STEP, _close, _compare_runs, _compare_stages, _floats,
+                           _jax_stages, _native_stages, randomized)
 
 pytestmark = pytest.mark.skipif(not native.available(), reason="no C++ compiler for the kernel")
 
@@ -148,27 +147,7 @@ def _setup(combo, dtype):
     base = _BASE[key]
     laws = _laws(*combo)
     sp, wp = _params(laws, combo[2])
-    model = dataclasses.replace(base.model, laws=laws)
-    st = base.state
-    rdt = st.particles.x.dtype
-    prm = make_params(laws, 2, model.n_walls, sp, wp, dt=float(base.params.dt), dtype=rdt)
-    params = dataclasses.replace(base.params, species=prm.species, walls=prm.walls)
-    rng = np.random.default_rng(hash(combo) % 2**32)
-    C = st.nbrs.idx.shape[1]
-    N, W = st.particles.n, st.walls.n
-    valid = np.asarray(st.nbrs.idx[0]) < N
-    pair = {}
-    for k, shp in laws.state_spec(2).items():
-        v = {"xi": lambda: rng.normal(0, 2e-6, (C, 2)),
-             "bonded": lambda: (rng.uniform(size=C) < 0.6).astype(float),
-             "V": lambda: np.where(rng.uniform(size=C) < 0.5, 1.5e-12, 0.0)}[k]()
-        pair[k] = jnp.asarray(np.where(valid.reshape((C,) + (1,) * len(shp)), v, 0.0), rdt)
-    wpair = {k: jnp.asarray(rng.normal(0, 2e-6, (N, W) + tuple(shp)), rdt)
-             for k, shp in laws.state_spec(2, walls=True).items()}
-    P = st.particles
-    P = dataclasses.replace(P, a=jnp.asarray(rng.normal(0, 5.0, (N, 2)), rdt),
-                            dw=jnp.asarray(rng.normal(0, 500.0, (N, 1)), rdt))
-    return model, params, dataclasses.replace(st, particles=P, pair=pair, wall_pair=wpair)
+    return randomized(base, laws, sp, wp, combo)
 
 
 # the hopper's laws (scenes/hopper.py laws()), then the 2D history vectors; (combo, dtypes
@@ -252,22 +231,10 @@ def test_run_native_vs_jax_2d(cohesion, dtype):
         a.run(200, every=200, progress=False)
         b.run(200, every=200, progress=False)
         assert _floats(a) == dtypes and _floats(b) == dtypes
-        Pa, Pb = a.state.particles, b.state.particles
-        for f in ("x", "v", "w", "a", "dw"):
-            _close(f, getattr(Pb, f), getattr(Pa, f), tol)
-        for f in ("wall_force", "wall_torque"):
-            _close(f, getattr(b.state, f), getattr(a.state, f), tol)
+        _compare_runs(a, b, tol)  # test_contract's: x, v, w, a, wall loads, counters, pairs
+        _close("dw", b.state.particles.dw, a.state.particles.dw, tol)
         for f in ("point", "velocity"):
             _close(f"walls.{f}", getattr(b.state.walls, f), getattr(a.state.walls, f), tol)
-        for f in ("step", "since_rebuild", "n_rebuilds", "bad_step"):
-            assert int(getattr(a.state, f)) == int(getattr(b.state, f)), f
-        N = Pa.n
-        for name in a.state.pair:
-            A = _by_key(a.state.nbrs.idx, a.state.pair[name], N)
-            B = _by_key(b.state.nbrs.idx, b.state.pair[name], N)
-            assert set(A) == set(B), name
-            keys = sorted(A)
-            _close(name, [B[k] for k in keys], [A[k] for k in keys], tol)
     assert int(b.state.n_rebuilds) >= 1
     assert float(b.state.walls.point[3, 0]) < door0  # the door opened
     fixed = np.asarray(b.state.particles.blocked)  # the blocked disks stayed put
