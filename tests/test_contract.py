@@ -240,10 +240,19 @@ def _jax_stages(model, params, state):
         wall_contacts=dict(F=sw.F, T=sw.T if sw.T is not None else zero,
                            wall_force=sw.wall_force, wall_torque=sw.wall_torque,
                            **{f"wall_{k}": v for k, v in sw.wall_pair.items()}),
-        bodies=dict(point=b.walls.point, velocity=b.walls.velocity, accel=b.walls.accel),
+        bodies=dict(point=b.walls.point, velocity=b.walls.velocity, accel=b.walls.accel,
+                    **_clump_fields(b.clumps, b.clump_force)),
         kick=dict(a=kk.a, dw=kk.dw, v=kk.v, w=kk.w),
         checks=dict(bad_step=chk.bad_step, alarm=chk.alarm),
     )
+
+
+def _clump_fields(clumps, force):
+    """The bodies stage's clump fields (none without clumps)."""
+    if clumps is None:
+        return {}
+    return dict(clump_point=clumps.point, clump_velocity=clumps.velocity,
+                clump_accel=clumps.accel, clump_force=force)
 
 
 # The stage functions run op by op (eager XLA), not as one jitted program: every op is
@@ -273,7 +282,7 @@ def _native_stages(model, params, state):
                            wall_force=new.wall_force, wall_torque=new.wall_torque,
                            **{f"wall_{k}": v for k, v in new.wall_pair.items()}),
         bodies=dict(point=new.walls.point, velocity=new.walls.velocity,
-                    accel=new.walls.accel),
+                    accel=new.walls.accel, **_clump_fields(new.clumps, new.clump_force)),
         kick=dict(a=new.particles.a, dw=new.particles.dw, v=new.particles.v,
                   w=new.particles.w),
         checks=dict(bad_step=new.bad_step, alarm=new.alarm),

@@ -19,9 +19,12 @@ expressions then reduce to the JAX engine's 2D ones, see engine.cc); normal 'lin
 V_b, eqs. 2.9–2.11; grain–grain only, as in the JAX engine) | 'capillary_liquid' (Soulié
 bridges whose volumes the liquid models RAY, RES+, RES0 manage: the liquid exchange of
 dem_jax/liquid.py runs in the kernel, the liquid conserved as there; 3D only); no
-rolling, joints, GRAV1/GRAVn, clumps or orientation; walls of kinds 'plane', 'cylinder' and
+rolling, joints, GRAV1/GRAVn or orientation; walls of kinds 'plane', 'cylinder' and
 'shear_box' (3D), 'plane', 'segment' and 'cylinder' (2D), whose axes have any driver
-('fixed', 'velocity', 'cyclic', 'after', 'force', 'ramp'); any periodic axes.
+('fixed', 'velocity', 'cyclic', 'after', 'force', 'ramp'); rigid clumps of grains
+(:class:`dem_jax.state.Clumps`: translation only, the same drivers as the walls, e.g. the
+track shoe of the trafficability scene; not with a liquid model), 2D and 3D; any periodic
+axes.
 :func:`unsupported` names what keeps a scene on the JAX engine.
 
 The kernel is compiled on first use with the system C++ compiler (``$CXX``, default g++)
@@ -220,8 +223,13 @@ def unsupported(model, state) -> str | None:
         why.append(f"the liquid model {model.liquid.model!r} (native: {list(LIQUID_MODELS)})")
     if model.orientation:
         why.append("orientation=True")
-    if state.clumps is not None:
-        why.append("clumps")
+    cl = state.clumps
+    if cl is not None:  # rigid, translation-only clumps (state.Clumps), driven as the walls
+        drv = {a for dr in cl.drivers for a in dr} - set(interface.WALL_DRIVERS)
+        if drv:
+            why.append(f"clump drivers {sorted(drv)}")
+        if model.liquid is not None:
+            why.append("clumps with a liquid model (not checked against the JAX engine)")
     walls = state.walls
     if walls.n:  # the kinds and drivers the kernel has a code for (interface.py)
         kinds = set(walls.kinds or ("plane",)) - set(_WALL_KINDS[model.dim])
@@ -478,7 +486,7 @@ def steps(model, params, state, n_steps: int, threads: int | None = None, probe=
                wall_size=f(walls.size), wall_edge=wf(walls.edge), wall_origin=wf(walls.origin),
                wall_accel=wf(walls.accel), wall_drive=f(drive), wall_mass=f(walls.mass),
                pair_table=pp, wall_table=wp, scalars=sc, ints=ints, cohesion_table=cq,
-               bond=bond, weight=weight, reserve=reserve)
+               bond=bond, weight=weight, reserve=reserve, **_clump_inputs(state, two, dt_))
     attrs = dict(n_steps=n_steps, dim=model.dim, normal=int(NORMAL_LAWS[laws.normal].native),
                  damping=0 if laws.damping is None else (2 if laws.damping.allow_attractive
                                                          else 1),
@@ -491,12 +499,15 @@ def steps(model, params, state, n_steps: int, threads: int | None = None, probe=
                  liquid=0 if lm is None else LIQUID_MODELS[lm.model],
                  liquid_every=0 if lm is None or lm.every is None else int(lm.every))
     S = int(pp.shape[0])
+    cl = state.clumps
+    K = 0 if cl is None else cl.n
     o = call_kernel(ins, attrs, dict(N=N, C=C, W=W, S=S, Q=C if probe else 0,
-                                     M=N if probe else 0), dt_)
+                                     M=N if probe else 0, K=K), dt_)
     if two:  # back to the plane: (x, y) components, the spin's z
         down, downw = (lambda a: a[..., :2]), (lambda a: a[..., 2:])
         for k in ("x", "v", "a", "ref", "xi", "wall_point", "wall_velocity", "wall_xi",
-                  "wall_accel", "wall_force", "pair_force", "probe_n"):
+                  "wall_accel", "wall_force", "pair_force", "probe_n", "clump_point",
+                  "clump_velocity", "clump_accel", "clump_force"):
             o[k] = down(o[k])
         for k in ("w", "dw", "wall_torque", "probe_torque_i", "probe_torque_j"):
             o[k] = downw(o[k])
@@ -531,6 +542,9 @@ def steps(model, params, state, n_steps: int, threads: int | None = None, probe=
         since_rebuild=io_("since_rebuild"), n_rebuilds=io_("n_rebuilds"),
         bad_step=io_("bad_step"),
         liquid=state.liquid if lm is None else dict(state.liquid, reserve=o["reserve"]),
+        clumps=cl if cl is None else dataclasses.replace(
+            cl, point=o["clump_point"], velocity=o["clump_velocity"], accel=o["clump_accel"]),
+        clump_force=state.clump_force if cl is None or not n_steps else o["clump_force"],
         alarm=None if state.alarm is None else jnp.stack([io_("overlap_step"),
                                                           io_("hop_step")]))
     # each leaf keeps its dtype (e.g. a float64 clock or reference with float32 grains)
@@ -538,6 +552,30 @@ def steps(model, params, state, n_steps: int, threads: int | None = None, probe=
     if probe:
         return new, {k[len("probe_"):]: v for k, v in o.items() if k.startswith("probe_")}
     return new
+
+
+def _clump_inputs(state, two, dt_):
+    """The kernel's clump inputs (interface ``clump_*``; K = 0 rows without clumps), lifted to
+    z = 0 in 2D (the z axis 'fixed')."""
+    cl, N = state.clumps, state.particles.n
+    if cl is None:
+        z = lambda *sh: jnp.zeros(sh, dt_)
+        return dict(clump_point=z(0, 3), clump_velocity=z(0, 3), clump_origin=z(0, 3),
+                    clump_accel=z(0, 3), clump_drive=z(0, 3, 3), clump_mass=z(0),
+                    clump_driver=jnp.zeros((0, 3), jnp.int32),
+                    clump_member=jnp.full((N,), -1, jnp.int32), clump_offset=z(N, 3))
+    up = (lambda a: _lift(jnp.asarray(a).astype(dt_))) if two else (
+        lambda a: jnp.asarray(a).astype(dt_))
+    drive = cl.drive.astype(dt_)
+    if two:
+        drive = jnp.concatenate([drive, jnp.zeros((cl.n, 1, 3), dt_)], 1)
+    drv = np.array([[interface.WALL_DRIVERS.index(a) for a in tuple(dr) + (("fixed",) if two
+                                                                           else ())]
+                    for dr in cl.drivers], np.int32).reshape(cl.n, 3)
+    return dict(clump_point=up(cl.point), clump_velocity=up(cl.velocity),
+                clump_origin=up(cl.origin), clump_accel=up(cl.accel), clump_drive=drive,
+                clump_mass=cl.mass.astype(dt_), clump_driver=jnp.asarray(drv),
+                clump_member=cl.member.astype(jnp.int32), clump_offset=up(cl.offset))
 
 
 def rollout(model, params, state, n_frames: int, steps_per_frame: int, observe=None):

@@ -1,4 +1,4 @@
-// dem_jax native engine: K velocity-Verlet steps of a 3D (or 2D) scene in one XLA FFI call.
+// dem_jax native engine: n_steps velocity-Verlet steps of a 3D (or 2D) scene in one XLA FFI call.
 //
 // Same physics, same evaluation order and the same state layout as the JAX engine
 // (dem_jax/integrate.py, laws/): normal linear | Hertz, viscous damping (clipped at zero or
@@ -6,7 +6,8 @@
 // none | uniform | affine | Soulie capillary bridges of constant volume (grain-grain), walls
 // of kinds plane | cylinder | shear_box | segment (2D) with per-axis drivers fixed |
 // velocity | cyclic | after | force | ramp (a force-driven wall moves under its load,
-// dem_jax/drivers.py), mono/multi-periodic axes, blocked grains, mass factor kappa. The pair
+// dem_jax/drivers.py), rigid clumps of grains (translation only) driven as the walls,
+// mono/multi-periodic axes, blocked grains, mass factor kappa. The pair
 // list is the JAX engine's (2, C) list (i < j, padded with N); it is rebuilt here with a cell
 // list when a grain moved more than skin/2 since the last build (or every n_regen steps) and
 // the pair history follows its pair key. A list that would exceed C pairs stops the run with
@@ -278,11 +279,10 @@ struct Scene {
   T dt, g[3], kappa, lo[3], L[3], skin, r_list;
   const T *radius, *mass, *inertia, *pp, *wp, *wnormal, *cq;
   const int32_t *species, *blocked;
-  // walls: kind (dj_io::WallKind), axisymmetric section, drivers per axis (dj_io::WallDriver)
-  // with their values (W, 3, 3), reference points at t = 0, masses
-  const int32_t *wkind, *wdrv;
-  const T *wsize, *wdrive, *worigin, *wmass, *wedge;
-  bool all_plane, any_force;
+  // walls: kind (dj_io::WallKind), axisymmetric section, segment edge (their drivers: Driven)
+  const int32_t* wkind;
+  const T *wsize, *wedge;
+  bool all_plane;
 };
 
 template <typename T>
@@ -416,19 +416,37 @@ inline T wall_geometry(const Scene<T>& s, int wI, const T* x, T R, const T* wp, 
   return d - R;
 }
 
-// Stage drift, the walls' share (drivers.first_half): position at t_new = t + dt and the
-// velocity used for this step's forces, per axis by its driver:
+// n bodies moved by drivers per axis (dem_jax/drivers.py): the walls, or the clumps (rigid,
+// translation only). drv (n, 3) the driver of each axis (dj_io::WallDriver), drive (n, 3, 3)
+// its values, origin (n, 3) the reference points at t = 0, mass (n,) [kg]; any_force: some
+// axis is 'force' or 'ramp'.
+template <typename T>
+struct Driven {
+  int n;
+  const int32_t* drv;
+  const T *drive, *origin, *mass;
+  bool any_force;
+};
+
+template <typename T>
+Driven<T> driven(int n, const int32_t* drv, const T* drive, const T* origin, const T* mass) {
+  bool f = false;
+  for (int e = 0; e < 3 * n; ++e) f = f || drv[e] == dj_io::WD_FORCE || drv[e] == dj_io::WD_RAMP;
+  return Driven<T>{n, drv, drive, origin, mass, f};
+}
+
+// Stage drift, the driven bodies' share (drivers.first_half): position at t_new = t + dt
+// and the velocity used for this step's forces, per axis by its driver:
 //   fixed      v = 0;                       velocity  x += v dt;
 //   cyclic     (A, omega, phi): x = x0 + A (cos(omega t + phi) - cos phi),
 //              v = -A omega sin(omega t + phi);
 //   after      (v_a, t0): x = x0 + v_a (t - t0), v = v_a once t > t0, else x0, 0;
 //   force, ramp  x += v dt + a dt^2/2, v += a dt/2 (a of the last bodies stage).
 template <typename T>
-void walls_first_half(const Scene<T>& s, T* point, T* vel, const T* acc, T t_new) {
-  const T dt = s.dt;
-  for (int e = 0; e < 3 * s.W; ++e) {
-    const T* d = s.wdrive + 3 * e;
-    switch (s.wdrv[e]) {
+void first_half(const Driven<T>& b, T dt, T* point, T* vel, const T* acc, T t_new) {
+  for (int e = 0; e < 3 * b.n; ++e) {
+    const T* d = b.drive + 3 * e;
+    switch (b.drv[e]) {
       case dj_io::WD_FIXED:
         vel[e] = T(0);
         break;
@@ -437,13 +455,13 @@ void walls_first_half(const Scene<T>& s, T* point, T* vel, const T* acc, T t_new
         break;
       case dj_io::WD_CYCLIC: {
         const T arg = d[1] * t_new + d[2];
-        point[e] = s.worigin[e] + d[0] * (std::cos(arg) - std::cos(d[2]));
+        point[e] = b.origin[e] + d[0] * (std::cos(arg) - std::cos(d[2]));
         vel[e] = (-d[0] * d[1]) * std::sin(arg);
         break;
       }
       case dj_io::WD_AFTER: {
         const bool on = t_new > d[1];
-        point[e] = s.worigin[e] + (on ? d[0] * (t_new - d[1]) : T(0));
+        point[e] = b.origin[e] + (on ? d[0] * (t_new - d[1]) : T(0));
         vel[e] = on ? d[0] : T(0);
         break;
       }
@@ -458,21 +476,22 @@ void walls_first_half(const Scene<T>& s, T* point, T* vel, const T* acc, T t_new
 
 // Stage bodies (drivers.second_half): force-driven axes get a = (F(t) + reaction)/m + g
 // and v(t+dt) = v(t+dt/2) + a dt/2, F = F0 ('force') or min(R t, F_max) ('ramp'), reaction
-// the grains' load on the wall [N]; the other axes a = 0. Nothing without a force axis.
+// the grains' load on the body [N]; the other axes a = 0. Nothing without a force axis.
 template <typename T>
-void bodies(const Scene<T>& s, const T* reaction, T* vel, T* acc, T t_new) {
-  if (!s.any_force) return;
-  for (int e = 0; e < 3 * s.W; ++e) {
-    const int drv = s.wdrv[e];
+void second_half(const Driven<T>& b, const T* g, T dt, const T* reaction, T* vel, T* acc,
+                 T t_new) {
+  if (!b.any_force) return;
+  for (int e = 0; e < 3 * b.n; ++e) {
+    const int drv = b.drv[e];
     if (drv != dj_io::WD_FORCE && drv != dj_io::WD_RAMP) {
       acc[e] = T(0);
       continue;
     }
-    const T* d = s.wdrive + 3 * e;
+    const T* d = b.drive + 3 * e;
     const T F = drv == dj_io::WD_FORCE ? d[0] : std::min(d[0] * t_new, d[1]);
-    const T ae = (F + reaction[e]) / s.wmass[e / 3] + s.g[e % 3];
+    const T ae = (F + reaction[e]) / b.mass[e / 3] + g[e % 3];
     acc[e] = ae;
-    vel[e] = vel[e] + (T(0.5) * ae) * s.dt;
+    vel[e] = vel[e] + (T(0.5) * ae) * dt;
   }
 }
 
@@ -1178,18 +1197,17 @@ ffi::Error run(const Io& bufs, const dj_io::Attrs& at) {
   s.blocked = inI(dj_io::IN_BLOCKED);
   s.wnormal = inT(dj_io::IN_WALL_NORMAL);
   s.wkind = inI(dj_io::IN_WALL_KIND);
-  s.wdrv = inI(dj_io::IN_WALL_DRIVER);
   s.wsize = inT(dj_io::IN_WALL_SIZE);
-  s.wdrive = inT(dj_io::IN_WALL_DRIVE);
-  s.worigin = inT(dj_io::IN_WALL_ORIGIN);
-  s.wmass = inT(dj_io::IN_WALL_MASS);
   s.wedge = inT(dj_io::IN_WALL_EDGE);
   s.dim = int(at.dim);
   s.all_plane = true;
   for (int wI = 0; wI < s.W; ++wI) s.all_plane = s.all_plane && s.wkind[wI] == dj_io::WK_PLANE;
-  s.any_force = false;
-  for (int e = 0; e < 3 * s.W; ++e)
-    s.any_force = s.any_force || s.wdrv[e] == dj_io::WD_FORCE || s.wdrv[e] == dj_io::WD_RAMP;
+  // the walls' and the clumps' drivers (drivers.py)
+  const Driven<T> wdr = driven<T>(s.W, inI(dj_io::IN_WALL_DRIVER), inT(dj_io::IN_WALL_DRIVE),
+                                  inT(dj_io::IN_WALL_ORIGIN), inT(dj_io::IN_WALL_MASS));
+  const int K = int(count(dj_io::IN_CLUMP_MASS));
+  const Driven<T> cdr = driven<T>(K, inI(dj_io::IN_CLUMP_DRIVER), inT(dj_io::IN_CLUMP_DRIVE),
+                                  inT(dj_io::IN_CLUMP_ORIGIN), inT(dj_io::IN_CLUMP_MASS));
   s.pp = inT(dj_io::IN_PAIR_TABLE);
   s.wp = inT(dj_io::IN_WALL_TABLE);
   s.cq = inT(dj_io::IN_COHESION_TABLE);
@@ -1210,6 +1228,27 @@ ffi::Error run(const Io& bufs, const dj_io::Attrs& at) {
   std::memcpy(wxi, inT(dj_io::IN_WALL_XI), sizeof(T) * 3 * N * W);
   T* wacc = outT(dj_io::OUT_WALL_ACCEL);
   std::memcpy(wacc, inT(dj_io::IN_WALL_ACCEL), sizeof(T) * 3 * W);
+  // clumps (state.Clumps): the bodies' point, velocity, acceleration and load, updated in
+  // place; their members in grain order (mem_i; mpos[i]: i's rank there, -1 for a free grain)
+  T *cpoint = outT(dj_io::OUT_CLUMP_POINT), *cvel = outT(dj_io::OUT_CLUMP_VELOCITY),
+    *cacc = outT(dj_io::OUT_CLUMP_ACCEL), *cforce = outT(dj_io::OUT_CLUMP_FORCE);
+  std::memcpy(cpoint, inT(dj_io::IN_CLUMP_POINT), sizeof(T) * 3 * K);
+  std::memcpy(cvel, inT(dj_io::IN_CLUMP_VELOCITY), sizeof(T) * 3 * K);
+  std::memcpy(cacc, inT(dj_io::IN_CLUMP_ACCEL), sizeof(T) * 3 * K);
+  std::fill(cforce, cforce + 3 * K, T(0));
+  const int32_t* cmem = inI(dj_io::IN_CLUMP_MEMBER);
+  const T* coff = inT(dj_io::IN_CLUMP_OFFSET);
+  std::vector<int32_t> mem_i, mpos(K ? N : 0, -1);
+  for (int i = 0; K && i < N; ++i) {
+    if (cmem[i] >= K)
+      return ffi::Error::InvalidArgument("dem_jax native step: clump_member names clump " +
+                                         std::to_string(cmem[i]) + " of " + std::to_string(K));
+    if (cmem[i] >= 0) mpos[i] = int32_t(mem_i.size()), mem_i.push_back(i);
+  }
+  const int nm = int(mem_i.size());
+  std::vector<T> xm(3 * size_t(nm)), Fm(3 * size_t(nm));  // members: x(t), total force
+  for (int m = 0; m < nm; ++m)
+    for (int c = 0; c < 3; ++c) xm[3 * m + c] = x[3 * size_t(mem_i[m]) + c];
   T *wforce = outT(dj_io::OUT_WALL_FORCE), *wtorque = outT(dj_io::OUT_WALL_TORQUE);
   T *pFn = outT(dj_io::OUT_PAIR_F_N), *pF = outT(dj_io::OUT_PAIR_FORCE);
   // probes: the last step's intermediate fields (contract test), empty unless asked
@@ -1362,30 +1401,28 @@ ffi::Error run(const Io& bufs, const dj_io::Attrs& at) {
     pack_block(i1 - i0, x + 3 * size_t(i0), vh.data() + 3 * size_t(i0),
                wh.data() + 3 * size_t(i0), a + 3 * size_t(i0), G + GS * size_t(i0));
   };
-  // drift of grains [b0, b0 + nb) to x(t+dt), v(t+dt/2), w(t+dt/2) (eqs. 2.30-2.32), hop
-  // check (> R/2), periodic wrap, record packing, and the list check (moved > skin/2 since
-  // the last build); XO: scratch of 3 nb
-  auto drift = [&](int b0, int nb, T* __restrict XO, int& hp, int& mv) {
+  // periodic wrap of grains [b0, b0 + nb)
+  auto wrap = [&](int b0, int nb) {
     T* X = x + 3 * size_t(b0);
-    drift_block(3 * nb, X, v + 3 * size_t(b0), a + 3 * size_t(b0), w + 3 * size_t(b0),
-                dw + 3 * size_t(b0), vh.data() + 3 * size_t(b0), wh.data() + 3 * size_t(b0), XO,
-                dt);
-    const T* __restrict Rb = s.radius + b0;
     for (int q = 0; q < nb; ++q)
+      for (int k = 0; k < 3; ++k)
+        if (s.per[k]) {
+          T r = std::fmod(X[3 * q + k] - s.lo[k], s.L[k]);
+          if (r != T(0) && ((r < T(0)) != (s.L[k] < T(0)))) r = r + s.L[k];
+          X[3 * q + k] = s.lo[k] + r;
+        }
+  };
+  // drift's checks of grains b0 + [qa, qb): a step over R/2 (hp; XO the squared step of each
+  // coordinate, indexed from b0) and a move over skin/2 since the last build (mv)
+  auto drift_checks = [&](int b0, int qa, int qb, const T* __restrict XO, int& hp, int& mv) {
+    const T* __restrict X = x + 3 * size_t(b0);
+    const T* __restrict Rb = s.radius + b0;
+    for (int q = qa; q < qb; ++q)
       hp |= (XO[3 * q] + XO[3 * q + 1]) + XO[3 * q + 2] > T(0.25) * Rb[q] * Rb[q];
-    if (any_per)
-      for (int q = 0; q < nb; ++q)
-        for (int k = 0; k < 3; ++k)
-          if (s.per[k]) {
-            T r = std::fmod(X[3 * q + k] - s.lo[k], s.L[k]);
-            if (r != T(0) && ((r < T(0)) != (s.L[k] < T(0)))) r = r + s.L[k];
-            X[3 * q + k] = s.lo[k] + r;
-          }
-    pack(b0, b0 + nb);
     const T* __restrict RF = ref + 3 * size_t(b0);
     const T l0 = s.lo[0], l1 = s.lo[1], l2 = s.lo[2];
     const T m0 = Lm[0], m1 = Lm[1], m2 = Lm[2], q0 = Ld[0], q1 = Ld[1], q2 = Ld[2];
-    for (int q = 0; q < nb; ++q) {
+    for (int q = qa; q < qb; ++q) {
       T d0 = (X[3 * q] - l0) - RF[3 * q];
       T d1 = (X[3 * q + 1] - l1) - RF[3 * q + 1];
       T d2 = (X[3 * q + 2] - l2) - RF[3 * q + 2];
@@ -1393,6 +1430,73 @@ ffi::Error run(const Io& bufs, const dj_io::Attrs& at) {
       d1 = d1 - m1 * std::nearbyint(d1 / q1);
       d2 = d2 - m2 * std::nearbyint(d2 / q2);
       mv |= ((d0 * d0 + d1 * d1) + d2 * d2) > half_skin2;
+    }
+  };
+  // drift of grains [b0, b0 + nb) to x(t+dt), v(t+dt/2), w(t+dt/2) (eqs. 2.30-2.32), periodic
+  // wrap, record packing, the checks; XO: scratch of 3 nb. Clump members: their values are
+  // replaced (and checked) by clumps_drift()
+  auto drift = [&](int b0, int nb, T* __restrict XO, int& hp, int& mv) {
+    T* X = x + 3 * size_t(b0);
+    drift_block(3 * nb, X, v + 3 * size_t(b0), a + 3 * size_t(b0), w + 3 * size_t(b0),
+                dw + 3 * size_t(b0), vh.data() + 3 * size_t(b0), wh.data() + 3 * size_t(b0), XO,
+                dt);
+    if (any_per) wrap(b0, nb);
+    pack(b0, b0 + nb);
+    if (!nm) {
+      drift_checks(b0, 0, nb, XO, hp, mv);
+      return;
+    }
+    for (int qa = 0; qa < nb;) {  // the runs of free grains
+      if (mpos[b0 + qa] >= 0) {
+        ++qa;
+        continue;
+      }
+      int qb = qa;
+      while (qb < nb && mpos[b0 + qb] < 0) ++qb;
+      drift_checks(b0, qa, qb, XO, hp, mv);
+      qa = qb;
+    }
+  };
+  // clumps (integrate.py drift, bodies, kick): rigid, translation only; the members are
+  // blocked grains (a = 0 in the grain loop) whose position and velocity follow their clump.
+  // clumps_drift (after the clumps' first half): x = wrap(point + offset), v(t+dt/2) = the
+  // clump's, the records' a(t) the clump's (the dashpot's predictor), and the drift's checks
+  // on the step x(t) + v dt + a dt^2/2 the grain would have made (integrate.drift's hop)
+  int hop_cl = 0, mv_cl = 0, nf_cl = 0;
+  auto clumps_drift = [&]() {
+    hop_cl = mv_cl = 0;
+    for (int m = 0; m < nm; ++m) {
+      const int i = mem_i[m], k = cmem[i];
+      T* X = x + 3 * size_t(i);
+      T xo2[3];
+      for (int c = 0; c < 3; ++c) {
+        const T xo = xm[3 * m + c], xn = (xo + v[3 * i + c] * dt) + ((T(0.5) * a[3 * i + c]) * dt) * dt;
+        xo2[c] = (xn - xo) * (xn - xo);
+        X[c] = cpoint[3 * k + c] + coff[3 * i + c];
+        vh[3 * i + c] = cvel[3 * k + c];
+      }
+      if (any_per) wrap(i, 1);
+      for (int c = 0; c < 3; ++c) xm[3 * m + c] = X[c];
+      drift_checks(i, 0, 1, xo2, hop_cl, mv_cl);
+      pack(i, i + 1);
+      for (int c = 0; c < 3; ++c) G[GS * size_t(i) + 12 + c] = cacc[3 * k + c];
+    }
+  };
+  // clumps_bodies (bodies, kick): each clump's load, the resultant of its members' total
+  // forces (integrate._clump_reaction, summed in grain order), its drivers' second half, and
+  // the members' v(t+dt) = the clump's
+  auto clumps_bodies = [&]() {
+    std::fill(cforce, cforce + 3 * K, T(0));
+    for (int m = 0; m < nm; ++m)
+      for (int c = 0; c < 3; ++c) cforce[3 * cmem[mem_i[m]] + c] += Fm[3 * m + c];
+    second_half(cdr, s.g, dt, cforce, cvel, cacc, t);
+    nf_cl = 0;
+    for (int m = 0; m < nm; ++m) {
+      const int i = mem_i[m], k = cmem[i];
+      for (int c = 0; c < 3; ++c) {
+        v[3 * i + c] = cvel[3 * k + c];
+        nf_cl |= !(v[3 * i + c] - v[3 * i + c] == T(0));
+      }
     }
   };
   // wall_contacts, its serial end (one thread): the walls' loads summed in block order
@@ -1414,20 +1518,24 @@ ffi::Error run(const Io& bufs, const dj_io::Attrs& at) {
     }
     step += 1;
     if (bad < 0) {
-      int nf = 0;
+      int nf = nf_cl;
       for (int th = 0; th < nt; ++th) nf |= nonfinite[th];
       if (nf) bad = step - 1;
     }
   };
-  // drift, serial share (one thread): the clock (Kahan sum), the walls' drivers' first half
-  // (walls_first_half), the hop flag of this step's drift
+  // drift, serial share (one thread): the clock (Kahan sum), the walls' and clumps' drivers'
+  // first half (first_half), the clumps' members, the hop flag of this step's drift
   auto drift_serial = [&]() {
     T y = dt - t_err;
     T t_new = t + y;
     t_err = (t_new - t) - y;
     t = t_new;
-    walls_first_half(s, wpoint, wvel, wacc, t);
-    int hop = 0;
+    if (K) {
+      first_half(cdr, dt, cpoint, cvel, cacc, t);
+      clumps_drift();
+    }
+    first_half(wdr, dt, wpoint, wvel, wacc, t);
+    int hop = hop_cl;
     for (int th = 0; th < nt; ++th) hop |= hop_th[th];
     if (hop && hop_step < 0) hop_step = step;
   };
@@ -1537,7 +1645,7 @@ ffi::Error run(const Io& bufs, const dj_io::Attrs& at) {
   // update_list (thesis §2.3.7.1): rebuild when a grain moved more than skin/2 since the last
   // build (or every n_regen steps), the pair state carried by pair key; overflow stops
   auto update_list = [&]() {
-    bool moved = false;  // a grain moved more than skin/2 since the last build
+    bool moved = mv_cl;  // a grain moved more than skin/2 since the last build
     for (int th = 0; th < nt; ++th) moved = moved || mv_th[th];
     bool rebuild = moved;
     if (s.n_regen > 0) rebuild = rebuild || since + 1 >= s.n_regen;
@@ -1587,16 +1695,20 @@ ffi::Error run(const Io& bufs, const dj_io::Attrs& at) {
   // One team of threads for the whole call (a fork per step cost ~0.06 ms on 2 cores).
   // One step, the stages of dem_jax/integrate.py step() in the same order:
   //   drift          per grain block: drift() (fused into the previous step's grain loop but
-  //                  for the first step); one thread: drift_serial() (clock, walls)
+  //                  for the first step); one thread: drift_serial() (clock, clumps and their
+  //                  members: clumps_drift(), walls)
   //   update_list    one thread: update_list()
   //   pair_geometry, pair_laws   each thread its block of pairs: the candidate test, then
   //                  pair_kernel() (geometry and laws of a tile, vectorised)
   //   scatter        onto per-thread sums (then a barrier; reduced per grain block)
-  //   wall_contacts  per grain block: wall_flags() test, then the exact law
+  //   wall_contacts  per grain block: wall_flags() test, then the exact law; the clump
+  //                  members' total forces
   //   kick           per grain block: kick_block() (then the next step's drift())
   //   bodies         one thread, after the grain loop: wall_loads() (the end of
-  //                  wall_contacts), then bodies() (force-driven walls' second half from
-  //                  those loads); the grains' kick reads neither, so it may run first
+  //                  wall_contacts), then second_half() (force-driven walls' second half from
+  //                  those loads), clumps_bodies() (the clumps' loads and second half, the
+  //                  members' kick); the free grains' kick reads none of it, so it may run
+  //                  first, and a member's fused drift is replaced by clumps_drift()
   //   checks         one thread: checks()
   // (wall_loads, bodies, checks run at the start of the next step's serial section, or at
   // the end of the call)
@@ -1618,7 +1730,8 @@ ffi::Error run(const Io& bufs, const dj_io::Attrs& at) {
     {
     if (it > 0) {
       wall_loads();
-      bodies(s, wforce, wvel, wacc, t);
+      second_half(wdr, s.g, dt, wforce, wvel, wacc, t);
+      if (K) clumps_bodies();
       checks();
       if (liquid) exchange(step);
     }
@@ -1826,7 +1939,8 @@ ffi::Error run(const Io& bufs, const dj_io::Attrs& at) {
             for (int k = 0; k < 3; ++k) v_rel[k] = (vh[3 * i + k] + ci[k]) - wvel[3 * wI + k];
             const T* qq = s.wp + 4 * (size_t(s.species[i]) * W + wI);
             T F_n = T(0), Ft[3] = {T(0), T(0), T(0)};
-            const T a_n = dot3(a + 3 * i, n);  // the dashpot's velocity predictor
+            // the dashpot's velocity predictor (a clump member: its clump's a)
+            const T a_n = dot3(nm && mpos[i] >= 0 ? cacc + 3 * cmem[i] : a + 3 * i, n);
             wall_contact(s, D_n, n, v_rel, mi, Ri, qq, xw, F_n, Ft, dt, a_n);
             T f[3] = {F_n * n[0] + Ft[0], F_n * n[1] + Ft[1], F_n * n[2] + Ft[2]};
             for (int k = 0; k < 3; ++k) acc[FS * q + k] += f[k];
@@ -1851,6 +1965,12 @@ ffi::Error run(const Io& bufs, const dj_io::Attrs& at) {
         }
         DJ_TOC(12, tp);
         if (last && probe) probe_sums(nb, acc, prSt + 6 * size_t(b0));  // after wall_contacts
+        if (nm)  // clump members: their total force (the clumps' loads: clumps_bodies)
+          for (int q = 0; q < nb; ++q) {
+            const int m = mpos[b0 + q];
+            if (m >= 0)
+              for (int c = 0; c < 3; ++c) Fm[3 * m + c] = acc[FS * q + c];
+          }
         // kick to v(t+dt), w(t+dt) (eqs. 2.33-2.37) and, but after the last step, the next
         // step's drift (eqs. 2.30-2.32; periodic wrap and list check below)
         {
@@ -1885,7 +2005,8 @@ ffi::Error run(const Io& bufs, const dj_io::Attrs& at) {
   }  // (parallel)
   if (!overflow && n_steps > 0) {
     wall_loads();
-    bodies(s, wforce, wvel, wacc, t);
+    second_half(wdr, s.g, dt, wforce, wvel, wacc, t);
+    if (K) clumps_bodies();
     checks();
     if (liquid) exchange(step);
   }
@@ -1948,12 +2069,13 @@ ffi::Error check_fields(ffi::RemainingArgs args, ffi::RemainingRets rets, const 
   const int64_t W = int64_t(in(dj_io::IN_WALL_POINT).element_count() / 3);
   const int64_t S = std::llround(std::sqrt(double(in(dj_io::IN_PAIR_TABLE).element_count() / 4)));
   const int64_t Q = at.probe ? C : 0, M = at.probe ? N : 0;
+  const int64_t K = int64_t(in(dj_io::IN_CLUMP_MASS).element_count());
   auto size = [&](const dj_io::Field& f) {
     int64_t n = 1;
     for (int r = 0; r < f.rank; ++r) {
       const int d = f.dims[r];
       n *= d >= 0 ? d : d == dj_io::DIM_N ? N : d == dj_io::DIM_C ? C : d == dj_io::DIM_W ? W
-           : d == dj_io::DIM_S ? S : d == dj_io::DIM_Q ? Q : M;
+           : d == dj_io::DIM_S ? S : d == dj_io::DIM_Q ? Q : d == dj_io::DIM_M ? M : K;
     }
     return n;
   };

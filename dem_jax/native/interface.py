@@ -11,8 +11,8 @@ compares with this one. A field cannot be mis-numbered on one side only.
 2D scenes travel lifted to 3D (positions (x, y, 0), spin (0, 0, omega), in-plane walls;
 attribute ``dim`` = 2): one declaration serves both.
 
-Shapes use the symbols N (grains), C (pair-list capacity), W (walls), S (species) and
-Q, M (probe sizes: C and N when the ``probe`` attribute is set, else 0). Kinds: "T" the
+Shapes use the symbols N (grains), C (pair-list capacity), W (walls), S (species), K
+(clumps) and Q, M (probe sizes: C and N when the ``probe`` attribute is set, else 0). Kinds: "T" the
 grains' float type (float32 or float64), "I" int32.
 """
 
@@ -84,6 +84,16 @@ INPUTS = (
     # liquid (liquid models, dem_jax/liquid.py)
     Field("weight", "T", ("C",), "capillary_liquid bridge weight"),
     Field("reserve", "T", ("N",), "liquid reserves of the grains [m^3]"),
+    # clumps (state.Clumps: rigid, translation only, driven per axis as the walls)
+    Field("clump_point", "T", ("K", 3)),
+    Field("clump_velocity", "T", ("K", 3)),
+    Field("clump_origin", "T", ("K", 3), "reference point at t = 0 (cyclic, after)"),
+    Field("clump_accel", "T", ("K", 3), "force-driven axes: acceleration"),
+    Field("clump_drive", "T", ("K", 3, 3), "driver values per axis (state.Clumps.drive)"),
+    Field("clump_mass", "T", ("K",)),
+    Field("clump_driver", "I", ("K", 3), "driver of each axis: WALL_DRIVERS code"),
+    Field("clump_member", "I", ("N",), "the clump of each grain (-1: none)"),
+    Field("clump_offset", "T", ("N", 3), "member position relative to its clump's point"),
 )
 
 OUTPUTS = (
@@ -109,6 +119,11 @@ OUTPUTS = (
     # liquid
     Field("weight", "T", ("C",)),
     Field("reserve", "T", ("N",)),
+    # clumps
+    Field("clump_point", "T", ("K", 3)),
+    Field("clump_velocity", "T", ("K", 3)),
+    Field("clump_accel", "T", ("K", 3)),
+    Field("clump_force", "T", ("K", 3), "resultant force of the grains and walls on the members"),
     # probes (the last step's intermediate fields, for the contract test; empty unless probe)
     Field("probe_D_n", "T", ("Q",), "pair_geometry: normal distance of each listed pair"),
     Field("probe_n", "T", ("Q", 3), "pair_geometry: unit normal (towards i)"),
@@ -134,7 +149,7 @@ ATTRS = (
     ("liquid_every", "RAY redistribution period in steps (0: at each list rebuild)"),
 )
 
-_DIMS = ("N", "C", "W", "S", "Q", "M")
+_DIMS = ("N", "C", "W", "S", "Q", "M", "K")
 
 
 def shape(field: Field, dims: dict) -> tuple:
