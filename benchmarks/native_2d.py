@@ -1,18 +1,23 @@
-"""Throughput of the 2D hopper scene (``hopper_quick.toml``) on the native and the JAX
-engine side by side, in particle-steps per CPU second of the process.
+"""Throughput of a 2D scene, the hopper (``hopper_quick.toml``) or the trafficability cell
+(``--scene traffic``: ``traffic_quick.toml``), on the native and the JAX engine side by
+side, in particle-steps per CPU second of the process.
 
-The scene is :func:`dem_jax.scenes.hopper.build` of each run of the file's campaign (dry,
-then wet: capillary bridges, w = 0.5 %) on its deposit texture (``prepare_texture``, cached
-in ``--cache DIR``; made first when absent, by the engine 'auto' picks: native), the door
-opened at the start of the timed steps (``open_door``), as ``discharge`` runs it. Each
-engine runs the same state: ``--warm`` steps (compilation), then ``--steps`` timed steps in
+hopper: :func:`dem_jax.scenes.hopper.build` of each run of the file's campaign (dry, then
+wet: capillary bridges, w = 0.5 %) on its deposit texture (``prepare_texture``, cached in
+``--cache DIR``; made first when absent, by the engine 'auto' picks: native), the door
+opened at the start of the timed steps (``open_door``), as ``discharge`` runs it.
+traffic: :func:`dem_jax.scenes.traffic.build` of each run (F° = 0, 10, 20 N; ``--runs 1``:
+the first) on its dry texture, the shoe (a clump) set moving at ``shoe.velocity`` at the
+start of the warm-up steps, as ``drive`` runs it after the settling. Each engine runs the
+same state: ``--warm`` steps (compilation), then ``--steps`` timed steps in
 calls of ``--every`` steps (``Simulation.run``, recording the clock only). Particle-steps
 count every grain (the blocked floor disks included). CPU time is the process's
 (``time.process_time``: all threads, XLA's included); the load average is printed with it
 (a shared machine: compare the ratio, taken in one run).
 
-Usage: DEM_JAX_THREADS=1 python benchmarks/native_2d.py [--config hopper_quick.toml]
-       [--cache DIR] [--steps 2000] [--warm 200] [--every 200] [--jax-steps K]
+Usage: DEM_JAX_THREADS=1 python benchmarks/native_2d.py [--scene hopper|traffic]
+       [--config FILE] [--cache DIR] [--steps 2000] [--warm 200] [--every 200]
+       [--jax-steps K] [--runs K]
 Prints one CSV line per (run, engine): run,engine,N,steps,cpu_s,wall_s,Mps_cpu,Mps_wall,
 listed_pairs,bonded,load1, then the native/JAX ratio per run.
 """
@@ -35,11 +40,38 @@ def timed(sim, steps, every):
     return time.process_time() - c0, time.perf_counter() - w0
 
 
+def _hopper(c, cache):
+    from dem_jax.scenes import hopper
+    tex = hopper.prepare_texture(c, cache_dir=cache, progress=False)
+
+    def make():
+        sim, _ = hopper.build(c, tex)
+        hopper.open_door(sim, c, float(sim.state.t))
+        return sim
+    return make
+
+
+def _traffic(c, cache):
+    from dem_jax.scenes import traffic
+    tex = traffic.prepare_texture(c, cache_dir=cache, progress=False)
+
+    def make():
+        sim, _ = traffic.build(c, tex)
+        traffic.set_shoe_velocity(sim, c["shoe"]["velocity"])
+        return sim
+    return make
+
+
+SCENES = {"hopper": _hopper, "traffic": _traffic}
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--config", default="hopper_quick.toml")
-    ap.add_argument("--cache", default=os.path.join(os.path.expanduser("~"), ".cache",
-                                                    "dem_jax", "hopper_textures"))
+    ap.add_argument("--scene", default="hopper", choices=sorted(SCENES))
+    ap.add_argument("--config", default=None, help="default: SCENE_quick.toml")
+    ap.add_argument("--cache", default=None,
+                    help="texture cache (default ~/.cache/dem_jax/SCENE_textures)")
+    ap.add_argument("--runs", type=int, default=None, help="the first K runs of the campaign")
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--jax-steps", type=int, default=None,
                     help="timed steps of the JAX engine (default --steps)")
@@ -47,18 +79,18 @@ def main():
     ap.add_argument("--every", type=int, default=200)
     a = ap.parse_args()
     from dem_jax import config
-    from dem_jax.scenes import hopper
-    cfg = config.load(a.config)
-    os.makedirs(a.cache, exist_ok=True)
+    cfg = config.load(a.config or f"{a.scene}_quick.toml")
+    cache = a.cache or os.path.join(os.path.expanduser("~"), ".cache", "dem_jax",
+                                    f"{a.scene}_textures")
+    os.makedirs(cache, exist_ok=True)
     print(COLS)
     rows = []
-    for name, c in config.runs(cfg):
-        tex = hopper.prepare_texture(c, cache_dir=a.cache, progress=False)
+    for name, c in config.runs(cfg)[:a.runs]:
+        make = SCENES[a.scene](c, cache)
         for engine in ("native", "jax"):
-            sim, info = hopper.build(c, tex)
+            sim = make()
             sim.engine = engine
             assert sim.engine_used() == engine, (engine, sim.engine_used())
-            hopper.open_door(sim, c, float(sim.state.t))
             sim.run(a.warm, every=a.warm, fields=("t",), progress=False)
             n = a.steps if engine == "native" or a.jax_steps is None else a.jax_steps
             cpu, wall = timed(sim, n, min(a.every, n))

@@ -155,9 +155,10 @@ def test_run_clumps_native_vs_jax():
 
 
 def test_unsupported_clumps():
-    """The kernel refuses clumps with a liquid model, by name."""
+    """The kernel refuses, by name, clumps with a liquid model and 3D clumps (not checked)."""
     sim = _base("float64")
     model = dataclasses.replace(sim.model, liquid=dj.Liquid("RAY"), laws=dj.InteractionModel(
         "linear", dj.Damping(), tangential="coulomb", cohesion="capillary_liquid"))
-    why = native.unsupported(model, sim.state)
-    assert "clumps with a liquid model" in why
+    assert "clumps with a liquid model" in native.unsupported(model, sim.state)
+    model3 = SimpleNamespace(dim=3, laws=sim.model.laws, liquid=None, orientation=False)
+    assert "3D clumps" in native.unsupported(model3, sim.state)

@@ -1,6 +1,6 @@
 """2D trafficability under a track shoe (thesis §4.3, ../shared/scenes.md F), reduced from
-the shipped traffic_quick.toml (engine="jax": the shoe is a clump, which the native
-engine does not cover): 100 soil disks
+the shipped traffic_quick.toml (engine="auto", as users run it: the native engine, the
+shoe a clump; one kernel thread): 100 soil disks
 6–12 mm (≈ 7 cm of soil) under the 1000 N shoe over 3 cm of travel, F° = 0 and 100 N
 (at this size and travel, F° = 20 N raises ⟨R_h⟩ by 30 N, within 1σ of its fluctuations;
 100 N, a strongly cemented soil, stands out of them)."""
@@ -11,7 +11,7 @@ import pytest
 from dem_jax.scenes import traffic
 
 QUICK = [("soil.n", 100), ("soil.max_time", 0.5), ("shoe.travel", 0.03), ("shoe.steady", 0.01),
-         ("shoe.settle", 0.02), ("output.engine", "jax"), ("output.vtu", False),
+         ("shoe.settle", 0.02), ("output.engine", "auto"), ("output.vtu", False),
          ("output.progress", False),
          # half the default cost at the same tangential step number S ~ 1 (the default
          # K_t = 2.5e3 at dt_fraction 0.025): the test checks the machinery, not K
@@ -22,9 +22,13 @@ QUICK = [("soil.n", 100), ("soil.max_time", 0.5), ("shoe.travel", 0.03), ("shoe.
 def traffic_runs(tmp_path_factory):
     from dem_jax import config
     out = tmp_path_factory.mktemp("traffic")
-    res = config.run("traffic_quick.toml", out=str(out),
-                     overrides=QUICK + [("campaign", {"cohesion.f0": [0.0, 100.0]})],
-                     progress=False)
+    # one kernel thread: the runs are chaotic and the native kernel's sums depend on the
+    # thread count, so the resistances asserted below are one reproducible sample
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("DEM_JAX_THREADS", "1")
+        res = config.run("traffic_quick.toml", out=str(out),
+                         overrides=QUICK + [("campaign", {"cohesion.f0": [0.0, 100.0]})],
+                         progress=False)
     return {r["f0"]: r for r in res}, out
 
 
@@ -33,7 +37,7 @@ def test_resistance_grows_with_cohesion(traffic_runs):
     import h5py
     runs, out = traffic_runs
     dry, coh = runs[0.0], runs[100.0]
-    assert dry["engine"] == "jax"
+    assert dry["engine"] == "native" and coh["engine"] == "native"
     # the shoe carries N: the soil pushes it up by N on average (weight included)
     with h5py.File(out / "f0=0" / "traffic.h5") as f:
         x, Rh, dh = f["travel"][()], f["R_h"][()], f["dh"][()]

@@ -23,7 +23,8 @@ rolling, joints, GRAV1/GRAVn or orientation; walls of kinds 'plane', 'cylinder' 
 'shear_box' (3D), 'plane', 'segment' and 'cylinder' (2D), whose axes have any driver
 ('fixed', 'velocity', 'cyclic', 'after', 'force', 'ramp'); rigid clumps of grains
 (:class:`dem_jax.state.Clumps`: translation only, the same drivers as the walls, e.g. the
-track shoe of the trafficability scene; not with a liquid model), 2D and 3D; any periodic
+track shoe of the trafficability scene; 2D, not with a liquid model: the kernel's code is
+the same in 3D, but only the 2D scenes are checked against the JAX engine); any periodic
 axes.
 :func:`unsupported` names what keeps a scene on the JAX engine.
 
@@ -228,6 +229,9 @@ def unsupported(model, state) -> str | None:
         drv = {a for dr in cl.drivers for a in dr} - set(interface.WALL_DRIVERS)
         if drv:
             why.append(f"clump drivers {sorted(drv)}")
+        if model.dim == 3:
+            why.append("3D clumps (the kernel's clumps are checked against the JAX engine in "
+                       "2D only: tests/test_native_clumps.py)")
         if model.liquid is not None:
             why.append("clumps with a liquid model (not checked against the JAX engine)")
     walls = state.walls
