@@ -7,8 +7,9 @@ wet: capillary bridges, w = 0.5 %) on its deposit texture (``prepare_texture``, 
 ``--cache DIR``; made first when absent, by the engine 'auto' picks: native), the door
 opened at the start of the timed steps (``open_door``), as ``discharge`` runs it.
 traffic: :func:`dem_jax.scenes.traffic.build` of each run (F° = 0, 10, 20 N; ``--runs 1``:
-the first) on its dry texture, the shoe (a clump) set moving at ``shoe.velocity`` at the
-start of the warm-up steps, as ``drive`` runs it after the settling. Each engine runs the
+the first) on its dry texture (``--stack K``: the soil copied K times on top of itself, a
+cell of K times the grains without a deposit of its own), the shoe (a clump) set moving at
+``shoe.velocity`` at the start of the warm-up steps, as ``drive`` runs it after settling. Each engine runs the
 same state: ``--warm`` steps (compilation), then ``--steps`` timed steps in
 calls of ``--every`` steps (``Simulation.run``, recording the clock only). Particle-steps
 count every grain (the blocked floor disks included). CPU time is the process's
@@ -51,9 +52,18 @@ def _hopper(c, cache):
     return make
 
 
-def _traffic(c, cache):
+def _traffic(c, cache, stack=1):
     from dem_jax.scenes import traffic
     tex = traffic.prepare_texture(c, cache_dir=cache, progress=False)
+    if stack > 1:  # the soil copied `stack` times on top of itself (the base row once)
+        x, R, fixed = tex["x"], tex["R"], tex["fixed"]
+        top = float(np.max(x[fixed, 1] + R[fixed]))
+        dh = tex["h0"] - top + 1e-4
+        soil = ~fixed
+        xs = [x] + [x[soil] + [0.0, k * dh] for k in range(1, stack)]
+        tex = dict(tex, x=np.concatenate(xs), R=np.concatenate([R] + [R[soil]] * (stack - 1)),
+                   fixed=np.concatenate([fixed] + [fixed[soil]] * (stack - 1)),
+                   h0=tex["h0"] + (stack - 1) * dh)
 
     def make():
         sim, _ = traffic.build(c, tex)
@@ -72,6 +82,9 @@ def main():
     ap.add_argument("--cache", default=None,
                     help="texture cache (default ~/.cache/dem_jax/SCENE_textures)")
     ap.add_argument("--runs", type=int, default=None, help="the first K runs of the campaign")
+    ap.add_argument("--stack", type=int, default=1,
+                    help="traffic: the soil stacked K times (N of a larger cell without its "
+                         "deposit, e.g. 4: ~900 soil disks, 46 cm, as traffic.toml)")
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--jax-steps", type=int, default=None,
                     help="timed steps of the JAX engine (default --steps)")
@@ -86,7 +99,8 @@ def main():
     print(COLS)
     rows = []
     for name, c in config.runs(cfg)[:a.runs]:
-        make = SCENES[a.scene](c, cache)
+        make = (_traffic(c, cache, a.stack) if a.scene == "traffic"
+                else SCENES[a.scene](c, cache))
         for engine in ("native", "jax"):
             sim = make()
             sim.engine = engine
