@@ -16,9 +16,9 @@ def test_shipped_configs_validate():
     full = config.load("casagrande.toml")
     assert full["scene"] == "casagrande" and full["sample"]["n"] == 3600
     # table 3.1
-    assert {k: full["contact"][k] for k in ("K_n", "alpha_n", "mu", "mu_wall", "K_t", "dt",
+    assert {k: full["contact"][k] for k in ("K_n", "alpha_n", "mu", "mu_wall", "K_t",
                                             "mass_factor")} == \
-        dict(K_n=1e6, alpha_n=0.2, mu=0.3, mu_wall=0.15, K_t=0.6e6, dt=1e-6, mass_factor=150.0)
+        dict(K_n=1e6, alpha_n=0.2, mu=0.3, mu_wall=0.15, K_t=0.6e6, mass_factor=150.0)
     assert full["shear"]["driven"] == "lower" and full["sample"]["phi"] == 0.605
     assert [r["shear"]["sigma"] for _, r in config.runs(full)] == [50e3, 86e3, 120e3, 155e3]
     assert cg.consolidation(config.runs(full)[0][1]) == 50e3  # compressed under its test's σ
@@ -30,6 +30,29 @@ def test_shipped_configs_validate():
     assert quick["sample"]["n"] < 1000 and len(config.runs(quick)) == 3
     # 1.25 % of the critical step: 5 % was 9 % low in tau (README, Engine); table 3.1's K_t
     assert quick["contact"]["dt_fraction"] == 0.0125 and quick["contact"]["K_t"] == 0.6e6
+
+
+def test_shipped_time_steps_are_converged():
+    """Every run of the shipped files steps at <= 1.25 % of its critical step (5 % was 9 % low
+    in tau at 86 kPa and ~30 % at 155 kPa; 1.25 % converged; README, Engine): contact.dt = 0
+    hands Simulation.create dt_fraction x Delta t_c, here pi sqrt(kappa_m m_min / (2 K_n))
+    (eq. 2.54) for the linear cases, m_min of the smallest bead (d - 3 std): 1.99e-6 s, the
+    step the full-size set ran at; CTC2_soft (K_n / 100) keeps CTC2's step (dt_fraction x
+    sqrt(1/100)); CTC1 (Hertz) takes the fraction of its impact duration."""
+    from dem_jax import timestep
+    for name in ("casagrande.toml", "casagrande_laws.toml", "casagrande_quick.toml"):
+        for _, run in config.runs(config.load(name)):
+            c = cg.case_config(run)
+            k, s = c["contact"], c["sample"]
+            assert k["dt"] == 0.0, name
+            d_min = s["d"] - 3.0 * s["d_std"]
+            m = k["mass_factor"] * s["density"] * np.pi / 6.0 * d_min**3
+            dt_c = timestep.contact_duration(0.5 * m, k["K_n"])
+            frac = 0.0125 * (np.sqrt(c["law"]["soft_factor"])
+                             if c["law"]["case"] == "CTC2_soft" else 1.0)
+            assert k["dt_fraction"] <= frac * (1 + 1e-12), (name, c["law"]["case"])
+            if c["law"]["case"] != "CTC1":
+                assert k["dt_fraction"] * dt_c == pytest.approx(1.99e-6, rel=0.01)
 
 
 def test_config_errors_name_the_key():
