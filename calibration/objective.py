@@ -90,6 +90,9 @@ DEFAULT_TEMPERATURE = 0.05
 
 
 TANGENTIAL = (None, "coulomb", "spring_slider")
+#: how τ_ss averages the steady window: over the frames (the scene's output instants) or
+#: over every block of ``pre_every`` steps in it
+AVERAGES = ("frames", "blocks")
 
 
 def scene_model(wet, tangential=None):
@@ -141,13 +144,17 @@ class ShearObjective:
     number of shear frames r — restarted windows: the tangents of the state are zeroed at
     the start of the shear and every r frames (the bridge weights' and volumes' kept), so
     each frame's derivative is that of a window of ≤ r frames from a fixed configuration
-    (bounded tangents on long shears; the values are those of the full run).
+    (bounded tangents on long shears; the values are those of the full run); average:
+    ``"frames"`` (default) — τ_ss is the mean of τ at the frames in the steady window;
+    ``"blocks"`` — the mean over every block of ``pre_every`` steps in it (the same runs; a
+    time average, τ_ss = (1/n) Σ_b τ(t_b), far less sensitive to where an instant falls
+    between two contact events: :mod:`calibration.chaos` measures it).
     """
 
     def __init__(self, cfg, texture, sigmas, names=("mu", "bridge_density", "K_n"),
                  temperature=DEFAULT_TEMPERATURE, pre_frames=6, pre_every=4,
                  observables=("c", "tan_phi", "slope"), checkpoint=True, seeds=None,
-                 engine="jax", dry=None, tangential=None, restart=None):
+                 engine="jax", dry=None, tangential=None, restart=None, average="frames"):
         sig = np.asarray(sigmas, float).ravel()
         if sig.size < 2 or len(set(sig.tolist())) < 2 or not np.all(sig > 0):
             raise ValueError(f"sigmas must hold >= 2 distinct normal stresses > 0 (Pa), got {sig}")
@@ -258,6 +265,13 @@ class ShearObjective:
             k0 = nsb + self.pre_frames
             self._restart[k0 + eb * np.arange(0, self.n_frames, r)] = True
         self.restart = None if restart is None else int(restart)
+        if average not in AVERAGES:
+            raise ValueError(f"average must be one of {AVERAGES}, got {average!r}")
+        self.average = average
+        # the blocks of the steady window (average="blocks"): block k ends at
+        # δℓ = v dt b (k − nsb + 1)
+        dl_blk = v * dt * b * (np.arange(n_blocks) - nsb + 1)
+        self._steady_blocks = dl_blk >= c["shear"]["window"] * d
         self.n_simulations = 0  # runs done (one evaluation = len(sigmas) runs)
         self._jit = {}
 
@@ -359,7 +373,10 @@ class ShearObjective:
         """All observables at u (traceable): c, tan_phi, slope, dh (scalars); tau_ss, slope_k,
         dh_k (per σ, means over the seeds); Z_L (liquid coordination 2 Σ w_k / N at the end
         of the wet runs, mean over them); y_rest (per run: the lid height at the end of the
-        rest [m]); the time series tau, dl (runs × frames: the wet
+        rest [m]); tau_blocks, dl_blocks (runs × blocks: τ and δℓ after every block of
+        ``pre_every`` steps, settle included) and tau_run_blocks (per run: the mean τ over the
+        blocks of the steady window, what ``average="blocks"`` uses); the time series tau,
+        dl (runs × frames: the wet
         runs seed-major, then the dry ones); events (contacts summed over frames, bonds at the
         end; integers, for checking that a finite-difference step does not cross a contact
         event); overflow (the pair list overflowed in some run). With ``dry``: also c_dry,
@@ -384,7 +401,12 @@ class ShearObjective:
         slopes = jax.vmap(_slope)(dl[:, :P], tau[:, :P])
         slope_k = seed_mean(slopes)
         st = np.concatenate([np.zeros(P, bool), self.steady])
-        tau_run = jnp.sum(jnp.where(jnp.asarray(st), tau, 0.0), axis=1) / float(st.sum())
+        # τ per block and its mean over the blocks of the steady window (average="blocks")
+        tau_b = (-allobs["T"] if upper_driven else allobs["T"]) / S
+        sb = self._steady_blocks
+        tau_run_b = jnp.sum(jnp.where(jnp.asarray(sb), tau_b, 0.0), axis=1) / float(sb.sum())
+        tau_run = tau_run_b if self.average == "blocks" else \
+            jnp.sum(jnp.where(jnp.asarray(st), tau, 0.0), axis=1) / float(st.sum())
         tau_ss = seed_mean(tau_run)
         sig = jnp.asarray(self.sigmas, self.dtype)
         c, tan_phi = mohr_coulomb_lsq(sig, tau_ss)
@@ -396,7 +418,8 @@ class ShearObjective:
                    # Z_L = 2 Σ_k w_k / N (bridge weights w_k of the bonded pairs holding
                    # liquid; the discrete count at T = 0) at the end of each wet run, mean
                    Z_L=2.0 * jnp.mean(obs["bridges"][:nw, -1]) / N_grains,
-                   y_rest=y0)
+                   y_rest=y0, tau_blocks=tau_b, dl_blocks=allobs["x"] - x0[:, None],
+                   tau_run_blocks=tau_run_b)
         if self.dry:
             tau_dry = tau_run[nw:]
             c_dry, tan_phi_dry = mohr_coulomb_lsq(sig, tau_dry)

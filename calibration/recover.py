@@ -105,9 +105,12 @@ SETUPS = {"recovery": dict(seeds=(0,), relax=0.1),
           "recovery_200_long": dict(seeds=(0, 1), relax=0.4)}
 
 
-def objective(size="recovery", cache_dir=None, observables=OBSERVABLES, sigmas=SIGMAS):
+def objective(size="recovery", cache_dir=None, observables=OBSERVABLES, sigmas=SIGMAS,
+              average="frames", seeds=None):
     """The ShearObjective of the recovery at ``size`` (native engine, dry + wet runs at the
-    normal stresses ``sigmas`` [Pa]; the texture is relaxed at the first)."""
+    normal stresses ``sigmas`` [Pa]; the texture is relaxed at the first); average: how τ_ss
+    averages the steady window (:class:`calibration.objective.ShearObjective`); seeds: the
+    wet runs' bridge seeds (None: the size's)."""
     from . import reduced
     from .objective import ShearObjective
     if size not in SETUPS:
@@ -117,7 +120,8 @@ def objective(size="recovery", cache_dir=None, observables=OBSERVABLES, sigmas=S
     tex = reduced.relaxed_texture(cfg, sigma=sigmas[0], duration=su["relax"],
                                   cache_dir=cache_dir)
     return ShearObjective(cfg, tex, sigmas, engine="native", observables=observables,
-                          seeds=su["seeds"], pre_frames=4, pre_every=4)
+                          seeds=su["seeds"] if seeds is None else tuple(seeds), pre_frames=4,
+                          pre_every=4, average=average)
 
 
 #: the observables of the dry runs alone (no bridge density in them): the first stage of a
@@ -127,8 +131,14 @@ DRY_ONLY = ("tau_dry", "tan_phi_dry", "c_dry", "compression")
 
 def recover(size="recovery", method="gauss_newton", steps=50, out=None, baseline=True,
             progress=True, lr=None, true=TRUE, start=START, obj=None, sigmas=SIGMAS,
-            staged=True, stage_tol=1e-8):
+            staged=True, stage_tol=1e-8, budget=None, simplex=None):
     """Run the recovery; returns a dict of the results (see the module docstring).
+
+    baseline: False, True or ``"nm"`` (Nelder–Mead), ``"cma"`` (CMA-ES): the gradient-free
+    baseline (:func:`gradient_free`) from the same start on the same loss, within ``budget``
+    simulations (None: as many as the gradient-based fit used; an int: that many; a string
+    ``"5x"``: that multiple of the fit's); simplex: Nelder–Mead's initial step in u (None:
+    scipy's default simplex).
 
     staged (Levenberg–Marquardt only; ignored by the other methods): first fit the
     parameters other than the bridge density (μ, K_n) to the dry-run observables of the
@@ -215,8 +225,10 @@ def recover(size="recovery", method="gauss_newton", steps=50, out=None, baseline
                identifiability=rep.report(), device=str(jax.devices()[0]),
                loss_history=np.asarray(r.history["loss"]).tolist())
     if baseline:
-        res["baseline"] = nelder_mead(obj, target, scale, start, true,
-                                      budget=res["simulations"])
+        res["baseline"] = gradient_free(obj, target, scale, start, true,
+                                        _budget(budget, res["simulations"]),
+                                        "nm" if baseline is True else baseline,
+                                        simplex=simplex)
     if out:
         with open(os.path.join(out, "recovery.json"), "w") as f:
             json.dump(res, f, indent=1, default=float)
@@ -229,7 +241,7 @@ CORNERS = tuple((a, b, c) for a in (0.6, 1.4) for b in (0.6, 1.4) for c in (0.6,
 
 def corners(size="recovery", steps=50, out=None, obj=None, true=TRUE, factors=CORNERS,
             progress=False, baseline=True, sigmas=SIGMAS, observables=OBSERVABLES,
-            staged=True):
+            staged=True, budget=None, simplex=None, average="frames", seeds=None):
     """:func:`recover` from every start of ``factors`` (default: the 8 corners of the ±40 %
     box, :data:`CORNERS`) on one objective (one compilation; ``progress``: print each row of
     :func:`table` as it comes); ``out/<corner>/`` holds each
@@ -237,14 +249,16 @@ def corners(size="recovery", steps=50, out=None, obj=None, true=TRUE, factors=CO
     Returns that list (each :func:`recover`'s dict with ``factors`` added)."""
     t = time.perf_counter()
     obj = obj if obj is not None else objective(size, cache_dir=out, sigmas=sigmas,
-                                                observables=observables)
+                                                observables=observables, average=average,
+                                                seeds=seeds)
     setup = time.perf_counter() - t
     rows = []
     for f in factors:
         start = {n: true[n] * q for n, q in zip(("mu", "bridge_density", "K_n"), f)}
         d = os.path.join(out, "start_" + "_".join(f"{q:g}" for q in f)) if out else None
         r = recover(size, steps=steps, out=d, baseline=baseline, progress=False,
-                    true=true, start=start, obj=obj, staged=staged)
+                    true=true, start=start, obj=obj, staged=staged, budget=budget,
+                    simplex=simplex)
         r["factors"] = list(f)
         r["objective_setup_s"] = setup
         rows.append(r)
@@ -261,17 +275,19 @@ def table(rows, header=True) -> str:
     simulations, wall, final errors, the Nelder–Mead baseline on the same simulations)."""
     pc = lambda x: f"{100 * x:+.2g} %" if abs(x) >= 1e-4 else f"{100 * x:+.0e} %"
     lines = ["| start (μ, p, K_n) | within 5/5/10 % from step | steps | simulations | wall s "
-             "| errors μ, p, K_n (loss) | Nelder–Mead, same simulations |",
+             "| errors μ, p, K_n (loss) | gradient-free baseline |",
              "|---|---|---|---|---|---|---|"] if header else []
     for r in rows:
         f = r.get("factors") or [r["start"][n] / r["true"][n] for n in ("mu", "bridge_density",
                                                                         "K_n")]
         e, b = r["relative_error"], r.get("baseline")
         err = ", ".join(pc(e[n]) for n in ("mu", "bridge_density", "K_n"))
+        bf = b and b.get("first_simulations_within_tolerance")
         nm = "—" if not b else (", ".join(pc(b["relative_error"][n]) for n in
                                           ("mu", "bridge_density", "K_n"))
                                 + f" (loss {b['loss']:.2g}, {b['simulations']} sims, "
-                                  f"{b['wall_s']:.0f} s)")
+                                  f"{b['wall_s']:.0f} s; within tolerance after "
+                                  f"{'never' if bf is None else bf})")
         ok = r["first_step_within_tolerance"]
         lines.append(f"| {', '.join(f'{100 * (q - 1):+.0f} %' for q in f)} | "
                      f"{'**never**' if ok is None else ok} | {r['optimiser_steps']} | "
@@ -280,33 +296,157 @@ def table(rows, header=True) -> str:
     return "\n".join(lines)
 
 
+def _budget(budget, sims):
+    """Simulations of the baseline: ``sims`` (None), an int, or ``"<f>x"`` × ``sims``."""
+    if budget is None:
+        return int(sims)
+    if isinstance(budget, str) and budget.endswith("x"):
+        f = float(budget[:-1])
+        if not f > 0:
+            raise ValueError(f"budget: a multiple must be > 0, got {budget!r}")
+        return int(round(f * sims))
+    try:
+        n = int(budget)
+    except ValueError:
+        n = 0
+    if not n >= 1:
+        raise ValueError(f"budget must be >= 1 simulations (or '<f>x'), got {budget!r}")
+    return n
+
+
 def _ok(th, true):
     return (abs(th["mu"] / true["mu"] - 1) <= 0.05
             and abs(th["bridge_density"] / true["bridge_density"] - 1) <= 0.05
             and abs(th["K_n"] / true["K_n"] - 1) <= 0.10)
 
 
-def nelder_mead(obj, target, scale, start, true, budget):
-    """scipy's Nelder–Mead on the same loss and the same number of simulations (runs)."""
-    from scipy.optimize import minimize
+BASELINES = ("nm", "cma")
+
+
+def nelder_mead(obj, target, scale, start, true, budget, simplex=None):
+    """scipy's Nelder–Mead on the same loss within ``budget`` simulations (runs):
+    :func:`gradient_free` with method ``"nm"``."""
+    return gradient_free(obj, target, scale, start, true, budget, "nm", simplex=simplex)
+
+
+def gradient_free(obj, target, scale, start, true, budget, method="nm", simplex=None,
+                  sigma0=0.25, seed=0):
+    """A gradient-free minimisation of the recovery's loss L(u) = Σ((y − y*)/|y*|)² in the
+    unconstrained coordinates u, from ``start`` {name: θ}, within ``budget`` simulations
+    (runs; one evaluation = ``obj.runs_per_evaluation`` of them), primal runs only.
+
+    method ``"nm"``: scipy's Nelder–Mead; ``simplex``: None for scipy's initial simplex
+    (5 % of each nonzero u: 0.025–0.35 in u here, so it hardly moves μ and p within a small
+    budget) or a step in u for every vertex (u0 + simplex e_k; 0.25 = LM's trust region).
+    ``"cma"``: CMA-ES (Hansen's (μ/μ_w, λ) weighted recombination with rank-one and rank-μ
+    updates of the covariance and cumulative step-size adaptation, λ = 4 + ⌊3 ln k⌋), initial
+    step ``sigma0`` in u, ``seed`` of its sampling.
+
+    Returns dict(method, fitted θ, loss, evaluations, simulations, wall_s, cpu_s,
+    relative_error, success, loss_history, u_history (every evaluated u);
+    first_simulations_within_tolerance: the
+    simulations after which the best point so far — what the method would return if
+    stopped there — holds μ, p within 5 % and K_n within 10 % (None: never))."""
+    if method not in BASELINES:
+        raise ValueError(f"method must be one of {BASELINES}, got {method!r}")
     per = obj.runs_per_evaluation
-    t = time.perf_counter()
-    trace = []
+    n_eval = max(1, int(budget) // per)
+    t, c = time.perf_counter(), os.times()
+    trace, us, best = [], [], dict(L=np.inf, u=None, first=None)
 
     def loss(u):
+        if len(trace) >= n_eval:
+            raise _Budget
         e = obj.observe(u)
         y = np.array([float(e[k]) for k in obj.observables])
         L = float(np.sum(((y - target) / scale) ** 2))
+        if not np.isfinite(L):
+            L = np.inf
         trace.append(L)
+        us.append(np.array(u, float).tolist())
+        if L < best["L"]:
+            best.update(L=L, u=np.array(u, float))
+            th_ = {n: float(v) for n, v in obj.space.to_params(best["u"]).items()}
+            ok = _ok(th_, true)
+            if ok and best["first"] is None:
+                best["first"] = len(trace) * per
+            elif not ok:
+                best["first"] = None
         return L
 
-    m = minimize(loss, np.asarray(obj.u_of(start)), method="Nelder-Mead",
-                 options=dict(maxfev=max(1, budget // per), xatol=1e-8, fatol=1e-14))
-    th = {n: float(v) for n, v in obj.space.to_params(m.x).items()}
-    return dict(method="Nelder-Mead", fitted=th, loss=float(m.fun), evaluations=int(m.nfev),
-                simulations=int(m.nfev) * per, wall_s=time.perf_counter() - t,
+    u0 = np.asarray(obj.u_of(start), float)
+    try:
+        if method == "nm":
+            from scipy.optimize import minimize
+            opts = dict(maxfev=n_eval, xatol=1e-10, fatol=1e-16)
+            if simplex is not None:
+                opts["initial_simplex"] = np.vstack([u0, u0 + float(simplex) * np.eye(len(u0))])
+            minimize(loss, u0, method="Nelder-Mead", options=opts)
+        else:
+            cma_es(loss, u0, sigma0, n_eval, seed=seed)
+    except _Budget:
+        pass
+    th = {n: float(v) for n, v in obj.space.to_params(best["u"]).items()}
+    c1 = os.times()
+    return dict(method={"nm": "Nelder-Mead", "cma": "CMA-ES"}[method], fitted=th,
+                loss=float(best["L"]), evaluations=len(trace), simulations=len(trace) * per,
+                budget=int(budget), simplex=simplex, sigma0=sigma0 if method == "cma" else None,
+                wall_s=time.perf_counter() - t,
+                cpu_s=(c1.user - c.user) + (c1.system - c.system),
                 relative_error={n: th[n] / true[n] - 1.0 for n in obj.names},
-                success=bool(_ok(th, true)), loss_history=trace)
+                success=bool(_ok(th, true)),
+                first_simulations_within_tolerance=best["first"], loss_history=trace,
+                u_history=us)
+
+
+class _Budget(Exception):
+    """The evaluation budget of a gradient-free baseline is spent."""
+
+
+def cma_es(f, x0, sigma0, n_eval, seed=0):
+    """Minimise f: R^k → R by CMA-ES (N. Hansen, "The CMA evolution strategy: a tutorial",
+    default strategy parameters) from the mean x0 with step σ0, within n_eval evaluations of
+    f (f may also stop it by raising). Returns (best x, best f)."""
+    rng = np.random.default_rng(seed)
+    k = len(x0)
+    lam = 4 + int(3 * np.log(k))
+    mu = lam // 2
+    w = np.log(mu + 0.5) - np.log(np.arange(1, mu + 1))
+    w /= w.sum()
+    mueff = 1.0 / np.sum(w ** 2)
+    cc = (4 + mueff / k) / (k + 4 + 2 * mueff / k)
+    cs = (mueff + 2) / (k + mueff + 5)
+    c1 = 2 / ((k + 1.3) ** 2 + mueff)
+    cmu = min(1 - c1, 2 * (mueff - 2 + 1 / mueff) / ((k + 2) ** 2 + mueff))
+    damps = 1 + 2 * max(0.0, np.sqrt((mueff - 1) / (k + 1)) - 1) + cs
+    chiN = np.sqrt(k) * (1 - 1 / (4 * k) + 1 / (21 * k ** 2))
+    m, sigma = np.asarray(x0, float).copy(), float(sigma0)
+    C, pc, ps = np.eye(k), np.zeros(k), np.zeros(k)
+    xb, fb, n, g = m.copy(), np.inf, 0, 0
+    while n + lam <= n_eval:
+        vals, B = np.linalg.eigh(C)
+        D = np.sqrt(np.maximum(vals, 1e-30))
+        z = rng.standard_normal((lam, k))
+        y = (z * D) @ B.T
+        X = m + sigma * y
+        F = np.array([f(x) for x in X])
+        n += lam
+        g += 1
+        order = np.argsort(F)
+        if F[order[0]] < fb:
+            fb, xb = float(F[order[0]]), X[order[0]].copy()
+        yw = w @ y[order[:mu]]
+        m = m + sigma * yw
+        Cmh = B @ np.diag(1 / D) @ B.T
+        ps = (1 - cs) * ps + np.sqrt(cs * (2 - cs) * mueff) * (Cmh @ yw)
+        hs = (np.linalg.norm(ps) / np.sqrt(1 - (1 - cs) ** (2 * g)) / chiN
+              < 1.4 + 2 / (k + 1))
+        pc = (1 - cc) * pc + hs * np.sqrt(cc * (2 - cc) * mueff) * yw
+        Y = y[order[:mu]]
+        C = ((1 - c1 - cmu) * C + c1 * (np.outer(pc, pc) + (1 - hs) * cc * (2 - cc) * C)
+             + cmu * (Y.T * w) @ Y)
+        sigma *= np.exp((cs / damps) * (np.linalg.norm(ps) / chiN - 1))
+    return xb, fb
 
 
 def main(argv=None):
@@ -316,6 +456,17 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=50)
     ap.add_argument("--out", default="recovery_out")
     ap.add_argument("--no-baseline", action="store_true")
+    ap.add_argument("--baseline", default="nm", choices=BASELINES,
+                    help="the gradient-free baseline: nm (Nelder-Mead, scipy) or cma (CMA-ES)")
+    ap.add_argument("--budget", default=None,
+                    help="the baseline's simulations: N, or Fx (F times the fit's; default 1x)")
+    ap.add_argument("--average", default="frames", choices=("frames", "blocks"),
+                    help="tau_ss over the steady frames (default) or over every block of 4 "
+                         "steps in the window (ShearObjective(average=...))")
+    ap.add_argument("--seeds", default=None,
+                    help="bridge seeds of the wet runs, comma-separated (default: the size's)")
+    ap.add_argument("--simplex", type=float, default=None,
+                    help="Nelder-Mead's initial step in u (default: scipy's 5 %% simplex)")
     ap.add_argument("--sigmas", default=",".join(f"{q:g}" for q in SIGMAS),
                     help="normal stresses [Pa], comma-separated (>= 2)")
     ap.add_argument("--corners", action="store_true",
@@ -340,14 +491,20 @@ def main(argv=None):
     jax.config.update("jax_enable_x64", True)  # the native forward mode is float64 only
     sig = tuple(float(q) for q in a.sigmas.split(","))
     ob = tuple(a.observables.split(","))
+    seeds = None if a.seeds is None else tuple(int(q) for q in a.seeds.split(","))
     if a.corners:
-        rows = corners(a.size, a.steps, a.out, baseline=not a.no_baseline, sigmas=sig,
-                       observables=ob, progress=True, staged=a.staged)
+        bl = False if a.no_baseline else a.baseline
+        rows = corners(a.size, a.steps, a.out, baseline=bl, sigmas=sig,
+                       observables=ob, progress=True, staged=a.staged, budget=a.budget,
+                       simplex=a.simplex, average=a.average, seeds=seeds)
         print(table(rows))
         return
-    obj = objective(a.size, cache_dir=a.out, sigmas=sig, observables=ob)
-    res = recover(a.size, a.method, a.steps, a.out, baseline=not a.no_baseline, start=start,
-                  sigmas=sig, obj=obj, staged=a.staged)
+    obj = objective(a.size, cache_dir=a.out, sigmas=sig, observables=ob, average=a.average,
+                    seeds=seeds)
+    res = recover(a.size, a.method, a.steps, a.out,
+                  baseline=False if a.no_baseline else a.baseline, start=start, sigmas=sig,
+                  obj=obj, staged=a.staged,
+                  budget=a.budget, simplex=a.simplex)
     print(res["identifiability"])
     print(json.dumps({k: v for k, v in res.items()
                       if k not in ("identifiability", "combinations")}, indent=1, default=float))

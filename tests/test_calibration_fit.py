@@ -130,3 +130,47 @@ def test_fit_and_identify_refuse_bad_input(tmp_path):
         fit(fun, U0, steps=3, history=p, method="lbfgs", progress=False)
     with pytest.raises(ValueError, match="must match"):
         calibration.identifiability(np.ones((2, 3)), ("a", "b"), ("y0", "y1"))
+
+
+class _ToyObjective:
+    """The toy observables behind the interface calibration.recover.gradient_free uses."""
+    observables = ("tan_phi", "c", "slope")
+    runs_per_evaluation = 4
+    space = SPACE
+    names = SPACE.names
+
+    def u_of(self, values):
+        return SPACE.to_unconstrained(values)
+
+    def observe(self, u):  # toy_obs in numpy (no compilation): softplus μ, logit p, log K_n
+        mu, p, K = np.logaddexp(0.0, u[0]), 1 / (1 + np.exp(-u[1])), np.exp(u[2])
+        y = (0.1 + 0.9 * mu + 0.05 * p, 80.0 * p * (1 + 0.1 * mu),
+             1e4 * (K / 1e3) ** 0.8 * (1 + 0.05 * p))
+        return dict(zip(self.observables, y))
+
+
+@pytest.mark.parametrize("method, simplex", [("nm", 0.25), ("cma", None)])
+def test_gradient_free_baselines_recover_the_toy_and_keep_the_budget(method, simplex):
+    """Nelder–Mead and CMA-ES (calibration.recover's larger-budget baselines) reach the toy
+    truth within the recovery's tolerance, never exceed the simulation budget, and report
+    when the best point first came within tolerance."""
+    from calibration import recover
+    obj = _ToyObjective()
+    assert obj.observe(np.asarray(obj.u_of(TRUE)))["c"] == pytest.approx(TARGET[1])
+    start = dict(mu=0.56, bridge_density=0.36, K_n=1.4e3)
+    b = recover.gradient_free(obj, TARGET, np.abs(TARGET), start, TRUE, 1200, method,
+                              simplex=simplex)
+    assert b["simulations"] <= 1200 and b["simulations"] == 4 * b["evaluations"]
+    assert b["success"] and b["loss"] < 1e-6, b["relative_error"]
+    first = b["first_simulations_within_tolerance"]
+    assert first is not None and first <= b["simulations"]
+    L = np.minimum.accumulate(b["loss_history"])
+    assert L[-1] == pytest.approx(b["loss"]) and L[0] > 1e-2
+    small = recover.gradient_free(obj, TARGET, np.abs(TARGET), start, TRUE, 40, method,
+                                  simplex=simplex)
+    assert small["evaluations"] <= 10 and not small["success"]  # CMA-ES: whole generations
+    with pytest.raises(ValueError, match="method"):
+        recover.gradient_free(obj, TARGET, np.abs(TARGET), start, TRUE, 40, "bfgs")
+    with pytest.raises(ValueError, match="budget"):
+        recover._budget("0x", 60)
+    assert recover._budget("5x", 64) == 320 and recover._budget("300", 64) == 300

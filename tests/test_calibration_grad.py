@@ -88,6 +88,8 @@ def test_objective_refuses_bad_input():
         ShearObjective(cfg, tex, [300.0, 600.0], temperature=0.0)
     with pytest.raises(ValueError, match="observables"):
         ShearObjective(cfg, tex, [300.0, 600.0], observables=("phi",))
+    with pytest.raises(ValueError, match="average must be one of"):
+        ShearObjective(cfg, tex, [300.0, 600.0], average="median")
     bad = tiny_cfg()
     bad["contact"]["K_t"] = 1.0
     with pytest.raises(ValueError, match="contact.K_t"):

@@ -40,6 +40,15 @@ def test_dry_and_wet_observables(obj):
     assert e["tau_dry"] == pytest.approx(np.mean(e["tau_ss_dry"]))      # bridges add shear strength
     assert np.all(e["compression_k"][1] > e["compression_k"][0])  # more load, more settlement
     assert np.all(e["pull_k"] > 0)  # the bridges pull the wet sample down further
+    # the per-block series: the frames are some of its blocks; the block mean of the steady
+    # window (ShearObjective(average="blocks")) is over the blocks whose driven-wall
+    # displacement has reached shear.window ⟨D⟩
+    np.testing.assert_array_equal(e["tau"], e["tau_blocks"][:, obj._frames])
+    np.testing.assert_array_equal(e["dl"], e["dl_blocks"][:, obj._frames])
+    w = e["dl_blocks"][0] >= obj.cfg["shear"]["window"] * obj.info["d_mean"] * (1 - 1e-9)
+    assert 10 < w.sum() < len(w) - obj._n_settle_blocks
+    np.testing.assert_allclose(e["tau_run_blocks"], e["tau_blocks"][:, w].mean(axis=1),
+                               rtol=1e-12)
 
 
 def test_recovery_jacobian_matches_central_differences(obj):
