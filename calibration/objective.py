@@ -155,6 +155,8 @@ class ShearObjective:
                  temperature=DEFAULT_TEMPERATURE, pre_frames=6, pre_every=4,
                  observables=("c", "tan_phi", "slope"), checkpoint=True, seeds=None,
                  engine="jax", dry=None, tangential=None, restart=None, average="frames"):
+        if average not in AVERAGES:  # checked before the scene is built
+            raise ValueError(f"average must be one of {AVERAGES}, got {average!r}")
         sig = np.asarray(sigmas, float).ravel()
         if sig.size < 2 or len(set(sig.tolist())) < 2 or not np.all(sig > 0):
             raise ValueError(f"sigmas must hold >= 2 distinct normal stresses > 0 (Pa), got {sig}")
@@ -265,8 +267,6 @@ class ShearObjective:
             k0 = nsb + self.pre_frames
             self._restart[k0 + eb * np.arange(0, self.n_frames, r)] = True
         self.restart = None if restart is None else int(restart)
-        if average not in AVERAGES:
-            raise ValueError(f"average must be one of {AVERAGES}, got {average!r}")
         self.average = average
         # the blocks of the steady window (average="blocks"): block k ends at
         # δℓ = v dt b (k − nsb + 1)
@@ -578,3 +578,79 @@ def bridge_temperature_bias(model, state, V_total, bridge_density, temperature, 
     return dict(n_eligible=n_el, n_discrete=n0, weight_sum=float(wT),
                 relative_bias=float(wT) / n0 - 1.0 if n0 else float("nan"),
                 d_weight_dp=float(dw), expected_d=float(n_el))
+
+
+class Ensemble:
+    """The mean of several objectives' observables (typically one :class:`ShearObjective`
+    per texture — independent packings, the sample-to-sample average that bridge seeds
+    alone do not give the dry runs): y(u) = (1/n) Σ_m y_m(u) and its Jacobian
+    J = (1/n) Σ_m J_m, each member compiled and run on its own. The members must share the
+    parameters and observables; the other attributes (sigmas, seeds, steps, base, ...) are
+    the first member's. Measured on the recovery scene (NOTES_tangent.md): the tangent of a
+    single texture's dry τ is heavy-tailed (an event block near the end of the window can
+    dominate it), so use several textures together with ``average="blocks"``."""
+
+    def __init__(self, members):
+        members = list(members)
+        if not members:
+            raise ValueError("Ensemble needs at least one objective")
+        m0 = members[0]
+        for m in members[1:]:
+            if tuple(m.names) != tuple(m0.names) or tuple(m.observables) != tuple(
+                    m0.observables):
+                raise ValueError("Ensemble members must share names and observables, got "
+                                 f"{m.names}/{m.observables} against {m0.names}/"
+                                 f"{m0.observables}")
+        self.members = members
+
+    #: a member's traced functions: not the ensemble's (they would run one member)
+    _MEMBER_ONLY = ("evaluate", "vector", "loss", "_run_one", "_initial", "_compiled")
+
+    def __getattr__(self, name):  # the first member's set-up (names, space, sigmas, ...)
+        if name == "members" or name in Ensemble._MEMBER_ONLY:
+            raise AttributeError(f"Ensemble has no {name!r} (use observe / "
+                                 "observables_and_jacobian, or a member's)")
+        return getattr(self.members[0], name)
+
+    @property
+    def runs_per_evaluation(self):
+        return sum(m.runs_per_evaluation for m in self.members)
+
+    @property
+    def n_simulations(self):
+        return sum(m.n_simulations for m in self.members)
+
+    @staticmethod
+    def _mean(dicts):
+        out = {}
+        for k, v in dicts[0].items():
+            vs = [np.asarray(d[k]) for d in dicts]
+            if k in ("overflow",):
+                out[k] = np.any(vs)
+            elif all(a.shape == vs[0].shape for a in vs) and np.issubdtype(vs[0].dtype,
+                                                                             np.inexact):
+                out[k] = np.mean(vs, axis=0)
+        return out
+
+    def observe(self, u) -> dict:
+        """The members' :meth:`ShearObjective.observe` at u, averaged (the float entries of
+        equal shapes; ``overflow`` any)."""
+        return self._mean([m.observe(u) for m in self.members])
+
+    def observables_and_jacobian(self, u, mode="fwd", details=False):
+        """The mean observable vector and Jacobian of the members (see
+        :meth:`ShearObjective.observables_and_jacobian`)."""
+        r = [m.observables_and_jacobian(u, mode, details=details) for m in self.members]
+        y = np.mean([q[0] for q in r], axis=0)
+        J = np.mean([q[1] for q in r], axis=0)
+        if details:
+            return y, J, self._mean([q[2] for q in r])
+        return y, J
+
+    relative_residuals = ShearObjective.relative_residuals
+
+    def value_and_grad(self, u, target, scale=None, mode="fwd"):
+        """(L, dL/du, y) of the mean observables, forward mode only."""
+        if mode != "fwd":
+            raise ValueError(f"Ensemble: mode must be 'fwd', got {mode!r}")
+        return ShearObjective.value_and_grad(self, u, target, scale, "fwd")

@@ -352,7 +352,8 @@ def gradient_free(obj, target, scale, start, true, budget, method="nm", simplex=
     per = obj.runs_per_evaluation
     n_eval = max(1, int(budget) // per)
     t, c = time.perf_counter(), os.times()
-    trace, us, best = [], [], dict(L=np.inf, u=None, first=None)
+    trace, us, best = [], [], dict(L=np.inf, u=None)
+    improved = []  # (evaluations so far, u) at every new best point
 
     def loss(u):
         if len(trace) >= n_eval:
@@ -366,12 +367,7 @@ def gradient_free(obj, target, scale, start, true, budget, method="nm", simplex=
         us.append(np.array(u, float).tolist())
         if L < best["L"]:
             best.update(L=L, u=np.array(u, float))
-            th_ = {n: float(v) for n, v in obj.space.to_params(best["u"]).items()}
-            ok = _ok(th_, true)
-            if ok and best["first"] is None:
-                best["first"] = len(trace) * per
-            elif not ok:
-                best["first"] = None
+            improved.append((len(trace), best["u"]))
         return L
 
     u0 = np.asarray(obj.u_of(start), float)
@@ -387,6 +383,15 @@ def gradient_free(obj, target, scale, start, true, budget, method="nm", simplex=
     except _Budget:
         pass
     th = {n: float(v) for n, v in obj.space.to_params(best["u"]).items()}
+    # the first best-so-far point within tolerance after which every later best stays so
+    first = None
+    if improved:
+        U = np.array([q[1] for q in improved])
+        U = np.concatenate([U, np.repeat(U[-1:], (1 << (len(U) - 1).bit_length()) - len(U), 0)])
+        T = obj.space.to_params(U.T)  # one vectorised call (padded: few shapes to compile)
+        for i, (n, _) in enumerate(improved):
+            ok = _ok({k: float(np.asarray(v)[i]) for k, v in T.items()}, true)
+            first = (n * per if first is None else first) if ok else None
     c1 = os.times()
     return dict(method={"nm": "Nelder-Mead", "cma": "CMA-ES"}[method], fitted=th,
                 loss=float(best["L"]), evaluations=len(trace), simulations=len(trace) * per,
@@ -395,7 +400,7 @@ def gradient_free(obj, target, scale, start, true, budget, method="nm", simplex=
                 cpu_s=(c1.user - c.user) + (c1.system - c.system),
                 relative_error={n: th[n] / true[n] - 1.0 for n in obj.names},
                 success=bool(_ok(th, true)),
-                first_simulations_within_tolerance=best["first"], loss_history=trace,
+                first_simulations_within_tolerance=first, loss_history=trace,
                 u_history=us)
 
 

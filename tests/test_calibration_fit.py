@@ -149,12 +149,14 @@ class _ToyObjective:
         return dict(zip(self.observables, y))
 
 
-@pytest.mark.parametrize("method, simplex", [("nm", 0.25), ("cma", None)])
-def test_gradient_free_baselines_recover_the_toy_and_keep_the_budget(method, simplex):
-    """Nelder–Mead and CMA-ES (calibration.recover's larger-budget baselines) reach the toy
-    truth within the recovery's tolerance, never exceed the simulation budget, and report
-    when the best point first came within tolerance."""
+def test_gradient_free_baseline_recovers_the_toy_and_keeps_the_budget():
+    """CMA-ES (calibration.recover's larger-budget baseline, numpy) reaches the toy truth
+    within the recovery's tolerance, never exceeds the simulation budget, and reports when
+    the best point first came within tolerance. (The Nelder–Mead path, scipy's, runs in
+    test_calibration_recovery.py::test_recovery_from_40_percent; importing scipy.optimize
+    here would cost seconds.)"""
     from calibration import recover
+    method, simplex = "cma", None
     obj = _ToyObjective()
     assert obj.observe(np.asarray(obj.u_of(TRUE)))["c"] == pytest.approx(TARGET[1])
     start = dict(mu=0.56, bridge_density=0.36, K_n=1.4e3)
@@ -174,3 +176,43 @@ def test_gradient_free_baselines_recover_the_toy_and_keep_the_budget(method, sim
     with pytest.raises(ValueError, match="budget"):
         recover._budget("0x", 60)
     assert recover._budget("5x", 64) == 320 and recover._budget("300", 64) == 300
+
+
+def test_ensemble_averages_its_members():
+    """calibration.objective.Ensemble: the mean of its members' observables and Jacobians
+    (two toy members differing by a factor), the residuals of the mean, the members'
+    simulations summed; members with other observables refused. Numpy only."""
+    from calibration.objective import Ensemble
+    A = np.arange(9.0).reshape(3, 3)
+
+    class M(_ToyObjective):
+        def __init__(self, f):
+            self.f, self.n_simulations = f, 0
+
+        def observe(self, u):
+            self.n_simulations += self.runs_per_evaluation
+            return {k: self.f * v for k, v in super().observe(u).items()}
+
+        def observables_and_jacobian(self, u, mode="fwd", details=False):
+            y = np.array(list(super().observe(u).values()))
+            self.n_simulations += self.runs_per_evaluation
+            return self.f * y, self.f * A
+
+    ens = Ensemble([M(1.0), M(3.0)])
+    assert ens.names == SPACE.names and ens.runs_per_evaluation == 8
+    e1 = _ToyObjective().observe(U0)
+    assert ens.observe(U0)["c"] == pytest.approx(2.0 * e1["c"])
+    y, J = ens.observables_and_jacobian(U0)
+    np.testing.assert_allclose(J, 2.0 * A)
+    r, Jr, _ = ens.relative_residuals(TARGET)(U0)
+    np.testing.assert_allclose(r, (y - TARGET) / TARGET)
+    np.testing.assert_allclose(Jr, 2.0 * A / TARGET[:, None])
+    assert ens.n_simulations == 3 * 8
+    with pytest.raises(ValueError, match="mode must be 'fwd'"):
+        ens.value_and_grad(U0, TARGET, mode="rev")
+    with pytest.raises(AttributeError, match="evaluate"):
+        ens.evaluate(U0)
+    other = M(1.0)
+    other.observables = ("c", "tan_phi", "dh")
+    with pytest.raises(ValueError, match="share names and observables"):
+        Ensemble([M(1.0), other])
