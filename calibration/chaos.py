@@ -28,8 +28,11 @@ central differences equal it to 3e-5 for h ≤ 1e-6 (no count changes), then lea
 steps straddle contact / Coulomb / bridge events (h = 1e-3: the first counted event,
 −17 against −29.6 Pa; secants +1 … +7.6 at h = 0.02 … 0.2): the run is piecewise smooth and
 its tangent reads one branch. The frame average (3 instants) is the worst estimator of the
-smoothed slope; the time average over every block of the window with several bridge seeds
-(``ShearObjective(average="blocks", seeds=...)``) comes close to the large-step secants.
+smoothed slope; the time average over every block of the window with 4 bridge seeds
+(``ShearObjective(average="blocks", seeds=...)``) brings the wet runs' tangent to the
+large-step secants (mean of 4 textures 27.0 ± 4.3 against 28.1 Pa); the dry runs (one per
+σ) keep heavy-tailed outliers (a block near an event), which only more textures
+(:class:`calibration.objective.Ensemble`) or shorter windows average out.
 
 :func:`tangents` (``python -m calibration.chaos --tangents [--kt 0.1]``): the size of the
 forward-mode tangents ∂y_lid/∂u and ∂T/∂u of one dry run (σ = 600 Pa) of the recovery scene
@@ -187,7 +190,8 @@ def excess_windows(obj, tau, horizons, which="excess"):
     ``"dry"`` / ``"wet"`` for ⟨τ_dry⟩ / ⟨τ_wet⟩ alone) of ``tau`` (runs × blocks,
     :func:`block_series`): first over the objective's own steady frames (its ``excess``),
     then averaged over the blocks from the steady window's start (``shear.window``) to each
-    horizon [blocks after the start of the shear]. Returns (1 + len(horizons),)."""
+    horizon [blocks after the start of the shear]; a horizon before the window's start gives
+    the single block at the horizon (τ at that instant). Returns (1 + len(horizons),)."""
     nS = len(obj.sigmas)
     nw = len(obj.seeds) * nS
     wet = tau[:nw].reshape(len(obj.seeds), nS, -1).mean(axis=0)

@@ -4,10 +4,17 @@ away, a gradient-based fit (forward-mode Jacobian; Levenberg–Marquardt by defa
 L-BFGS) and a gradient-free baseline (scipy's Nelder–Mead) on the same number of simulations.
 
 ``python -m calibration.recover [--size recovery] [--method gauss_newton] [--steps 50]
-[--start 1.4,0.6,1.4] [--sigmas 300,600] [--observables ...] [--no-staged] [--out DIR]``;
+[--start 1.4,0.6,1.4] [--sigmas 300,600] [--observables ...] [--no-staged] [--out DIR]
+[--baseline nm|cma] [--budget N|Fx] [--simplex STEP] [--average frames|blocks]
+[--seeds 0,1,...]``;
 also :func:`recover`. Prints and writes ``recovery.json`` (and the fit's ``history.npz``) in
 ``out``. ``--corners``: from all 8 corners of the ±40 % box (:func:`corners`, one objective,
 one compilation), prints the table (:func:`table`) and writes ``out/corners.json``.
+The gradient-free baseline (:func:`gradient_free`): Nelder–Mead (scipy; ``--simplex``: its
+initial step in u instead of scipy's 5 % simplex) or CMA-ES (:func:`cma_es`), on the same
+loss, within ``--budget`` simulations (default: as many as the fit used); the result
+reports after how many simulations its best point first held the tolerances (measured at
+5× and 20× the LM's simulations: NOTES_tangent.md).
 
 The scene (size ``recovery``, the default): 60 grains of diameters 1.08–1.2 mm relaxed under
 the lid in an 8 mm cell (:func:`calibration.reduced.relaxed_texture`), 1 ms of rest under σ
