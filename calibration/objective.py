@@ -90,6 +90,9 @@ DEFAULT_TEMPERATURE = 0.05
 
 
 TANGENTIAL = (None, "coulomb", "spring_slider")
+#: how τ_ss averages the steady window: over the frames (the scene's output instants) or
+#: over every block of ``pre_every`` steps in it
+AVERAGES = ("frames", "blocks")
 
 
 def scene_model(wet, tangential=None):
@@ -141,13 +144,19 @@ class ShearObjective:
     number of shear frames r — restarted windows: the tangents of the state are zeroed at
     the start of the shear and every r frames (the bridge weights' and volumes' kept), so
     each frame's derivative is that of a window of ≤ r frames from a fixed configuration
-    (bounded tangents on long shears; the values are those of the full run).
+    (bounded tangents on long shears; the values are those of the full run); average:
+    ``"frames"`` (default) — τ_ss is the mean of τ at the frames in the steady window;
+    ``"blocks"`` — the mean over every block of ``pre_every`` steps in it (the same runs; a
+    time average, τ_ss = (1/n) Σ_b τ(t_b), far less sensitive to where an instant falls
+    between two contact events: :mod:`calibration.chaos` measures it).
     """
 
     def __init__(self, cfg, texture, sigmas, names=("mu", "bridge_density", "K_n"),
                  temperature=DEFAULT_TEMPERATURE, pre_frames=6, pre_every=4,
                  observables=("c", "tan_phi", "slope"), checkpoint=True, seeds=None,
-                 engine="jax", dry=None, tangential=None, restart=None):
+                 engine="jax", dry=None, tangential=None, restart=None, average="frames"):
+        if average not in AVERAGES:  # checked before the scene is built
+            raise ValueError(f"average must be one of {AVERAGES}, got {average!r}")
         sig = np.asarray(sigmas, float).ravel()
         if sig.size < 2 or len(set(sig.tolist())) < 2 or not np.all(sig > 0):
             raise ValueError(f"sigmas must hold >= 2 distinct normal stresses > 0 (Pa), got {sig}")
@@ -258,6 +267,11 @@ class ShearObjective:
             k0 = nsb + self.pre_frames
             self._restart[k0 + eb * np.arange(0, self.n_frames, r)] = True
         self.restart = None if restart is None else int(restart)
+        self.average = average
+        # the blocks of the steady window (average="blocks"): block k ends at
+        # δℓ = v dt b (k − nsb + 1)
+        dl_blk = v * dt * b * (np.arange(n_blocks) - nsb + 1)
+        self._steady_blocks = dl_blk >= c["shear"]["window"] * d
         self.n_simulations = 0  # runs done (one evaluation = len(sigmas) runs)
         self._jit = {}
 
@@ -359,7 +373,10 @@ class ShearObjective:
         """All observables at u (traceable): c, tan_phi, slope, dh (scalars); tau_ss, slope_k,
         dh_k (per σ, means over the seeds); Z_L (liquid coordination 2 Σ w_k / N at the end
         of the wet runs, mean over them); y_rest (per run: the lid height at the end of the
-        rest [m]); the time series tau, dl (runs × frames: the wet
+        rest [m]); tau_blocks, dl_blocks (runs × blocks: τ and δℓ after every block of
+        ``pre_every`` steps, settle included) and tau_run_blocks (per run: the mean τ over the
+        blocks of the steady window, what ``average="blocks"`` uses); the time series tau,
+        dl (runs × frames: the wet
         runs seed-major, then the dry ones); events (contacts summed over frames, bonds at the
         end; integers, for checking that a finite-difference step does not cross a contact
         event); overflow (the pair list overflowed in some run). With ``dry``: also c_dry,
@@ -384,7 +401,12 @@ class ShearObjective:
         slopes = jax.vmap(_slope)(dl[:, :P], tau[:, :P])
         slope_k = seed_mean(slopes)
         st = np.concatenate([np.zeros(P, bool), self.steady])
-        tau_run = jnp.sum(jnp.where(jnp.asarray(st), tau, 0.0), axis=1) / float(st.sum())
+        # τ per block and its mean over the blocks of the steady window (average="blocks")
+        tau_b = (-allobs["T"] if upper_driven else allobs["T"]) / S
+        sb = self._steady_blocks
+        tau_run_b = jnp.sum(jnp.where(jnp.asarray(sb), tau_b, 0.0), axis=1) / float(sb.sum())
+        tau_run = tau_run_b if self.average == "blocks" else \
+            jnp.sum(jnp.where(jnp.asarray(st), tau, 0.0), axis=1) / float(st.sum())
         tau_ss = seed_mean(tau_run)
         sig = jnp.asarray(self.sigmas, self.dtype)
         c, tan_phi = mohr_coulomb_lsq(sig, tau_ss)
@@ -396,7 +418,8 @@ class ShearObjective:
                    # Z_L = 2 Σ_k w_k / N (bridge weights w_k of the bonded pairs holding
                    # liquid; the discrete count at T = 0) at the end of each wet run, mean
                    Z_L=2.0 * jnp.mean(obs["bridges"][:nw, -1]) / N_grains,
-                   y_rest=y0)
+                   y_rest=y0, tau_blocks=tau_b, dl_blocks=allobs["x"] - x0[:, None],
+                   tau_run_blocks=tau_run_b)
         if self.dry:
             tau_dry = tau_run[nw:]
             c_dry, tan_phi_dry = mohr_coulomb_lsq(sig, tau_dry)
@@ -555,3 +578,79 @@ def bridge_temperature_bias(model, state, V_total, bridge_density, temperature, 
     return dict(n_eligible=n_el, n_discrete=n0, weight_sum=float(wT),
                 relative_bias=float(wT) / n0 - 1.0 if n0 else float("nan"),
                 d_weight_dp=float(dw), expected_d=float(n_el))
+
+
+class Ensemble:
+    """The mean of several objectives' observables (typically one :class:`ShearObjective`
+    per texture — independent packings, the sample-to-sample average that bridge seeds
+    alone do not give the dry runs): y(u) = (1/n) Σ_m y_m(u) and its Jacobian
+    J = (1/n) Σ_m J_m, each member compiled and run on its own. The members must share the
+    parameters and observables; the other attributes (sigmas, seeds, steps, base, ...) are
+    the first member's. Measured on the recovery scene (NOTES_tangent.md): the tangent of a
+    single texture's dry τ is heavy-tailed (an event block near the end of the window can
+    dominate it), so use several textures together with ``average="blocks"``."""
+
+    def __init__(self, members):
+        members = list(members)
+        if not members:
+            raise ValueError("Ensemble needs at least one objective")
+        m0 = members[0]
+        for m in members[1:]:
+            if tuple(m.names) != tuple(m0.names) or tuple(m.observables) != tuple(
+                    m0.observables):
+                raise ValueError("Ensemble members must share names and observables, got "
+                                 f"{m.names}/{m.observables} against {m0.names}/"
+                                 f"{m0.observables}")
+        self.members = members
+
+    #: a member's traced functions: not the ensemble's (they would run one member)
+    _MEMBER_ONLY = ("evaluate", "vector", "loss", "_run_one", "_initial", "_compiled")
+
+    def __getattr__(self, name):  # the first member's set-up (names, space, sigmas, ...)
+        if name == "members" or name in Ensemble._MEMBER_ONLY:
+            raise AttributeError(f"Ensemble has no {name!r} (use observe / "
+                                 "observables_and_jacobian, or a member's)")
+        return getattr(self.members[0], name)
+
+    @property
+    def runs_per_evaluation(self):
+        return sum(m.runs_per_evaluation for m in self.members)
+
+    @property
+    def n_simulations(self):
+        return sum(m.n_simulations for m in self.members)
+
+    @staticmethod
+    def _mean(dicts):
+        out = {}
+        for k, v in dicts[0].items():
+            vs = [np.asarray(d[k]) for d in dicts]
+            if k in ("overflow",):
+                out[k] = np.any(vs)
+            elif all(a.shape == vs[0].shape for a in vs) and np.issubdtype(vs[0].dtype,
+                                                                             np.inexact):
+                out[k] = np.mean(vs, axis=0)
+        return out
+
+    def observe(self, u) -> dict:
+        """The members' :meth:`ShearObjective.observe` at u, averaged (the float entries of
+        equal shapes; ``overflow`` any)."""
+        return self._mean([m.observe(u) for m in self.members])
+
+    def observables_and_jacobian(self, u, mode="fwd", details=False):
+        """The mean observable vector and Jacobian of the members (see
+        :meth:`ShearObjective.observables_and_jacobian`)."""
+        r = [m.observables_and_jacobian(u, mode, details=details) for m in self.members]
+        y = np.mean([q[0] for q in r], axis=0)
+        J = np.mean([q[1] for q in r], axis=0)
+        if details:
+            return y, J, self._mean([q[2] for q in r])
+        return y, J
+
+    relative_residuals = ShearObjective.relative_residuals
+
+    def value_and_grad(self, u, target, scale=None, mode="fwd"):
+        """(L, dL/du, y) of the mean observables, forward mode only."""
+        if mode != "fwd":
+            raise ValueError(f"Ensemble: mode must be 'fwd', got {mode!r}")
+        return ShearObjective.value_and_grad(self, u, target, scale, "fwd")

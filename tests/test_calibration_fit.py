@@ -130,3 +130,89 @@ def test_fit_and_identify_refuse_bad_input(tmp_path):
         fit(fun, U0, steps=3, history=p, method="lbfgs", progress=False)
     with pytest.raises(ValueError, match="must match"):
         calibration.identifiability(np.ones((2, 3)), ("a", "b"), ("y0", "y1"))
+
+
+class _ToyObjective:
+    """The toy observables behind the interface calibration.recover.gradient_free uses."""
+    observables = ("tan_phi", "c", "slope")
+    runs_per_evaluation = 4
+    space = SPACE
+    names = SPACE.names
+
+    def u_of(self, values):
+        return SPACE.to_unconstrained(values)
+
+    def observe(self, u):  # toy_obs in numpy (no compilation): softplus μ, logit p, log K_n
+        mu, p, K = np.logaddexp(0.0, u[0]), 1 / (1 + np.exp(-u[1])), np.exp(u[2])
+        y = (0.1 + 0.9 * mu + 0.05 * p, 80.0 * p * (1 + 0.1 * mu),
+             1e4 * (K / 1e3) ** 0.8 * (1 + 0.05 * p))
+        return dict(zip(self.observables, y))
+
+
+def test_gradient_free_baseline_recovers_the_toy_and_keeps_the_budget():
+    """CMA-ES (calibration.recover's larger-budget baseline, numpy) reaches the toy truth
+    within the recovery's tolerance, never exceeds the simulation budget, and reports when
+    the best point first came within tolerance. (The Nelder–Mead path, scipy's, runs in
+    test_calibration_recovery.py::test_recovery_from_40_percent; importing scipy.optimize
+    here would cost seconds.)"""
+    from calibration import recover
+    method, simplex = "cma", None
+    obj = _ToyObjective()
+    assert obj.observe(np.asarray(obj.u_of(TRUE)))["c"] == pytest.approx(TARGET[1])
+    start = dict(mu=0.56, bridge_density=0.36, K_n=1.4e3)
+    b = recover.gradient_free(obj, TARGET, np.abs(TARGET), start, TRUE, 1200, method,
+                              simplex=simplex)
+    assert b["simulations"] <= 1200 and b["simulations"] == 4 * b["evaluations"]
+    assert b["success"] and b["loss"] < 1e-6, b["relative_error"]
+    first = b["first_simulations_within_tolerance"]
+    assert first is not None and first <= b["simulations"]
+    L = np.minimum.accumulate(b["loss_history"])
+    assert L[-1] == pytest.approx(b["loss"]) and L[0] > 1e-2
+    small = recover.gradient_free(obj, TARGET, np.abs(TARGET), start, TRUE, 40, method,
+                                  simplex=simplex)
+    assert small["evaluations"] <= 10 and not small["success"]  # CMA-ES: whole generations
+    with pytest.raises(ValueError, match="method"):
+        recover.gradient_free(obj, TARGET, np.abs(TARGET), start, TRUE, 40, "bfgs")
+    with pytest.raises(ValueError, match="budget"):
+        recover._budget("0x", 60)
+    assert recover._budget("5x", 64) == 320 and recover._budget("300", 64) == 300
+
+
+def test_ensemble_averages_its_members():
+    """calibration.objective.Ensemble: the mean of its members' observables and Jacobians
+    (two toy members differing by a factor), the residuals of the mean, the members'
+    simulations summed; members with other observables refused. Numpy only."""
+    from calibration.objective import Ensemble
+    A = np.arange(9.0).reshape(3, 3)
+
+    class M(_ToyObjective):
+        def __init__(self, f):
+            self.f, self.n_simulations = f, 0
+
+        def observe(self, u):
+            self.n_simulations += self.runs_per_evaluation
+            return {k: self.f * v for k, v in super().observe(u).items()}
+
+        def observables_and_jacobian(self, u, mode="fwd", details=False):
+            y = np.array(list(super().observe(u).values()))
+            self.n_simulations += self.runs_per_evaluation
+            return self.f * y, self.f * A
+
+    ens = Ensemble([M(1.0), M(3.0)])
+    assert ens.names == SPACE.names and ens.runs_per_evaluation == 8
+    e1 = _ToyObjective().observe(U0)
+    assert ens.observe(U0)["c"] == pytest.approx(2.0 * e1["c"])
+    y, J = ens.observables_and_jacobian(U0)
+    np.testing.assert_allclose(J, 2.0 * A)
+    r, Jr, _ = ens.relative_residuals(TARGET)(U0)
+    np.testing.assert_allclose(r, (y - TARGET) / TARGET)
+    np.testing.assert_allclose(Jr, 2.0 * A / TARGET[:, None])
+    assert ens.n_simulations == 3 * 8
+    with pytest.raises(ValueError, match="mode must be 'fwd'"):
+        ens.value_and_grad(U0, TARGET, mode="rev")
+    with pytest.raises(AttributeError, match="evaluate"):
+        ens.evaluate(U0)
+    other = M(1.0)
+    other.observables = ("c", "tan_phi", "dh")
+    with pytest.raises(ValueError, match="share names and observables"):
+        Ensemble([M(1.0), other])
