@@ -664,7 +664,7 @@ inline double vexp<double>(double x) {
                           1.0 / 39916800, 1.0 / 479001600, 1.0 / 6227020800.0};
   double p = inv[13];
   for (int m = 12; m >= 0; --m) p = p * r + inv[m];
-  const int64_t e = (int64_t(int32_t(n)) + 1023) << 52;  // (via int32: AVX2 converts it)
+  const int64_t e = (int64_t(n) + 1023) << 52;
   double sc;
   std::memcpy(&sc, &e, sizeof sc);
   return p * sc;
@@ -725,77 +725,9 @@ __attribute__((always_inline)) inline T pair_geometry(const T* __restrict G, int
   return nz ? (dist - Ri) - Rj : T(1);
 }
 
-// The capillary laws of pair_kernel (COH_CAPILLARY, COH_LIQUID = LIQ): the expressions of
-// cohesion() in passes that the compiler vectorises but (2): (1) per pair (gathers): D_n from
-// the grain records, the species pair, the bridge volume, the old status, whether the cached
-// constants cc are for this volume; (2) scalar, only where they are not (rare: after a
-// rebuild or a redistribution): the bridge's constants; (3) the constants gathered; (4) the
-// bond status, the exponent and the force (vexp) into fco, the new state into out. Every
-// gather is unconditional (into a local array): GCC does not vectorise a conditional gather
-// of doubles with int offsets, nor a loop on a run-time flag (LIQ is a template constant).
-template <typename T, bool LIQ>
-void capillary_passes(int n, const PairSrc<T>& src, T* __restrict out, T* __restrict fco) {
-  const int32_t* __restrict cand = src.cand;
-  const int32_t* __restrict rowof = src.rowof;
-  const int32_t* __restrict jj = src.jj;
-  const T* __restrict G = src.G;
-  const T* __restrict bd = src.bd;
-  const T* __restrict cq = src.cq;
-  T* __restrict cc = src.cc;
-  const int S = src.S;
-  const T L0 = src.Lm[0], L1 = src.Lm[1], L2 = src.Lm[2];
-  const T D0 = src.Ld[0], D1 = src.Ld[1], D2 = src.Ld[2];
-  alignas(64) T dn_[TILE], rl_[TILE], vb_[TILE], b0_[TILE], df_[TILE], v_[TILE];
-  alignas(64) T ar_[TILE], dr_[TILE], c4_[TILE], c5_[TILE];
-  alignas(64) int32_t ps_[TILE], rf_[TILE];
-  for (int k = 0; k < n; ++k) {  // (1)
-    const int pk = cand[k], i = rowof[pk], j = jj[pk];
-    const int oi = GS * i, oj = GS * j;
-    T nn_[3];  // (unused: the compiler drops it)
-    dn_[k] = pair_geometry(G, oi, oj, L0, L1, L2, D0, D1, D2, nn_);
-    const T Ri = G[oi + 3], Rj = G[oj + 3];
-    rl_[k] = std::max(Ri, Rj);
-    const int ps = int(G[oi + 11]) * S + int(G[oj + 11]);
-    const T V = bd[2 * pk + 1], Vq = cq[4 * ps + 3];
-    const T Vb = V > T(0) || LIQ ? V : Vq;
-    ps_[k] = ps;
-    vb_[k] = Vb;
-    v_[k] = V;
-    b0_[k] = bd[2 * pk];
-    df_[k] = cq[4 * ps + 2];
-    rf_[k] = !(cc[NC_CAP * pk] == Vb);
-  }
-  for (int k = 0; k < n; ++k)  // (2)
-    if (rf_[k]) {
-      const int pk = cand[k], i = rowof[pk], j = jj[pk], ps = ps_[k];
-      const T Ri = G[GS * i + 3], Rj = G[GS * j + 3];
-      cap_constants(vb_[k], std::min(Ri, Rj), std::max(Ri, Rj), cq[4 * ps], cq[4 * ps + 1],
-                    cc + NC_CAP * size_t(pk));
-    }
-  for (int k = 0; k < n; ++k) {  // (3)
-    const int o = NC_CAP * cand[k];
-    const T D_n = dn_[k], gap = D_n > T(0) ? D_n : T(0);
-    ar_[k] = (cc[o + 2] * gap) / rl_[k] + cc[o + 3];
-    dr_[k] = cc[o + 1];
-    c4_[k] = cc[o + 4];
-    c5_[k] = cc[o + 5];
-  }
-  const T* __restrict wt = src.wt;
-  for (int k = 0; k < n; ++k) {  // (4)
-    const T Vb = vb_[k];
-    const T bonded = coh_status(dn_[k], df_[k], dr_[k], b0_[k]);
-    const T F0 = c5_[k] * (vexp(ar_[k]) + c4_[k]);
-    const T F1 = bonded > T(0) ? F0 : T(0);
-    const T F = Vb > T(0) ? F1 : T(0);
-    fco[k] = LIQ ? F * wt[cand[k]] : F;
-    out[O_BD * LD + k] = bonded;
-    out[O_V * LD + k] = LIQ ? v_[k] : (bonded > T(0) ? Vb : T(0));
-  }
-}
-
 // Forces of n <= TILE candidate pairs src.cand[k], read from the grain records and the pair
 // state (gathers, no branches: the compiler vectorises it; the cohesive variants evaluate
-// the cohesion law first: capillary_passes, or a scalar loop). out[c * LD + k]: force on i (3), moment on i (3), on j (3), F_n, new history (3),
+// the cohesion law first in a scalar loop). out[c * LD + k]: force on i (3), moment on i (3), on j (3), F_n, new history (3),
 // overlap / min radius, cohesion state (2).
 template <typename T, int NORMAL, int DAMP, int TANG, bool COH>
 void pair_kernel(int n, const PairSrc<T>& src, T* __restrict out, T dt, int coh) {
@@ -810,15 +742,58 @@ void pair_kernel(int n, const PairSrc<T>& src, T* __restrict out, T dt, int coh)
   const int S = src.S;
   const T L0 = src.Lm[0], L1 = src.Lm[1], L2 = src.Lm[2];
   const T D0 = src.Ld[0], D1 = src.Ld[1], D2 = src.Ld[2];
-  // cohesion first, in loops of its own (status, F_coh, new state per pair; the capillary
-  // laws vectorised, the others scalar), so that the contact loop below stays branch-free
-  // and vectorised as in the dry kernels
+  // cohesion first, in a scalar loop of its own (status, F_coh, new state per pair), so that
+  // the contact loop below stays branch-free and vectorised as in the dry kernels
   alignas(64) T fco[TILE];
   if (COH && coh >= COH_CAPILLARY) {
-    if (coh == COH_LIQUID)
-      capillary_passes<T, true>(n, src, out, fco);
-    else
-      capillary_passes<T, false>(n, src, out, fco);
+    // the capillary laws, the expressions of cohesion() in three passes so that the
+    // compiler vectorises the costly ones: (1) D_n from the grain records (gathers), (2) per
+    // pair, scalar: the bridge's constants refreshed where its volume changed (rare: after a
+    // rebuild or a redistribution), the bond status, the exponent, (3) the forces (vexp)
+    const bool liq = coh == COH_LIQUID;
+    alignas(64) T dn_[TILE], rl_[TILE], ar_[TILE], c4_[TILE], c5_[TILE], on_[TILE], w_[TILE];
+    for (int k = 0; k < n; ++k) {
+      const int pk = cand[k], i = rowof[pk], j = jj[pk];
+      const int oi = GS * i, oj = GS * j;
+      T dr[3] = {G[oi + 0] - G[oj + 0], G[oi + 1] - G[oj + 1], G[oi + 2] - G[oj + 2]};
+      dr[0] = dr[0] - L0 * std::nearbyint(dr[0] / D0);
+      dr[1] = dr[1] - L1 * std::nearbyint(dr[1] / D1);
+      dr[2] = dr[2] - L2 * std::nearbyint(dr[2] / D2);
+      const T dist2 = dot3(dr, dr);
+      const T Ri = G[oi + 3], Rj = G[oj + 3];
+      const bool nz = dist2 > T(0);
+      const T dist = std::sqrt(nz ? dist2 : T(1));
+      dn_[k] = nz ? (dist - Ri) - Rj : T(1);
+      rl_[k] = std::max(Ri, Rj);
+    }
+    const T* __restrict wt = src.wt;
+    T* __restrict cc = src.cc;
+    for (int k = 0; k < n; ++k) {
+      const int pk = cand[k], i = rowof[pk], j = jj[pk];
+      const int ps = int(G[GS * i + 11]) * S + int(G[GS * j + 11]);
+      const T V = bd[2 * pk + 1];
+      const T Vb = V > T(0) || liq ? V : cq[4 * ps + 3];
+      T* __restrict c_ = cc + NC_CAP * size_t(pk);
+      if (!(c_[0] == Vb)) {
+        const T Ri = G[GS * i + 3], Rj = G[GS * j + 3];
+        cap_constants(Vb, std::min(Ri, Rj), std::max(Ri, Rj), cq[4 * ps], cq[4 * ps + 1], c_);
+      }
+      const T D_n = dn_[k];
+      const T bonded = coh_status(D_n, cq[4 * ps + 2], c_[1], bd[2 * pk]);
+      const T gap = D_n > T(0) ? D_n : T(0);
+      ar_[k] = (c_[2] * gap) / rl_[k] + c_[3];
+      c4_[k] = c_[4];
+      c5_[k] = c_[5];
+      on_[k] = Vb > T(0) && bonded > T(0) ? T(1) : T(0);
+      w_[k] = wt[pk];
+      out[O_BD * LD + k] = bonded;
+      out[O_V * LD + k] = liq ? V : (bonded > T(0) ? Vb : T(0));
+    }
+    for (int k = 0; k < n; ++k) {
+      const T F0 = c5_[k] * (vexp(ar_[k]) + c4_[k]);
+      const T F = on_[k] > T(0) ? F0 : T(0);
+      fco[k] = liq ? F * w_[k] : F;
+    }
   } else if (COH)
     for (int k = 0; k < n; ++k) {
       const int pk = cand[k], i = rowof[pk], j = jj[pk];
