@@ -33,7 +33,11 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-PEERS = ROOT.parent / "shared" / "peers"
+#: the peer harness (``shared/peers`` beside the checkout; a git worktree one level further
+#: down finds the same folder; ``$DEM_JAX_PEERS`` overrides)
+PEERS = Path(os.environ.get("DEM_JAX_PEERS") or next(
+    (p / "shared" / "peers" for p in (ROOT.parent, ROOT.parent.parent)
+     if (p / "shared" / "peers").is_dir()), ROOT.parent / "shared" / "peers"))
 WORKER = HERE / "_worker.py"
 
 #: lateral lattice size NXY of the peer harness per N (run_all.sh: N = NXY² × 10)

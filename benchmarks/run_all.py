@@ -8,6 +8,8 @@ in child processes, see ``bench_common.child``):
 
   throughput        the peer scene (LAMMPS-settled beds pack_N.xyzr): dem_jax float32/float64
                     on 1 and 2 cores; with --peers LAMMPS 1 and 2 ranks (and YADE if on PATH)
+  wet_scene         YADE's viscelcap_wet (Soulié bridges; with --peers, YADE on PATH) against
+                    dem_jax's copy of it, native float32/float64 on 1 and 2 cores
   stability         largest stable dt/Δt_c (linear, Hertz), energy drift, size ratio 10,
                     initial overlaps, coincident centres, very fast impacts
   unused_physics    absent versus present-but-zero rolling / cohesion / orientation
@@ -41,8 +43,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import bench_common as bc  # noqa: E402
 
-SECTIONS = ("throughput", "stability", "unused_physics", "compile_time", "time_to_accuracy",
-            "scaling")
+SECTIONS = ("throughput", "wet_scene", "stability", "unused_physics", "compile_time",
+            "time_to_accuracy", "scaling")
 
 
 class Log:

@@ -151,33 +151,50 @@ def lammps_rows(packs, ns, quick, repeats, log=print):
     return rows
 
 
+def yade_run(packs, N, scene, steps, cores):
+    """One ``bench_yade.py`` run (through ``yade_cpu.py``, which adds the CPU time of the timed
+    window) with ``-j cores``, pinned by ``taskset -c`` to :data:`bench_common.CORE_SETS`:
+    (wall_s, cpu_s, load1 before the timed window, {bridges_start, bridges_end}), or the
+    tail of its output (a string) when it failed."""
+    cmd = ["yade", "-j", str(cores), "-n", "-x", str(Path(__file__).resolve().parent / "yade_cpu.py"),
+           str(bc.PEERS / "yade" / "bench_yade.py"), f"pack_{N}.xyzr", scene, str(steps)]
+    if shutil.which("taskset") and len(os.sched_getaffinity(0)) >= cores:
+        cmd = ["taskset", "-c", bc.CORE_SETS[cores]] + cmd
+    p = subprocess.run(cmd, cwd=str(packs), capture_output=True, text=True)
+    m = re.search(r"^RESULT .*wall_s=(\S+)", p.stdout, re.M)
+    c = re.search(r"^CPU cpu_s=(\S+) load1=(\S+)", p.stdout, re.M)
+    if not (m and c):
+        return (p.stderr or p.stdout)[-300:]
+    extra = {}
+    for k, name in (("bridges_at_start", "bridges_start"), ("active_bridges", "bridges_end")):
+        b = re.search(rf"{k}=(\d+)", p.stdout)
+        if b:
+            extra[name] = int(b.group(1))
+    return float(m.group(1)), float(c.group(1)), float(c.group(2)), extra
+
+
 def yade_rows(packs, ns, quick, scene="frict", log=print):
     """YADE ``scene`` (bench_yade.py: 'frict' dry, 'viscelcap_wet' Soulié bridges) with
-    -j1 / -j2 when ``yade`` is on PATH."""
+    -j1 / -j2 (taskset -c 0 / 0,1) when ``yade`` is on PATH."""
     if not shutil.which("yade"):
         return []
     rows = []
     for N in ns:
         steps = 500 if quick else YADE_STEPS[N]
         for j in (1, 2):
-            p = subprocess.run(["yade", "-j", str(j), "-n", "-x",
-                                str(bc.PEERS / "yade" / "bench_yade.py"), f"pack_{N}.xyzr",
-                                scene, str(steps)], cwd=str(packs), capture_output=True,
-                               text=True)
-            m = re.search(r"^RESULT .*wall_s=(\S+)", p.stdout, re.M)
-            if not m:
-                log(f"  YADE {scene} N={N} -j{j} failed: {(p.stderr or p.stdout)[-300:]}")
+            got = yade_run(packs, N, scene, steps, j)
+            if isinstance(got, str):
+                log(f"  YADE {scene} N={N} -j{j} failed: {got}")
                 continue
-            w = float(m.group(1))
+            w, cpu, load, extra = got
             row = dict(engine="yade", precision="float64", N=N, cores=j, steps=steps,
                        repeats=1, wall_s=w, particle_steps_per_s=round(N * steps / w, 1),
-                       threads_method="-j threads", scene=scene)
-            for k in ("bridges_at_start", "active_bridges"):
-                b = re.search(rf"{k}=(\d+)", p.stdout)
-                if b:
-                    row["bridges_start" if k == "bridges_at_start" else "bridges_end"] = int(b.group(1))
+                       cpu_util=round(cpu / w, 2), load1=load,
+                       threads_method=f"-j threads, taskset -c {bc.CORE_SETS[j]}", scene=scene,
+                       **extra)
             rows.append(row)
-            log(f"  YADE {scene} N={N} -j{j}: {N * steps / w / 1e6:.2f} M particle-steps/s")
+            log(f"  YADE {scene} N={N} -j{j}: {N * steps / w / 1e6:.2f} M particle-steps/s "
+                f"(cpu_util {cpu / w:.2f})")
     return rows
 
 
@@ -256,7 +273,7 @@ def run(quick: bool, *, out="out/bench", peers=False, log=print, **_) -> list[di
             if ref:
                 r[f"ratio_lammps_{k}"] = round(r["particle_steps_per_s"] / ref, 4)
                 r["lammps_source"] = src
-    return rows + peer_rows + dj_rows + wet_rows(packs, quick, peers, log=log)
+    return rows + peer_rows + dj_rows  # (the wet scene: section wet_scene)
 
 
 WET_NS_FULL, WET_NS_QUICK = (4000, 16000), (1000,)
