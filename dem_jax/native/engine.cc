@@ -47,9 +47,19 @@ namespace ffi = xla::ffi;
 
 #ifdef DJ_PROF  // development: per-phase wall time of thread 0, printed at the end of a call
 #include <cstdio>
+#ifdef DJ_PROF_CPU  // (with -DDJ_PROF_CPU: thread 0's CPU time, steadier on a loaded machine)
+#include <ctime>
+static inline double dj_now() {
+  timespec t;
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
+  return double(t.tv_sec) + 1e-9 * double(t.tv_nsec);
+}
+#else
+static inline double dj_now() { return omp_get_wtime(); }
+#endif
 static double dj_prof[17];
-#define DJ_TIC(v) double v = omp_get_wtime()
-#define DJ_TOC(k, v) do { if (omp_get_thread_num() == 0) { double _t = omp_get_wtime(); dj_prof[k] += _t - v; v = _t; } } while (0)
+#define DJ_TIC(v) double v = dj_now()
+#define DJ_TOC(k, v) do { if (omp_get_thread_num() == 0) { double _t = dj_now(); dj_prof[k] += _t - v; v = _t; } } while (0)
 #else
 #define DJ_TIC(v)
 #define DJ_TOC(k, v)
