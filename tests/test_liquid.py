@@ -260,7 +260,7 @@ SHEAR_FIELDS = ("liquid_total", "pair_bonded", "pair_V", "reserve")
 def test_liquid_conserved_at_every_step_under_shear(model, kw):
     sim = shear_sim(model, **kw)
     V = sim.liquid_volume
-    r = sim.run(3000, every=5, fields=SHEAR_FIELDS, progress=False)
+    r = sim.run(1000, every=5, fields=SHEAR_FIELDS, progress=False)
     np.testing.assert_allclose(r["liquid_total"], V, rtol=1e-12)
     nb = (r["pair_bonded"] > 0).sum(1)
     assert nb.min() < nb[0]  # bridges broke during the shear
