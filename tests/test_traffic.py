@@ -57,6 +57,12 @@ def test_resistance_grows_with_cohesion(traffic_runs):
 def test_fit_K_and_validation():
     K, R0 = traffic.fit_K([0, 1, 10, 20], [500 + 15 * f for f in (0, 1, 10, 20)])
     assert K == pytest.approx(15.0) and R0 == pytest.approx(500.0)
+    # weighted by 1/sem²: a point with a huge error hardly moves the line; errors from the
+    # covariance (two points of sem 1 at F° = 0, 10: K_se = sqrt(2)/10, R_0_se = 1)
+    K, R0, K_se, R0_se = traffic.fit_K([0, 10, 20], [500, 650, 0], [1, 1, 1e9], errors=True)
+    assert K == pytest.approx(15.0) and R0 == pytest.approx(500.0)
+    assert K_se == pytest.approx(np.sqrt(2) / 10) and R0_se == pytest.approx(1.0)
+    assert np.isnan(traffic.fit_K([0, 10], [500, 650], errors=True)[2])  # no residual
     with pytest.raises(ValueError, match="two different"):
         traffic.fit_K([10, 10], [1, 2])
     from dem_jax import config

@@ -394,13 +394,27 @@ def plot_run(res, path):
     plt.close(fig)
 
 
-def fit_K(f0, R):
-    """Least-squares ⟨R_h⟩ = K F° + R_0: (K [-], R_0 [N])."""
+def fit_K(f0, R, sem=None, errors=False):
+    """Least-squares ⟨R_h⟩ = K F° + R_0 (eq. 4.3): (K [-], R_0 [N]). ``sem``: the standard
+    error of each ⟨R_h⟩ [N]; where every one is finite and > 0 the fit is weighted by
+    1/sem². ``errors=True`` also returns the standard errors (K_se, R_0_se) from the
+    covariance (weighted: from the given sem; unweighted: from the residuals, NaN for
+    two points)."""
     f0, R = np.asarray(f0, float), np.asarray(R, float)
     if len(set(f0.tolist())) < 2:
         raise ValueError("fit_K needs at least two different F°")
-    K, R0 = np.polyfit(f0, R, 1)
-    return float(K), float(R0)
+    A = np.stack([f0, np.ones_like(f0)], axis=1)
+    s = None if sem is None else np.asarray(sem, float)
+    weighted = s is not None and bool(np.all(np.isfinite(s) & (s > 0)))
+    w = 1.0 / s**2 if weighted else np.ones_like(R)
+    C = np.linalg.inv(A.T @ (A * w[:, None]))
+    K, R0 = C @ (A.T @ (w * R))
+    if not errors:
+        return float(K), float(R0)
+    if not weighted:
+        dof = len(R) - 2
+        C = C * (np.sum((R - A @ [K, R0]) ** 2) / dof if dof > 0 else np.nan)
+    return float(K), float(R0), float(np.sqrt(C[0, 0])), float(np.sqrt(C[1, 1]))
 
 
 def summarize(cfg, results, out) -> dict:
@@ -416,23 +430,26 @@ def summarize(cfg, results, out) -> dict:
                    dh_final=[r["dh_final"] for r in rs],
                    mobile_height=float(np.mean([r["mobile_height"] for r in rs])))
         if len(set(row["f0"])) >= 2:
-            row["K"], row["R_0"] = fit_K(row["f0"], row["R_h_mean"])
+            # weighted by the block errors (frames are correlated: R_h_sem is too small)
+            row["K"], row["R_0"], row["K_se"], row["R_0_se"] = fit_K(
+                row["f0"], row["R_h_mean"], row["R_h_sem_block"], errors=True)
         series.append(row)
     with open(os.path.join(out, "traffic.json"), "w") as f:
         json.dump(series, f, indent=1)
     with open(os.path.join(out, "traffic.csv"), "w") as f:
-        f.write("fixed_fraction,f0_N,R_h_mean_N,R_h_sem_N,dh_final_m\n")
+        f.write("fixed_fraction,f0_N,R_h_mean_N,R_h_sem_N,R_h_sem_block_N,dh_final_m\n")
         for row in series:
             for k in range(len(row["f0"])):
                 f.write(f"{row['fixed_fraction']:g},{row['f0'][k]:g},{row['R_h_mean'][k]:.6g},"
-                        f"{row['R_h_sem'][k]:.6g},{row['dh_final'][k]:.6g}\n")
+                        f"{row['R_h_sem'][k]:.6g},{row['R_h_sem_block'][k]:.6g},"
+                        f"{row['dh_final'][k]:.6g}\n")
     if cfg["output"]["plots"]:
         import matplotlib
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
         fig, ax = plt.subplots(figsize=(4.5, 3.6))
         for row in series:
-            ax.errorbar(row["f0"], row["R_h_mean"], row["R_h_sem"], fmt="o",
+            ax.errorbar(row["f0"], row["R_h_mean"], row["R_h_sem_block"], fmt="o",
                         label=f"mobile {row['mobile_height'] * 100:.0f} cm")
             if "K" in row:
                 f0 = np.linspace(0, max(row["f0"]), 10)
