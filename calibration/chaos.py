@@ -22,7 +22,7 @@ over a ladder of steps 1e-8 … 1e-2 in u and secants 0.02 … 0.2, for the obje
 average (its 3 steady frames) and for block averages (every 4 steps) from the window start
 to several horizons, all from the per-block series of one set of runs
 (:func:`block_series`); per step, whether a contact or bond count changed in some block.
-Findings (NOTES_tangent.md has the numbers): at μ = 0.3 the tangent is the exact derivative
+Findings (the README's *Calibration* has the numbers): at μ = 0.3 the tangent is the exact derivative
 of the run — native dual numbers equal the JAX engine's ``jax.jvp`` to 2e-12 per block, the
 central differences equal it to 3e-5 for h ≤ 1e-6 (no count changes), then leave it as the
 steps straddle contact / Coulomb / bridge events (h = 1e-3: the first counted event,

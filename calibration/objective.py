@@ -586,7 +586,7 @@ class Ensemble:
     alone do not give the dry runs): y(u) = (1/n) Σ_m y_m(u) and its Jacobian
     J = (1/n) Σ_m J_m, each member compiled and run on its own. The members must share the
     parameters and observables; the other attributes (sigmas, seeds, steps, base, ...) are
-    the first member's. Measured on the recovery scene (NOTES_tangent.md): the tangent of a
+    the first member's. Measured on the recovery scene (README, *Calibration*): the tangent of a
     single texture's dry τ is heavy-tailed (an event block near the end of the window can
     dominate it), so use several textures together with ``average="blocks"``."""
 

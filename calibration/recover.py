@@ -14,7 +14,7 @@ The gradient-free baseline (:func:`gradient_free`): Nelder–Mead (scipy; ``--si
 initial step in u instead of scipy's 5 % simplex) or CMA-ES (:func:`cma_es`), on the same
 loss, within ``--budget`` simulations (default: as many as the fit used); the result
 reports after how many simulations its best point first held the tolerances (measured at
-5× and 20× the LM's simulations: NOTES_tangent.md).
+5× and 20× the LM's simulations: README, *Calibration*).
 
 The scene (size ``recovery``, the default): 60 grains of diameters 1.08–1.2 mm relaxed under
 the lid in an 8 mm cell (:func:`calibration.reduced.relaxed_texture`), 1 ms of rest under σ
@@ -328,12 +328,6 @@ def _ok(th, true):
 
 
 BASELINES = ("nm", "cma")
-
-
-def nelder_mead(obj, target, scale, start, true, budget, simplex=None):
-    """scipy's Nelder–Mead on the same loss within ``budget`` simulations (runs):
-    :func:`gradient_free` with method ``"nm"``."""
-    return gradient_free(obj, target, scale, start, true, budget, "nm", simplex=simplex)
 
 
 def gradient_free(obj, target, scale, start, true, budget, method="nm", simplex=None,
